@@ -1,0 +1,156 @@
+"""The loss wrapper: gradients, DQN and DDPG, target updaters, |td| write-back, beta annealing."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.data.replay_buffers.scheduler import LinearScheduler
+from torchrl.objectives import HardUpdate, SoftUpdate
+
+from tests.pipelines import ddpg_loss_and_data, dqn_loss, transitions
+from torchrl_impper import ImpPERLoss, impper_weights, make_replay_buffer
+
+
+def impper_batch(data, td_error_fn, batch_size=32):
+    rb = make_replay_buffer(
+        "impper", len(data), batch_size=batch_size, generator=torch.Generator().manual_seed(0)
+    )
+    rb.extend(data)
+    rb.update_priority(torch.arange(len(data)), torch.rand(len(data)) * 2)  # stale priorities
+    rb.sampler.refit(td_error_fn(rb.storage[:]))
+    return rb, rb.sample()
+
+
+def manual_weights(batch, abs_td):
+    return impper_weights(
+        abs_td,
+        batch["stored_probability"],
+        batch["predicted_sum"],
+        batch["min_q"],
+        alpha=batch["priority_alpha"],
+        eps=batch["priority_eps"],
+        beta=batch["priority_beta"],
+    )
+
+
+def grads(module):
+    return [p.grad.clone() for p in module.parameters() if p.grad is not None]
+
+
+def test_dqn_gradients_equal_the_weighted_mean_of_per_sample_losses():
+    wrapped = ImpPERLoss(dqn_loss(0))
+    reference = dqn_loss(0)  # same seed, same weights
+    reference.reduction = "none"
+    _, batch = impper_batch(transitions(200), wrapped.td_error)
+
+    out = wrapped(batch.clone())
+    out["loss"].backward()
+
+    per_sample_batch = batch.clone()
+    per_sample = reference(per_sample_batch)["loss"]
+    abs_td = per_sample_batch["td_error"].sqrt().reshape(-1)
+    weights = manual_weights(batch, abs_td)
+    expected = (weights.importance * weights.per).float().detach() * per_sample
+    expected.mean().backward()
+
+    torch.testing.assert_close(out["loss"], expected.mean())
+    for got, want in zip(grads(wrapped), grads(reference), strict=True):
+        torch.testing.assert_close(got, want)
+    assert out["w_max"] <= 32**0.5 + 1e-9
+
+
+def test_the_batch_gets_abs_td_error_for_the_priority_update():
+    wrapped = ImpPERLoss(dqn_loss(0))
+    rb, batch = impper_batch(transitions(200), wrapped.td_error)
+    squared = dqn_loss(0)(batch.clone())  # noqa: F841 - writes the squared error in its input
+    reference = batch.clone()
+    dqn_loss(0)(reference)
+    wrapped(batch)
+    torch.testing.assert_close(batch["td_error"], reference["td_error"].sqrt())
+    rb.update_tensordict_priority(batch)
+    stored = torch.as_tensor(rb.sampler._sum_tree[batch["index"].numpy()])
+    expected = (batch["td_error"].reshape(-1) + 1e-8) ** 0.6
+    torch.testing.assert_close(stored, expected, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("weight_actor", [False, True])
+def test_ddpg_weights_the_critic_and_optionally_the_actor(weight_actor):
+    loss, data = ddpg_loss_and_data(150)
+    wrapped = ImpPERLoss(loss, weight_actor=weight_actor)
+    _, batch = impper_batch(data, wrapped.td_error)
+    out = wrapped(batch.clone())
+    assert {"loss_value", "loss_actor", "w_mean", "v_mean", "ess", "clip_fraction"} <= set(out.keys())
+
+    plain, _ = ddpg_loss_and_data(150)
+    plain.reduction = "none"
+    per_sample_batch = batch.clone()
+    per_sample = plain(per_sample_batch)
+    weights = manual_weights(batch, per_sample_batch["td_error"].sqrt().reshape(-1))
+    u = (weights.importance * weights.per).float()
+    torch.testing.assert_close(out["loss_value"], (u * per_sample["loss_value"]).mean())
+    actor_expected = (
+        (u * per_sample["loss_actor"]).mean() if weight_actor else per_sample["loss_actor"].mean()
+    )
+    torch.testing.assert_close(out["loss_actor"], actor_expected)
+
+
+def test_corrections_none_and_per():
+    data = transitions(200)
+    uniform = ImpPERLoss(dqn_loss(0), correction="none")
+    rb = make_replay_buffer("per", 200, batch_size=16, generator=torch.Generator().manual_seed(0))
+    rb.extend(data)
+    rb.update_priority(torch.arange(200), torch.rand(200))
+    batch = rb.sample()
+    per = ImpPERLoss(dqn_loss(0), correction="per")(batch.clone())
+    plain = dqn_loss(0)
+    plain.reduction, plain.use_prioritized_weights = "none", False
+    per_sample = plain(batch.clone())["loss"]
+    torch.testing.assert_close(per["loss"], (batch["priority_weight"] * per_sample).mean())
+    torch.testing.assert_close(uniform(batch.clone())["loss"], per_sample.mean())
+
+
+def test_hard_and_soft_target_updaters_work_on_the_inner_loss():
+    wrapped = ImpPERLoss(dqn_loss(0))
+    hard = HardUpdate(wrapped.loss_module, value_network_update_interval=1)
+    with torch.no_grad():
+        for p in wrapped.loss_module.value_network_params.values(True, True):
+            p.add_(1.0)
+    hard.step()
+    hard.step()  # TorchRL's HardUpdate copies when its counter reaches the interval
+    online = wrapped.loss_module.value_network_params.flatten_keys()
+    target = wrapped.loss_module.target_value_network_params.flatten_keys()
+    for key in online.keys():
+        torch.testing.assert_close(online[key], target[key])
+
+    loss, _ = ddpg_loss_and_data(10)
+    wrapped = ImpPERLoss(loss)
+    soft = SoftUpdate(wrapped.loss_module, tau=0.5)
+    before = wrapped.loss_module.target_value_network_params.clone()
+    with torch.no_grad():
+        for p in wrapped.loss_module.value_network_params.values(True, True):
+            p.add_(2.0)
+    soft.step()
+    after = wrapped.loss_module.target_value_network_params
+    for key in before.keys(True, True):
+        torch.testing.assert_close(after[key], before[key] + 1.0)
+
+
+def test_beta_annealed_by_torchrl_scheduler_reaches_the_batch():
+    rb, _ = impper_batch(transitions(100), ImpPERLoss(dqn_loss(0)).td_error)
+    scheduler = LinearScheduler(rb, param_name="beta", final_value=1.0, num_steps=4)
+    for _ in range(2):
+        scheduler.step()
+    assert rb.sampler.beta == pytest.approx(0.7)
+    assert torch.allclose(rb.sample()["priority_beta"], torch.tensor(0.7, dtype=torch.float64))
+    for _ in range(5):
+        scheduler.step()
+    assert rb.sampler.beta == pytest.approx(1.0)
+
+
+def test_batches_already_sampled_keep_their_constants():
+    rb, batch = impper_batch(transitions(100), ImpPERLoss(dqn_loss(0)).td_error)
+    before = batch["predicted_sum"].clone()
+    rb.update_priority(torch.arange(100), torch.rand(100) * 10)
+    rb.sampler.predict()
+    assert torch.equal(batch["predicted_sum"], before)
+    assert not torch.equal(rb.sample()["predicted_sum"], before)

@@ -1,0 +1,42 @@
+"""torchrl-impper: Imp-PER replay components for TorchRL.
+
+The data path, one module per step::
+
+    env -> collector -> TimestampWriter      (replay/writer.py: the clock, per-item timestamps)
+        -> storage                            (TorchRL's LazyTensorStorage)
+        -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q)
+             ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
+        -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta)
+        -> optimizer
+        -> rb.update_tensordict_priority()    (|td| written back, slots re-stamped)
+"""
+
+from torchrl_impper.objectives import ImpPERLoss, effective_sample_size, impper_weights
+from torchrl_impper.replay import (
+    REPLAY_KINDS,
+    ImpPERSampler,
+    ImpPERSchedule,
+    RealPrioritySchedule,
+    ReplaySchedule,
+    TDSumModel,
+    TimestampWriter,
+    make_replay_buffer,
+    make_schedule,
+    sweep_td_error,
+)
+
+__all__ = [
+    "REPLAY_KINDS",
+    "ImpPERLoss",
+    "ImpPERSampler",
+    "ImpPERSchedule",
+    "RealPrioritySchedule",
+    "ReplaySchedule",
+    "TDSumModel",
+    "TimestampWriter",
+    "effective_sample_size",
+    "impper_weights",
+    "make_replay_buffer",
+    "make_schedule",
+    "sweep_td_error",
+]

@@ -1,0 +1,76 @@
+"""Imp-PER's sample weights as pure functions (Algorithm 1, lines 21-23).
+
+For a sampled item ``j`` with fresh TD error :math:`\\tilde\\delta_j`, stored probability
+:math:`p_j` and predicted normaliser :math:`\\tilde Z`:
+
+.. math::
+
+    q_j = \\frac{(|\\tilde\\delta_j| + \\epsilon)^\\alpha}{\\tilde Z}, \\qquad
+    w_j = \\operatorname{clip}\\!\\left(\\frac{q_j}{p_j}, \\tau_{\\min}, \\tau_{\\max}\\right), \\qquad
+    v_j = \\left(\\frac{q_j}{\\min_q}\\right)^{-\\beta},
+
+and the loss is :math:`\\frac{1}{B} \\sum_j w_j v_j l_j` (eq. 12). ``w`` corrects the stale
+sampling distribution towards the real one (eq. 11); ``v`` is PER's importance weight taken
+under the real distribution.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+
+class ImpPERWeights(NamedTuple):
+    """The weights of one batch (all without gradient)."""
+
+    real_probability: torch.Tensor  # q_j
+    importance: torch.Tensor  # w_j, truncated
+    per: torch.Tensor  # v_j
+    clipped: torch.Tensor  # bool: w_j hit tau_min or tau_max
+
+
+@torch.no_grad()
+def impper_weights(
+    abs_td_error: torch.Tensor,
+    stored_probability: torch.Tensor,
+    predicted_sum: torch.Tensor | float,
+    min_q: torch.Tensor | float,
+    *,
+    alpha: torch.Tensor | float,
+    eps: torch.Tensor | float,
+    beta: torch.Tensor | float,
+    tau_min: float = 0.0,
+    tau_max: float | None = None,
+) -> ImpPERWeights:
+    """Computes :math:`q`, :math:`w` and :math:`v` for one batch.
+
+    Args:
+        abs_td_error: fresh :math:`|\\tilde\\delta_j|`, shape ``[B]``.
+        stored_probability: :math:`p_j` at draw time, shape ``[B]``.
+        predicted_sum: :math:`\\tilde Z`.
+        min_q: the (estimated) smallest real probability.
+        alpha, eps, beta: the sampler's exponent, offset and importance exponent.
+        tau_min, tau_max: truncation of :math:`w`; ``tau_max=None`` means :math:`\\sqrt{B}`
+            (Ionides' rate, as in the paper).
+
+    Examples:
+        >>> import torch
+        >>> td = torch.tensor([1.0, 3.0])
+        >>> p = (td ** 0.5) / (td ** 0.5).sum()  # stored priorities are fresh
+        >>> out = impper_weights(td, p, (td ** 0.5).sum(), p.min(), alpha=0.5, eps=0.0, beta=1.0)
+        >>> out.importance.tolist(), [round(x, 4) for x in out.per.tolist()]
+        ([1.0, 1.0], [1.0, 0.5774])
+    """
+    if tau_max is None:
+        tau_max = float(abs_td_error.numel()) ** 0.5
+    q = (abs_td_error + eps) ** alpha / predicted_sum
+    ratio = q / stored_probability
+    w = ratio.clamp(tau_min, tau_max)
+    v = (q / min_q) ** (-beta)
+    return ImpPERWeights(q, w, v, (ratio < tau_min) | (ratio > tau_max))
+
+
+def effective_sample_size(weights: torch.Tensor) -> torch.Tensor:
+    """Kish's effective sample size :math:`(\\sum u)^2 / \\sum u^2` of a batch's weights."""
+    return weights.sum() ** 2 / (weights**2).sum().clamp_min(torch.finfo(weights.dtype).tiny)

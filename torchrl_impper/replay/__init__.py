@@ -1,0 +1,34 @@
+"""Replay: writer (clock, timestamps) -> storage -> sampler (PER + sum model) -> schedule."""
+
+from torchrl_impper.replay.baselines import (
+    CORRECTIONS,
+    REPLAY_KINDS,
+    make_replay_buffer,
+    make_schedule,
+)
+from torchrl_impper.replay.sampler import ImpPERSampler
+from torchrl_impper.replay.schedule import (
+    ImpPERSchedule,
+    RealPrioritySchedule,
+    ReplaySchedule,
+    sweep_td_error,
+)
+from torchrl_impper.replay.sum_model import TDSumModel
+from torchrl_impper.replay.timestamps import SlotTimestamps
+from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
+
+__all__ = [
+    "CORRECTIONS",
+    "REPLAY_KINDS",
+    "TIMESTAMP_KEY",
+    "ImpPERSampler",
+    "ImpPERSchedule",
+    "RealPrioritySchedule",
+    "ReplaySchedule",
+    "SlotTimestamps",
+    "TDSumModel",
+    "TimestampWriter",
+    "make_replay_buffer",
+    "make_schedule",
+    "sweep_td_error",
+]

@@ -1,0 +1,77 @@
+"""The writer that owns the replay clock and stamps every written item with it.
+
+The clock is the number of frames written so far (``RoundRobinWriter._write_count``): the
+``k``-th item ever written gets ``timestamp = k``. The writer puts that stamp into the item itself
+(key ``"timestamp"``, int64) and hands it to every attached sampler that records insertions
+(:meth:`ImpPERSampler.record_insertion`) before the sampler is told about the write. Because the
+writer, not the training loop, stamps, a collector that writes straight into the buffer
+(``Collector(replay_buffer=rb)``) is stamped as well.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import is_tensor_collection
+from torchrl.data import RoundRobinWriter
+
+TIMESTAMP_KEY = "timestamp"
+
+
+class TimestampWriter(RoundRobinWriter):
+    """A :class:`~torchrl.data.RoundRobinWriter` that stamps each item with the frame clock.
+
+    Args:
+        timestamp_key: the key written into each item (tensordict data only).
+        **kwargs: passed to :class:`~torchrl.data.RoundRobinWriter`.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(storage=LazyTensorStorage(4), writer=TimestampWriter())
+        >>> _ = rb.extend(TensorDict(obs=torch.zeros(6, 2), batch_size=[6]))
+        >>> rb.writer.clock, rb.storage[:]["timestamp"].tolist()
+        (6, [5, 6, 3, 4])
+    """
+
+    def __init__(self, timestamp_key: str = TIMESTAMP_KEY, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.timestamp_key = timestamp_key
+        self._pending_stamps = np.zeros(0, dtype=np.int64)
+
+    @property
+    def clock(self) -> int:
+        """Frames written so far: the stamp of the latest write."""
+        return int(self._write_count)
+
+    def _stamp(self, data: Any, count: int, batched: bool) -> None:
+        first = self.clock + 1
+        self._pending_stamps = np.arange(first, first + count, dtype=np.int64)
+        if is_tensor_collection(data):
+            stamps = torch.from_numpy(self._pending_stamps)
+            data.set(self.timestamp_key, stamps if batched else stamps[0])
+
+    def add(self, data: Any) -> int | torch.Tensor:
+        self._stamp(data, 1, batched=False)
+        return super().add(data)
+
+    def extend(self, data: Any) -> torch.Tensor:
+        self._stamp(data, len(data), batched=True)
+        return super().extend(data)
+
+    def write_at(self, index: int | torch.Tensor, data: Any) -> int | torch.Tensor:
+        raise NotImplementedError(
+            "TimestampWriter writes in round-robin order only; consuming samplers that call "
+            "write_at are not supported with Imp-PER."
+        )
+
+    def _mark_update_entities(self, index: torch.Tensor | int) -> None:
+        stamps = self._pending_stamps
+        for entity in self._storage._attached_entities_iter():
+            record = getattr(getattr(entity, "sampler", None), "record_insertion", None)
+            if record is not None:
+                record(index, stamps)
+            entity.mark_update(index)
