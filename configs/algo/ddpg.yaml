@@ -1,0 +1,14 @@
+# DDPG (Lillicrap et al.): paper Table 2 values where given.
+name: ddpg
+gamma: 0.99
+lr: 1e-3                  # critic Adam learning rate
+actor_lr: 1e-4
+adam_eps: 1e-4
+grad_clip: 5.0            # paper Table 2
+hidden: [256, 256]
+loss_function: l2
+target_tau: 0.01          # soft target update, paper
+ou_sigma: 0.2             # paper
+ou_theta: 0.15            # paper
+eps_frames: 1_000_000     # OU noise annealing horizon (env steps)
+weight_actor: false       # Imp-PER weights on the critic only

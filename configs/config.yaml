@@ -1,0 +1,42 @@
+# impper-train: the primary config. Defaults reproduce "Imp-PER Double-DQN solves CartPole-v1".
+defaults:
+  - train_schema
+  - _self_
+  - algo: dqn
+  - env: cartpole
+  - replay: impper
+  - logger: csv
+  - optional experiment: null
+  - optional debug: null
+
+seed: 0
+device: cpu
+num_threads: 1
+
+collector:
+  total_frames: 60_000     # env steps
+  frames_per_batch: 10     # env steps per collector batch
+  init_random_frames: 1_000
+  updates_per_batch: 10    # gradient steps per batch: one per env step
+
+eval:
+  every_frames: 5_000
+  episodes: 5
+  max_steps: 500
+  stop_return: 475         # CartPole-v1's "solved" threshold: stop there (null: train to the end)
+
+logger:
+  every_frames: 1_000
+
+checkpoint:
+  every_frames: 20_000
+  keep_last: 2
+
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${algo.name}_${env.name}_${replay.kind}_s${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${replay.kind}_s${seed}
+  job:
+    chdir: false

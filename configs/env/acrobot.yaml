@@ -1,0 +1,2 @@
+name: Acrobot-v1
+kind: classic

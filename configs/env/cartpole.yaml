@@ -1,0 +1,2 @@
+name: CartPole-v1
+kind: classic

@@ -1,0 +1,2 @@
+name: Hopper-v5
+kind: mujoco

@@ -1,0 +1,2 @@
+name: Humanoid-v5
+kind: mujoco

@@ -1,0 +1,2 @@
+name: InvertedDoublePendulum-v5
+kind: mujoco

@@ -1,0 +1,2 @@
+name: InvertedPendulum-v5
+kind: mujoco

@@ -1,0 +1,2 @@
+name: MountainCar-v0
+kind: classic

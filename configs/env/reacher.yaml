@@ -1,0 +1,2 @@
+name: Reacher-v5
+kind: mujoco

@@ -1,0 +1,2 @@
+name: Walker2d-v5
+kind: mujoco

@@ -1,0 +1,25 @@
+# @package _global_
+# Scaled DDPG preset for InvertedPendulum / InvertedDoublePendulum on a 2-core CPU.
+# K = D = 1e4 (paper) would refit a handful of times in 50k steps; scaled to K=1000, D=100.
+defaults:
+  - override /algo: ddpg
+  - override /env: inverted_pendulum
+
+replay:
+  capacity: 10_000          # Table 2
+  batch_size: 64
+  refit_every: 1_000
+  predict_every: 100
+  refresh_every: 10
+collector:
+  total_frames: 50_000
+  frames_per_batch: 10
+  init_random_frames: 1_000
+  updates_per_batch: 10
+algo:
+  eps_frames: 50_000
+eval:
+  every_frames: 5_000
+  episodes: 5
+  max_steps: 1_000
+  stop_return: null

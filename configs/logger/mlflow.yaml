@@ -1,0 +1,1 @@
+backend: mlflow        # pip install mlflow

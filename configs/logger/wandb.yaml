@@ -1,0 +1,2 @@
+backend: wandb         # pip install wandb
+project: torchrl-impper

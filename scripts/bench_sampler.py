@@ -1,0 +1,478 @@
+"""Side-by-side cost of Imp-PER's replay components against TorchRL's ``PrioritizedSampler``.
+
+Everything runs in one process with ``torch.set_num_threads(1)``. Every measurement is a block of
+back-to-back calls (garbage collector off) giving a mean per call; the candidates that are
+compared are timed alternately in repeated rounds (their order rotates every round), and the
+reports are the median over rounds and the median of the per-round ratios.
+
+Measured:
+
+1. ``sample_update``: one training step's replay traffic for memories of ``N`` items and batches
+   of ``B``, for a PER buffer (``make_replay_buffer("per")``, TorchRL's ``PrioritizedSampler``)
+   and an Imp-PER buffer (``make_replay_buffer("impper")``) holding identical data and identical
+   stored priorities, at two levels:
+
+   * ``sampler``: ``sampler.sample(storage, B)`` then ``sampler.update_priority(index, priority)``;
+   * ``buffer``: ``rb.sample(B)``, ``batch["td_error"] = priority``,
+     ``rb.update_tensordict_priority(batch)``.
+
+2. ``schedule_step``: ``ImpPERSchedule.step()`` on steps that neither sweep nor refit: one that only
+   counts, and one that predicts the sum (``predict_every=1``). All memory sizes are timed in the
+   same rounds, and each is compared with the smallest one.
+3. ``sweep``: one sweep and refit (``sweep_td_error`` + ``sampler.refit``) of the whole memory,
+   against a bare no-grad forward pass of the same DQN loss over the same storage slices (same
+   chunk size), and the value network's forward on the observations alone, for context.
+4. ``breakdown``: where ``ImpPERSampler``'s extra time goes. A step of TorchRL's own sample and
+   priority update is run on the Imp-PER sampler, and Imp-PER's extra operations are added one at a
+   time, in the order ``ImpPERSampler`` runs them (this re-states ``torchrl_impper/replay/sampler.py``
+   0.1.0 and calls its private helpers). The difference between two neighbouring lines is what that
+   operation costs where it runs.
+
+The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
+
+    python scripts/bench_sampler.py [--quick] [--out docs/results/bench_sampler.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import gc
+import json
+import logging
+import os
+import platform
+import shlex
+import statistics
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import tensordict
+import torch
+import torchrl
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.data import PrioritizedSampler, TensorDictReplayBuffer
+from torchrl.envs import GymEnv
+from torchrl.modules import MLP, QValueActor
+from torchrl.objectives import DQNLoss
+
+from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule, sweep_td_error
+
+SAMPLERS = ("per", "impper")
+NEVER = 10**15  # a refit/predict period that no benchmark reaches
+SAMPLER_RATIO_TARGET = 1.05
+SWEEP_RATIO_TARGET = 1.25
+# "Independent of N": the per-step cost at the largest memory is within this factor of the cost at
+# the smallest one (median of per-round ratios). Repeated runs on a shared machine move by ~10-20%.
+SCHEDULE_SPREAD_TARGET = 1.2
+BREAKDOWN_STEPS = (
+    "TorchRL sample + update_priority",
+    "+ stored_probability",
+    "+ 5 batch constants",
+    "+ index check",
+    "+ priority check",
+    "+ timestamps.touch",
+)
+BREAKDOWN_FULL = "ImpPERSampler sample + update_priority"
+
+Timings = dict[str, list[float]]
+
+
+@dataclass(frozen=True)
+class Settings:
+    sizes: tuple[int, ...]
+    rounds: int  # rounds of the sample/update, schedule and breakdown measurements
+    calls: int  # sample/update calls per timed block
+    schedule_calls: int  # schedule steps per timed block
+    sweep_rounds: int  # rounds of the sweep measurement (one sweep per block)
+    batch_sizes: tuple[int, ...] = (32, 256)
+    sweep_batch_size: int = 1024
+    real_transitions: int = 4096
+
+
+FULL = Settings(sizes=(10_000, 100_000, 1_000_000), rounds=31, calls=300, schedule_calls=2000, sweep_rounds=9)
+QUICK = Settings(sizes=(10_000, 100_000), rounds=5, calls=100, schedule_calls=1000, sweep_rounds=3)
+
+
+# --------------------------------------------------------------------------------------- timing
+def time_block(fn: Callable[[], object], calls: int) -> float:
+    """Mean microseconds per call over ``calls`` back-to-back calls, with the garbage collector off."""
+    gc_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        start = time.perf_counter_ns()
+        for _ in range(calls):
+            fn()
+        return (time.perf_counter_ns() - start) / calls / 1e3
+    finally:
+        if gc_enabled:
+            gc.enable()
+
+
+def interleave(
+    groups: dict[str, dict[str, Callable[[], object]]], rounds: int, calls: int
+) -> dict[str, Timings]:
+    """Per-round microseconds per call of every candidate of every group.
+
+    Each round times every group once, its candidates back to back in an order that rotates from
+    round to round; one untimed block of each candidate warms up first.
+    """
+    for candidates in groups.values():
+        for fn in candidates.values():
+            time_block(fn, max(1, calls // 10))
+    timings = {group: {name: [] for name in candidates} for group, candidates in groups.items()}
+    for round_index in range(rounds):
+        for group, candidates in groups.items():
+            names = list(candidates)
+            shift = round_index % len(names)
+            for name in names[shift:] + names[:shift]:
+                timings[group][name].append(time_block(candidates[name], calls))
+    return timings
+
+
+def median(values: list[float]) -> float:
+    return float(statistics.median(values))
+
+
+def median_ratio(numerator: list[float], denominator: list[float]) -> float:
+    return median([a / b for a, b in zip(numerator, denominator, strict=True)])
+
+
+def summarize(timings: Timings) -> dict[str, object]:
+    return {
+        **{f"{name}_us": median(values) for name, values in timings.items()},
+        "rounds_us": {name: [round(v, 3) for v in values] for name, values in timings.items()},
+    }
+
+
+# ------------------------------------------------------------------------------------ workload
+def cartpole_transitions(count: int, env: GymEnv) -> TensorDictBase:
+    """``count`` real CartPole transitions under a random policy, flattened to 1-D."""
+    env.set_seed(0)
+    torch.manual_seed(0)
+    return env.rollout(count, break_when_any_done=False).reshape(-1)
+
+
+def cartpole_dqn_loss(env: GymEnv) -> tuple[ImpPERLoss, nn.Module]:
+    """The test suite's CartPole double-DQN loss (tests/pipelines.py), and its value MLP."""
+    torch.manual_seed(0)
+    mlp = MLP(in_features=4, out_features=2, num_cells=[32])
+    actor = QValueActor(mlp, in_keys=["observation"], spec=env.action_spec)
+    dqn = DQNLoss(actor, delay_value=True, double_dqn=True, action_space=env.action_spec)
+    dqn.make_value_estimator(gamma=0.99)
+    return ImpPERLoss(dqn), mlp
+
+
+def filled_buffers(transitions: TensorDictBase, size: int) -> dict[str, TensorDictReplayBuffer]:
+    """A PER and an Imp-PER buffer of ``size`` items, with identical data and stored priorities.
+
+    Each sampler draws from its own generator with the same seed, so both draw the same indices
+    while they see the same priority updates.
+    """
+    data = transitions[torch.arange(size) % len(transitions)]
+    priorities = torch.rand(size, generator=torch.Generator().manual_seed(1))
+    buffers = {}
+    for kind in SAMPLERS:
+        rb = make_replay_buffer(kind, size, batch_size=32, generator=torch.Generator().manual_seed(0))
+        rb.extend(data)
+        rb.update_priority(torch.arange(size), priorities)
+        buffers[kind] = rb
+    return buffers
+
+
+def sampler_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor) -> Callable[[], None]:
+    sampler, storage = rb.sampler, rb.storage
+
+    def step() -> None:
+        index, _ = sampler.sample(storage, batch_size)
+        sampler.update_priority(index, priority)
+
+    return step
+
+
+def buffer_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor) -> Callable[[], None]:
+    def step() -> None:
+        batch = rb.sample(batch_size)
+        batch["td_error"] = priority
+        rb.update_tensordict_priority(batch)
+
+    return step
+
+
+def breakdown_step(
+    rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor, extras: int
+) -> Callable[[], None]:
+    """TorchRL's sample + update on the Imp-PER sampler, plus ``ImpPERSampler``'s first ``extras``
+    extra operations (``BREAKDOWN_STEPS[1:]``), written as in ``ImpPERSampler``."""
+    sampler, storage = rb.sampler, rb.storage
+
+    def step() -> None:
+        index, info = PrioritizedSampler.sample(sampler, storage, batch_size)
+        if extras >= 1:
+            stored = sampler._sum_tree[index.numpy()]
+            info["stored_probability"] = torch.from_numpy(stored / sampler.stored_sum)
+        if extras >= 2:
+            for key, value in sampler._batch_constants.items():
+                info[key] = value.expand(index.shape)
+        if extras >= 3:
+            slots = sampler._check_index(index)
+        if extras >= 4:
+            sampler._check_priority(priority, slots.size)
+        PrioritizedSampler.update_priority(sampler, index, priority)
+        if extras >= 5:
+            sampler.timestamps.touch(slots)
+
+    return step
+
+
+# ---------------------------------------------------------------------------------- benchmarks
+def bench_sample_update(
+    buffers: dict[int, dict[str, TensorDictReplayBuffer]], settings: Settings
+) -> list[dict[str, object]]:
+    groups, keys = {}, {}
+    for size, pair in buffers.items():
+        for batch_size in settings.batch_sizes:
+            priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
+            for level, make_step in (("sampler", sampler_step), ("buffer", buffer_step)):
+                name = f"{level} N={size} B={batch_size}"
+                groups[name] = {kind: make_step(pair[kind], batch_size, priority) for kind in SAMPLERS}
+                keys[name] = {"level": level, "N": size, "B": batch_size}
+    timings = interleave(groups, settings.rounds, settings.calls)
+    return [
+        {
+            **keys[name],
+            **summarize(times),
+            "ratio_impper_over_per": median_ratio(times["impper"], times["per"]),
+        }
+        for name, times in timings.items()
+    ]
+
+
+def bench_sweep(
+    rb: TensorDictReplayBuffer, loss: ImpPERLoss, mlp: nn.Module, settings: Settings
+) -> dict[str, object]:
+    storage, sampler, chunk = rb.storage, rb.sampler, settings.sweep_batch_size
+    slices = [storage.get(slice(start, start + chunk)) for start in range(0, len(storage), chunk)]
+    observations = [piece["observation"] for piece in slices]
+    fresh = sweep_td_error(rb, loss.td_error, batch_size=chunk)
+
+    def sweep_refit() -> None:
+        sampler.refit(sweep_td_error(rb, loss.td_error, batch_size=chunk))
+
+    @torch.no_grad()
+    def bare_forward() -> None:
+        for piece in slices:
+            loss.loss_module(piece)
+
+    @torch.no_grad()
+    def value_net_forward() -> None:
+        for obs in observations:
+            mlp(obs)
+
+    candidates = {
+        "sweep_refit": sweep_refit,
+        "refit": lambda: sampler.refit(fresh),
+        "bare_forward": bare_forward,
+        "value_net_forward": value_net_forward,
+    }
+    times = interleave({"sweep": candidates}, settings.sweep_rounds, 1)["sweep"]
+    return {
+        "N": len(storage),
+        "chunk": chunk,
+        **summarize(times),
+        "ratio_sweep_refit_over_bare": median_ratio(times["sweep_refit"], times["bare_forward"]),
+        "ratio_refit_over_bare": median_ratio(times["refit"], times["bare_forward"]),
+        "ratio_sweep_refit_over_value_net": median_ratio(times["sweep_refit"], times["value_net_forward"]),
+    }
+
+
+def bench_schedule_steps(
+    buffers: dict[int, TensorDictReplayBuffer], loss: ImpPERLoss, settings: Settings
+) -> list[dict[str, object]]:
+    """Non-sweep schedule steps; the samplers must already be fitted (``bench_sweep`` refits them).
+
+    The schedules resume after their first step (the sweep) through their state dict.
+    """
+    candidates = {}
+    for size, rb in buffers.items():
+        for step_kind, predict_every in (("count", NEVER), ("predict", 1)):
+            schedule = make_schedule(
+                "impper", rb, loss.td_error, refit_every=NEVER, predict_every=predict_every, refresh_every=1
+            )
+            schedule.load_state_dict({"steps": 1})
+            candidates[f"{step_kind} N={size}"] = schedule.step
+    times = interleave({"schedule": candidates}, settings.rounds, settings.schedule_calls)["schedule"]
+    smallest = min(buffers)
+    results = []
+    for size in buffers:
+        row = {"N": size}
+        for step_kind in ("count", "predict"):
+            mine, base = times[f"{step_kind} N={size}"], times[f"{step_kind} N={smallest}"]
+            row[f"{step_kind}_us"] = median(mine)
+            row[f"{step_kind}_rounds_us"] = [round(v, 4) for v in mine]
+            row[f"{step_kind}_ratio_to_smallest_N"] = median_ratio(mine, base)
+        results.append(row)
+    return results
+
+
+def bench_breakdown(
+    buffers: dict[int, TensorDictReplayBuffer], settings: Settings
+) -> list[dict[str, object]]:
+    groups, keys = {}, {}
+    for size, rb in buffers.items():
+        for batch_size in settings.batch_sizes:
+            priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
+            name = f"N={size} B={batch_size}"
+            groups[name] = {
+                label: breakdown_step(rb, batch_size, priority, extras)
+                for extras, label in enumerate(BREAKDOWN_STEPS)
+            }
+            groups[name][BREAKDOWN_FULL] = sampler_step(rb, batch_size, priority)
+            keys[name] = {"N": size, "B": batch_size}
+    timings = interleave(groups, settings.rounds, settings.calls)
+    results = []
+    for name, times in timings.items():
+        base = times[BREAKDOWN_STEPS[0]]
+        steps = {
+            label: {"us": median(values), "ratio_to_torchrl": median_ratio(values, base)}
+            for label, values in times.items()
+        }
+        results.append({**keys[name], "steps": steps})
+    return results
+
+
+# ------------------------------------------------------------------------------------- report
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def environment() -> dict[str, object]:
+    return {
+        "machine": {"platform": platform.platform(), "cpu": cpu_model(), "cores": os.cpu_count()},
+        "versions": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "torchrl": torchrl.__version__,
+            "tensordict": tensordict.__version__,
+            "numpy": np.__version__,
+        },
+        "torch_threads": torch.get_num_threads(),
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": shlex.join(["python", *sys.argv]),
+    }
+
+
+def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
+    """The worst measured value of each target's quantity, its limit, and whether it was met."""
+    worst = {
+        "sampler_ratio": max(row["ratio_impper_over_per"] for row in results["sample_update"]),
+        "schedule_spread": max(
+            max(row["count_ratio_to_smallest_N"], row["predict_ratio_to_smallest_N"])
+            for row in results["schedule_step"]
+        ),
+        "sweep_ratio": max(row["ratio_sweep_refit_over_bare"] for row in results["sweep"]),
+    }
+    limits = {
+        "sampler_ratio": SAMPLER_RATIO_TARGET,
+        "schedule_spread": SCHEDULE_SPREAD_TARGET,
+        "sweep_ratio": SWEEP_RATIO_TARGET,
+    }
+    return {
+        name: {"target": limits[name], "worst": value, "met": bool(value <= limits[name])}
+        for name, value in worst.items()
+    }
+
+
+def markdown_tables(results: dict[str, object]) -> str:
+    lines = [
+        "| level | N | B | PER (µs) | Imp-PER (µs) | Imp-PER / PER |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for row in results["sample_update"]:
+        lines.append(
+            f"| {row['level']} | {row['N']:.0e} | {row['B']} | {row['per_us']:.1f} | {row['impper_us']:.1f} "
+            f"| {row['ratio_impper_over_per']:.3f} |"
+        )
+    lines += [
+        "",
+        "| N | count step (µs) | vs smallest N | predict step (µs) | vs smallest N |",
+        "|---:|---:|---:|---:|---:|",
+    ]
+    for row in results["schedule_step"]:
+        lines.append(
+            f"| {row['N']:.0e} | {row['count_us']:.2f} | {row['count_ratio_to_smallest_N']:.3f} "
+            f"| {row['predict_us']:.2f} | {row['predict_ratio_to_smallest_N']:.3f} |"
+        )
+    lines += [
+        "",
+        "| N | sweep + refit (ms) | refit (ms) | bare loss forward (ms) | value-net forward (ms) "
+        "| sweep+refit / bare | refit / bare |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in results["sweep"]:
+        lines.append(
+            f"| {row['N']:.0e} | {row['sweep_refit_us'] / 1e3:.1f} | {row['refit_us'] / 1e3:.2f} "
+            f"| {row['bare_forward_us'] / 1e3:.1f} | {row['value_net_forward_us'] / 1e3:.1f} "
+            f"| {row['ratio_sweep_refit_over_bare']:.3f} | {row['ratio_refit_over_bare']:.3f} |"
+        )
+    sizes = [f"N={row['N']:.0e} B={row['B']}" for row in results["breakdown"]]
+    lines += ["", "| step (µs, cumulative) | " + " | ".join(sizes) + " |", "|---|" + "---:|" * len(sizes)]
+    for label in (*BREAKDOWN_STEPS, BREAKDOWN_FULL):
+        cells = [f"{row['steps'][label]['us']:.1f}" for row in results["breakdown"]]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="N up to 1e5 and few rounds (about a minute)")
+    parser.add_argument("--out", type=Path, default=Path("docs/results/bench_sampler.json"))
+    args = parser.parse_args()
+    settings = QUICK if args.quick else FULL
+
+    torch.set_num_threads(1)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
+    warnings.filterwarnings("ignore", message="No target network updater")
+    warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # rb.sample(B) is intended
+
+    env = GymEnv("CartPole-v1")
+    transitions = cartpole_transitions(settings.real_transitions, env)
+    loss, mlp = cartpole_dqn_loss(env)
+    buffers = {size: filled_buffers(transitions, size) for size in settings.sizes}
+    impper = {size: pair["impper"] for size, pair in buffers.items()}
+
+    started = time.perf_counter()
+    results: dict[str, object] = {"sample_update": bench_sample_update(buffers, settings)}
+    results["sweep"] = [bench_sweep(rb, loss, mlp, settings) for rb in impper.values()]
+    results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
+    results["breakdown"] = bench_breakdown(impper, settings)
+    results["targets"] = targets(results)
+
+    report = {
+        **environment(),
+        "mode": "quick" if args.quick else "full",
+        "settings": asdict(settings),
+        "wall_s": round(time.perf_counter() - started, 1),
+        **results,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=1) + "\n")
+    print(markdown_tables(results))
+    print(json.dumps(results["targets"], indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Composing the real Hydra config and running the real CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig
+
+from torchrl_impper.train import CONFIG_DIR
+
+CONFIGS = Path(CONFIG_DIR)
+
+
+def compose_config(*overrides: str) -> DictConfig:
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def cli(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "torchrl_impper.train", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def scalars(run_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every logged scalar of a run: name -> [(frame, value), ...]."""
+    root = run_dir / "logs" / "metrics" / "scalars"
+    out = {}
+    for path in sorted(root.rglob("*.csv")):
+        rows = [line.split(",") for line in path.read_text().split()]
+        out[str(path.relative_to(root).with_suffix(""))] = [(int(f), float(v)) for f, v in rows]
+    return out

@@ -1,0 +1,52 @@
+"""``impper-train``: the Hydra app over ``configs/`` (also ``python -m torchrl_impper.train``).
+
+Examples::
+
+    impper-train                                     # Imp-PER DDQN on CartPole-v1
+    impper-train replay=per seed=3
+    impper-train algo=ddpg env=inverted_pendulum replay=impper
+    impper-train -m replay=uniform,per,impper seed=0,1,2 hydra/launcher=joblib
+    impper-train hydra.run.dir=outputs/my_run resume=true
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from torchrl_impper.trainers.config import register_configs, validate
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+register_configs()
+
+
+def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
+    """Validates ``cfg``, trains, and returns the final frame count and greedy return."""
+    validate(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    probe = run_dir / ".write_test"
+    probe.write_text("")
+    probe.unlink()
+    (run_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    from torchrl_impper.trainers.loop import OffPolicyTrainer  # heavy imports after validation
+
+    return OffPolicyTrainer(cfg, run_dir).train()
+
+
+@hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> float:
+    try:
+        result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
+    except (ValueError, FileNotFoundError, PermissionError, OSError) as err:
+        sys.exit(f"impper-train: error: {err}")
+    print(f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
+    return result["eval_return"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,37 @@
+"""What an algorithm hands to the shared off-policy loop."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.objectives.utils import TargetNetUpdater
+
+from torchrl_impper.objectives import ImpPERLoss
+
+
+@dataclass
+class Agent:
+    """The algorithm-specific parts; everything else lives in :class:`OffPolicyTrainer`.
+
+    Attributes:
+        loss: the wrapped loss (its ``loss_module`` is TorchRL's DQN/DDPG loss).
+        policy: the exploration policy the collector runs.
+        greedy_policy: the deterministic policy used for evaluation.
+        exploration_step: advances the exploration schedule by a number of frames.
+        target_updater: TorchRL's hard or soft target-network updater (on the inner loss).
+        optimizer: one optimiser over every trained parameter.
+        loss_keys: the output keys summed for ``backward``.
+        grad_clip: max gradient norm.
+    """
+
+    loss: ImpPERLoss
+    policy: TensorDictModuleBase
+    greedy_policy: TensorDictModuleBase
+    exploration_step: Callable[[int], None]
+    target_updater: TargetNetUpdater
+    optimizer: torch.optim.Optimizer
+    loss_keys: tuple[str, ...]
+    grad_clip: float

@@ -1,0 +1,64 @@
+"""DDPG: MLP actor (tanh-squashed to the action bounds) and critic, Ornstein-Uhlenbeck
+exploration, TorchRL's DDPGLoss and SoftUpdate."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch import nn
+from torchrl.data import Bounded
+from torchrl.envs import EnvBase
+from torchrl.modules import MLP, OrnsteinUhlenbeckProcessModule, TanhModule, ValueOperator
+from torchrl.objectives import DDPGLoss, SoftUpdate, group_optimizers
+
+from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.trainers.agent import Agent
+
+
+def make_ddpg_agent(cfg, env: EnvBase, correction: str) -> Agent:
+    if not isinstance(env.action_spec, Bounded) or not env.action_spec.dtype.is_floating_point:
+        raise ValueError(
+            f"algo=ddpg needs a continuous (bounded) action space, but {cfg.env.name} has "
+            f"{type(env.action_spec).__name__} actions: use algo=dqn."
+        )
+    algo, spec = cfg.algo, env.action_spec
+    hidden = list(algo.hidden)
+    actor = TensorDictSequential(
+        TensorDictModule(
+            MLP(out_features=spec.shape[-1], num_cells=hidden, activation_class=nn.ReLU),
+            in_keys=["observation"],
+            out_keys=["param"],
+        ),
+        TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),
+    )
+    critic = ValueOperator(
+        MLP(out_features=1, num_cells=hidden, activation_class=nn.ReLU), in_keys=["observation", "action"]
+    )
+    fake = env.fake_tensordict()
+    critic(actor(fake))  # materialise lazy layers
+    noise = OrnsteinUhlenbeckProcessModule(
+        spec, sigma=algo.ou_sigma, theta=algo.ou_theta, annealing_num_steps=algo.eps_frames
+    )
+    inner = DDPGLoss(actor, critic, loss_function=algo.loss_function, delay_actor=True, delay_value=True)
+    inner.make_value_estimator(gamma=algo.gamma)
+    loss = ImpPERLoss(
+        inner,
+        correction=correction,
+        tau_min=cfg.replay.tau_min,
+        tau_max=cfg.replay.tau_max,
+        weight_actor=algo.weight_actor,
+    )
+    optimizer = group_optimizers(
+        torch.optim.Adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
+        torch.optim.Adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
+    )
+    return Agent(
+        loss=loss,
+        policy=TensorDictSequential(actor, noise),
+        greedy_policy=actor,
+        exploration_step=noise.step,
+        target_updater=SoftUpdate(inner, tau=algo.target_tau),
+        optimizer=optimizer,
+        loss_keys=("loss_actor", "loss_value"),
+        grad_clip=algo.grad_clip,
+    )

@@ -1,0 +1,311 @@
+"""The off-policy loop shared by DQN and DDPG.
+
+One iteration, in the data path's order::
+
+    collector batch -> replay.extend (TimestampWriter stamps it)
+    for each gradient step:
+        schedule.step()                       # Imp-PER: sweep/refit every K, predict every D
+        batch = replay.sample()               # PER sampling; p_j, Z~, min_q ride along
+        loss(batch) -> backward -> clip -> optimizer.step -> target update
+        replay.update_tensordict_priority(batch)   # |td| written back, slots re-stamped
+        beta annealing (TorchRL's LinearScheduler on the sampler's beta)
+
+Timings per part come from TorchRL's ``timeit`` (``time/sample``, ``time/priority_update``,
+``time/learner``, ``time/sum_model``, ``time/collect``: seconds per call).
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import signal
+from pathlib import Path
+from typing import Any
+
+import torch
+import tqdm
+from torchrl import timeit
+from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
+from torchrl.collectors import Collector
+from torchrl.data.replay_buffers.scheduler import LinearScheduler
+from torchrl.envs import ExplorationType, set_exploration_type
+from torchrl.record.loggers import get_logger
+
+from torchrl_impper.envs import make_env
+from torchrl_impper.replay import CORRECTIONS, make_replay_buffer, make_schedule
+from torchrl_impper.trainers.agent import Agent
+from torchrl_impper.trainers.ddpg import make_ddpg_agent
+from torchrl_impper.trainers.dqn import make_dqn_agent
+
+AGENTS = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent}
+IMPPER_OPTIONS = ("num_fragments", "rho_sum", "rho_min", "feature", "stamp", "history")
+
+
+class EnvState:
+    """The training environment's internal state and the collector's carried step, for an exact
+    resume. Gymnasium environments that pickle (classic control, MuJoCo) restore exactly; others
+    (ALE) restart their episode on resume, which the trainer reports."""
+
+    def __init__(self, collector: Collector) -> None:
+        self.collector = collector
+        self.restored: bool | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        try:
+            env = pickle.dumps(self.collector.env.base_env._env)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            env = None
+        return {"env": env, "carrier": self.collector._carrier.clone() if env is not None else None}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.restored = state["env"] is not None
+        if self.restored:
+            self.collector.env.base_env._env = pickle.loads(state["env"])
+            self.collector._carrier = state["carrier"]
+
+
+class Counters:
+    def __init__(self) -> None:
+        self.frames = 0
+        self.updates = 0
+        self.evaluations = 0
+
+    def state_dict(self) -> dict[str, int]:
+        return dict(vars(self))
+
+    def load_state_dict(self, state: dict[str, int]) -> None:
+        vars(self).update(state)
+
+
+class OffPolicyTrainer:
+    """Builds every component from the config and runs the loop; ``run_dir`` receives the
+    metrics (``logs/``) and checkpoints (``checkpoints/``)."""
+
+    def __init__(self, cfg: Any, run_dir: Path) -> None:
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        torch.manual_seed(cfg.seed)
+        torch.set_num_threads(cfg.num_threads)
+        self.device = torch.device(cfg.device)
+        self.env = make_env(cfg.env, seed=cfg.seed)
+        self.eval_env = make_env(cfg.env, seed=cfg.seed + 1, train=False)
+        replay_kind = cfg.replay.kind
+        self.agent: Agent = AGENTS[cfg.algo.name](cfg, self.env, CORRECTIONS[replay_kind])
+        self.agent.loss.to(self.device)
+        self.replay = self._make_replay(cfg)
+        rc = cfg.replay
+        self.schedule = make_schedule(
+            replay_kind,
+            self.replay,
+            self.agent.loss.td_error,
+            refit_every=rc.refit_every,
+            predict_every=rc.predict_every,
+            refresh_every=rc.refresh_every,
+            sweep_batch_size=rc.sweep_batch_size,
+            device=self.device,
+        )
+        col = cfg.collector
+        total_updates = max(1, (col.total_frames - col.init_random_frames) // col.frames_per_batch) * (
+            col.updates_per_batch
+        )
+        self.beta_scheduler = (
+            LinearScheduler(self.replay, "beta", final_value=rc.beta_end, num_steps=total_updates)
+            if replay_kind != "uniform"
+            else None
+        )
+        self.collector = Collector(
+            self.env,
+            self.agent.policy,
+            frames_per_batch=col.frames_per_batch,
+            total_frames=col.total_frames,
+            init_random_frames=col.init_random_frames,
+            policy_device=self.device,
+            storing_device="cpu",
+            auto_register_policy_transforms=False,
+        )
+        self.counters = Counters()
+        self.env_state = EnvState(self.collector)
+        self.logger = get_logger(
+            cfg.logger.backend,
+            logger_name=str(self.run_dir / "logs"),
+            experiment_name="metrics",
+            **({"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}),
+        )
+        components = {
+            "loss": self.agent.loss,
+            "optimizer": self.agent.optimizer,
+            "policy": self.agent.policy,
+            "target_updater": self.agent.target_updater,
+            "replay": self.replay,
+            "schedule": self.schedule,
+            "collector": self.collector,
+            "env_state": self.env_state,
+            "counters": self.counters,
+            "rng": GlobalRNGState(),
+        }
+        if self.beta_scheduler is not None:
+            components["beta_scheduler"] = self.beta_scheduler
+        self.checkpoint = Checkpoint(**components)
+        self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=cfg.checkpoint.keep_last)
+        self._stop_signal: int | None = None
+
+    def _make_replay(self, cfg: Any):
+        rc = cfg.replay
+        options = {name: rc[name] for name in IMPPER_OPTIONS} if rc.kind == "impper" else {}
+        return make_replay_buffer(
+            rc.kind,
+            rc.capacity,
+            batch_size=rc.batch_size,
+            alpha=rc.alpha,
+            beta=rc.beta,
+            eps=rc.eps,
+            generator=torch.Generator().manual_seed(cfg.seed),
+            **options,
+        )
+
+    # ----------------------------------------------------------------------------- steps
+    def _update(self) -> dict[str, float]:
+        agent, logs = self.agent, {}
+        with timeit("sum_model"):
+            sweep = self.schedule.step()
+        with timeit("sample"):
+            batch = self.replay.sample().to(self.device)
+        with timeit("learner"):
+            out = agent.loss(batch)
+            sum(out[key] for key in agent.loss_keys).backward()
+            torch.nn.utils.clip_grad_norm_(agent.loss.parameters(), agent.grad_clip)
+            agent.optimizer.step()
+            agent.optimizer.zero_grad(set_to_none=True)
+            agent.target_updater.step()
+        with timeit("priority_update"):
+            self.replay.update_tensordict_priority(batch)
+        if self.beta_scheduler is not None:
+            self.beta_scheduler.step()
+        self.counters.updates += 1
+        if sweep is not None:
+            logs.update({f"sweep/{key}": value for key, value in sweep.items()})
+        self._last_out = out
+        return logs
+
+    @torch.no_grad()
+    def evaluate(self) -> float:
+        """Mean greedy return over ``eval.episodes`` episodes (eval env reseeded each time, so
+        the result does not depend on how often evaluation ran before)."""
+        self.eval_env.set_seed(self.cfg.seed + 1000 * (self.counters.evaluations + 1))
+        self.counters.evaluations += 1
+        returns = []
+        with set_exploration_type(ExplorationType.DETERMINISTIC):
+            for _ in range(self.cfg.eval.episodes):
+                rollout = self.eval_env.rollout(self.cfg.eval.max_steps, self.agent.greedy_policy)
+                returns.append(float(rollout["next", "episode_reward"][-1]))
+        return sum(returns) / len(returns)
+
+    def _log(self, metrics: dict[str, float]) -> None:
+        for name, value in metrics.items():
+            if value is not None and math.isfinite(value):
+                self.logger.log_scalar(name, value, step=self.counters.frames)
+
+    def _save(self) -> Path:
+        return self.rotation.save(self.checkpoint, step=self.counters.frames)
+
+    def _resume(self) -> None:
+        if self.rotation.latest() is None:
+            raise FileNotFoundError(f"resume=true but no checkpoint in {self.run_dir / 'checkpoints'}")
+        self.rotation.load_latest(self.checkpoint)
+        if not self.env_state.restored:
+            print("resume: this environment's state does not pickle; its episode restarts")
+
+    # ----------------------------------------------------------------------------- loop
+    def train(self) -> dict[str, float]:
+        cfg, col = self.cfg, self.cfg.collector
+        if cfg.resume:
+            self._resume()
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        bar = tqdm.tqdm(
+            total=col.total_frames,
+            initial=self.counters.frames,
+            disable=not cfg.progress,
+            unit="frames",
+            dynamic_ncols=True,
+        )
+        last_return = float("nan")
+        next_log, next_eval, next_ckpt = (
+            _next_multiple(self.counters.frames, every)
+            for every in (cfg.logger.every_frames, cfg.eval.every_frames, cfg.checkpoint.every_frames)
+        )
+        try:
+            timeit.mark_start("collect")
+            for data in self.collector:
+                timeit.mark_end("collect")
+                logs = {}
+                frames = data.numel()
+                self.replay.extend(data.reshape(-1))
+                self.counters.frames += frames
+                self.agent.exploration_step(frames)
+                if self.counters.frames > col.init_random_frames:
+                    for _ in range(col.updates_per_batch):
+                        logs.update(self._update())
+                finished = data["next", "done"].squeeze(-1)
+                if finished.any():
+                    logs["train/episode_return"] = float(data["next", "episode_reward"][finished].mean())
+                if self.counters.frames >= next_log:
+                    next_log += cfg.logger.every_frames
+                    logs.update(self._periodic_metrics())
+                solved = False
+                if self.counters.frames >= next_eval:
+                    next_eval += cfg.eval.every_frames
+                    last_return = logs["eval/return"] = self.evaluate()
+                    solved = cfg.eval.stop_return is not None and last_return >= cfg.eval.stop_return
+                self._log(logs)
+                bar.update(frames)
+                bar.set_postfix(eval_return=last_return, refresh=False)
+                if cfg.checkpoint.every_frames and self.counters.frames >= next_ckpt:
+                    next_ckpt += cfg.checkpoint.every_frames
+                    self._save()
+                if self._stop_signal is not None:
+                    path = self._save()
+                    print(
+                        f"stopped by signal {self._stop_signal}: checkpoint {path}; continue with resume=true"
+                    )
+                    break
+                if solved:
+                    self._save()
+                    print(
+                        f"solved: greedy return {last_return:.1f} >= {cfg.eval.stop_return} at {self.counters.frames} frames"
+                    )
+                    break
+                timeit.mark_start("collect")
+            else:
+                self._save()
+        finally:
+            bar.close()
+            self.collector.shutdown()
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        return {"frames": self.counters.frames, "eval_return": last_return}
+
+    def _periodic_metrics(self) -> dict[str, float]:
+        metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}
+        timeit.erase()
+        out = getattr(self, "_last_out", None)
+        if out is not None:
+            metrics.update(
+                {f"train/{key}": float(value.detach()) for key, value in out.items() if value.numel() == 1}
+            )
+        sampler = self.replay.sampler
+        if hasattr(sampler, "diagnostics"):
+            state = sampler.diagnostics()
+            metrics.update(
+                {f"impper/{key}": float(state[key]) for key in ("predicted_sum", "min_q", "stored_sum")}
+            )
+            metrics["impper/fallback"] = float(state["fallback"] is not None)
+        if self.beta_scheduler is not None:
+            metrics["replay/beta"] = float(sampler.beta)
+        return metrics
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self._stop_signal = signum
+
+
+def _next_multiple(frames: int, every: int) -> int:
+    return (frames // every + 1) * every if every else math.inf
