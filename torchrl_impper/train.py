@@ -12,6 +12,7 @@ Examples::
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 import hydra
@@ -39,13 +40,35 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> float:
+def hydra_app(cfg: DictConfig) -> float:
     try:
         result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
     except (ValueError, FileNotFoundError, PermissionError, OSError) as err:
         sys.exit(f"impper-train: error: {err}")
     print(f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
     return result["eval_return"]
+
+
+def output_dir_problem(argv: list[str]) -> str | None:
+    """Why the run/sweep folder named on the command line (or the working directory) cannot be
+    written, checked before Hydra tries to create it; ``None`` when it can."""
+    dirs = [arg.split("=", 1)[1] for arg in argv if arg.startswith(("hydra.run.dir=", "hydra.sweep.dir="))]
+    for folder in dirs or ["."]:
+        existing = Path(folder).absolute()
+        while not existing.exists():
+            existing = existing.parent
+        try:
+            tempfile.TemporaryFile(dir=existing).close()
+        except OSError as err:
+            return f"output folder {folder!r} is not writable ({existing}: {err.strerror}); pick another"
+    return None
+
+
+def main() -> None:
+    problem = output_dir_problem(sys.argv[1:])
+    if problem:
+        sys.exit(f"impper-train: error: {problem}")
+    hydra_app()
 
 
 if __name__ == "__main__":

@@ -51,17 +51,25 @@ class EnvState:
         self.restored: bool | None = None
 
     def state_dict(self) -> dict[str, Any]:
+        collector = self.collector
         try:
-            env = pickle.dumps(self.collector.env.base_env._env)
+            blob = pickle.dumps(
+                (collector.env.base_env._env, collector._carrier, collector._traj_pool.state_dict())
+            )
         except (pickle.PicklingError, TypeError, AttributeError):
-            env = None
-        return {"env": env, "carrier": self.collector._carrier.clone() if env is not None else None}
+            blob = None
+        return {"env_carrier_trajectories": blob}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.restored = state["env"] is not None
+        """Restores the environment mid-episode. TorchRL's ``Collector.load_state_dict`` starts a
+        new trajectory id for a fresh episode; the episode continues here, so its counter is
+        restored as well."""
+        blob = state["env_carrier_trajectories"]
+        self.restored = blob is not None
         if self.restored:
-            self.collector.env.base_env._env = pickle.loads(state["env"])
-            self.collector._carrier = state["carrier"]
+            env, self.collector._carrier, trajectories = pickle.loads(blob)
+            self.collector.env.base_env._env = env
+            self.collector._traj_pool.load_state_dict(trajectories)
 
 
 class Counters:

@@ -1,0 +1,91 @@
+"""CLI smoke runs (debug preset), a 2 x 2 sweep, Pong, and one-line errors for bad input."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from tests.integration.helpers import cli, compose_config, scalars
+from torchrl_impper.replay import REPLAY_KINDS
+from torchrl_impper.train import run
+
+TASKS = {"dqn": "cartpole", "ddpg": "inverted_pendulum"}
+
+
+def assert_finite_metrics(run_dir: Path) -> dict:
+    metrics = scalars(run_dir)
+    loss_keys = [k for k in metrics if k in ("train/loss", "train/loss_value", "train/loss_actor")]
+    assert loss_keys, sorted(metrics)
+    for key in loss_keys:
+        assert all(math.isfinite(v) for _, v in metrics[key]), key
+    assert metrics["eval/return"]
+    return metrics
+
+
+@pytest.mark.parametrize("replay", REPLAY_KINDS)
+@pytest.mark.parametrize("algo", sorted(TASKS))
+def test_smoke_run_every_algo_and_replay(algo, replay, tmp_path):
+    cfg = compose_config("debug=smoke", f"algo={algo}", f"env={TASKS[algo]}", f"replay={replay}")
+    result = run(cfg, tmp_path)
+    assert result["frames"] == 400
+    metrics = assert_finite_metrics(tmp_path)
+    if replay == "impper":
+        assert metrics["sweep/exact_sum"] and metrics["impper/predicted_sum"]
+        learning = [v for frame, v in metrics["impper/fallback"] if frame > cfg.collector.init_random_frames]
+        assert learning and all(v == 0.0 for v in learning)  # the first sweep came with learning
+    assert (tmp_path / "config_resolved.yaml").exists()
+    assert list((tmp_path / "checkpoints").iterdir())
+
+
+def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
+    proc = cli("debug=smoke", f"hydra.run.dir={tmp_path}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "done: 400 frames" in proc.stdout
+    assert (tmp_path / ".hydra" / "config.yaml").exists()
+    assert_finite_metrics(tmp_path)
+
+
+def test_cli_sweep_two_by_two(tmp_path):
+    proc = cli("-m", "debug=smoke", "replay=per,impper", "seed=0,1", f"hydra.sweep.dir={tmp_path}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = sorted(p for p in tmp_path.iterdir() if p.is_dir())
+    assert [p.name for p in runs] == ["0_per_s0", "1_per_s1", "2_impper_s0", "3_impper_s1"]
+    for run_dir in runs:
+        assert_finite_metrics(run_dir)
+
+
+def test_short_pong_run(tmp_path):
+    cfg = compose_config(
+        "debug=smoke", "env=pong", "replay=impper", "replay.capacity=200", "eval.max_steps=100"
+    )
+    result = run(cfg, tmp_path)
+    assert result["frames"] == 400
+    assert_finite_metrics(tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["replay.alpha=-1"], "replay.alpha=-1.0 must be >= 0"),
+        (["env.name=NoSuchEnv-v0"], "env.name='NoSuchEnv-v0' is not a registered gymnasium environment"),
+        (["env=inverted_pendulum"], "algo=dqn needs a discrete action space"),
+        (["algo=ddpg"], "algo=ddpg needs a continuous (bounded) action space"),
+        (["hydra.run.dir=/proc/impper"], "output folder '/proc/impper' is not writable"),
+        (["hydra.run.dir=/etc/hostname/run"], "output folder '/etc/hostname/run' is not writable"),
+    ],
+)
+def test_bad_input_gives_one_clear_line(args, message, tmp_path):
+    run_dir = [] if any(a.startswith("hydra.run.dir") for a in args) else [f"hydra.run.dir={tmp_path}"]
+    proc = cli("debug=smoke", *args, *run_dir)
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert message in proc.stderr.strip().splitlines()[-1]
+
+
+def test_type_error_is_hydras_message(tmp_path):
+    proc = cli("seed=abc", f"hydra.run.dir={tmp_path}")
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    assert "seed" in proc.stderr and "abc" in proc.stderr
