@@ -156,6 +156,7 @@ class OffPolicyTrainer:
         self.checkpoint = Checkpoint(**components)
         self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=cfg.checkpoint.keep_last)
         self._stop_signal: int | None = None
+        self.last_eval_return = self.last_train_return = float("nan")
 
     def _make_replay(self, cfg: Any):
         rc = cfg.replay
@@ -204,7 +205,9 @@ class OffPolicyTrainer:
         returns = []
         with set_exploration_type(ExplorationType.DETERMINISTIC):
             for _ in range(self.cfg.eval.episodes):
-                rollout = self.eval_env.rollout(self.cfg.eval.max_steps, self.agent.greedy_policy)
+                rollout = self.eval_env.rollout(
+                    self.cfg.eval.max_steps, self.agent.greedy_policy, auto_cast_to_device=True
+                )
                 returns.append(float(rollout["next", "episode_reward"][-1]))
         return sum(returns) / len(returns)
 
@@ -225,62 +228,40 @@ class OffPolicyTrainer:
 
     # ----------------------------------------------------------------------------- loop
     def train(self) -> dict[str, float]:
-        cfg, col = self.cfg, self.cfg.collector
+        """Runs to ``collector.total_frames`` (or the solved threshold, or a signal)."""
+        cfg = self.cfg
         if cfg.resume:
             self._resume()
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         bar = tqdm.tqdm(
-            total=col.total_frames,
+            total=cfg.collector.total_frames,
             initial=self.counters.frames,
             disable=not cfg.progress,
             unit="frames",
             dynamic_ncols=True,
         )
-        last_return = float("nan")
-        next_log, next_eval, next_ckpt = (
-            _next_multiple(self.counters.frames, every)
-            for every in (cfg.logger.every_frames, cfg.eval.every_frames, cfg.checkpoint.every_frames)
-        )
+        self._next = {
+            name: _next_multiple(self.counters.frames, every)
+            for name, every in (
+                ("log", cfg.logger.every_frames),
+                ("eval", cfg.eval.every_frames),
+                ("checkpoint", cfg.checkpoint.every_frames),
+            )
+        }
         try:
             timeit.mark_start("collect")
             for data in self.collector:
                 timeit.mark_end("collect")
-                logs = {}
-                frames = data.numel()
-                self.replay.extend(data.reshape(-1))
-                self.counters.frames += frames
-                self.agent.exploration_step(frames)
-                if self.counters.frames > col.init_random_frames:
-                    for _ in range(col.updates_per_batch):
-                        logs.update(self._update())
-                finished = data["next", "done"].squeeze(-1)
-                if finished.any():
-                    logs["train/episode_return"] = float(data["next", "episode_reward"][finished].mean())
-                if self.counters.frames >= next_log:
-                    next_log += cfg.logger.every_frames
-                    logs.update(self._periodic_metrics())
-                solved = False
-                if self.counters.frames >= next_eval:
-                    next_eval += cfg.eval.every_frames
-                    last_return = logs["eval/return"] = self.evaluate()
-                    solved = cfg.eval.stop_return is not None and last_return >= cfg.eval.stop_return
-                self._log(logs)
-                bar.update(frames)
-                bar.set_postfix(eval_return=last_return, refresh=False)
-                if cfg.checkpoint.every_frames and self.counters.frames >= next_ckpt:
-                    next_ckpt += cfg.checkpoint.every_frames
-                    self._save()
-                if self._stop_signal is not None:
-                    path = self._save()
-                    print(
-                        f"stopped by signal {self._stop_signal}: checkpoint {path}; continue with resume=true"
-                    )
-                    break
-                if solved:
-                    self._save()
-                    print(
-                        f"solved: greedy return {last_return:.1f} >= {cfg.eval.stop_return} at {self.counters.frames} frames"
-                    )
+                logs = self._iteration(data)
+                bar.update(data.numel())
+                bar.set_postfix(
+                    train_return=self.last_train_return,
+                    eval_return=self.last_eval_return,
+                    refresh=False,
+                )
+                message = self._stop_message(logs)
+                if message:
+                    print(message)
                     break
                 timeit.mark_start("collect")
             else:
@@ -290,7 +271,50 @@ class OffPolicyTrainer:
             self.collector.shutdown()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-        return {"frames": self.counters.frames, "eval_return": last_return}
+        return {"frames": self.counters.frames, "eval_return": self.last_eval_return}
+
+    def _iteration(self, data) -> dict[str, float]:
+        """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence."""
+        cfg, logs = self.cfg, {}
+        self.replay.extend(data.reshape(-1))
+        self.counters.frames += data.numel()
+        self.agent.exploration_step(data.numel())
+        if self.counters.frames > cfg.collector.init_random_frames:
+            for _ in range(cfg.collector.updates_per_batch):
+                logs.update(self._update())
+        finished = data["next", "done"].squeeze(-1)
+        if finished.any():
+            self.last_train_return = float(data["next", "episode_reward"][finished].mean())
+            logs["train/episode_return"] = self.last_train_return
+        if self._due("log", cfg.logger.every_frames):
+            logs.update(self._periodic_metrics())
+        if self._due("eval", cfg.eval.every_frames):
+            self.last_eval_return = logs["eval/return"] = self.evaluate()
+        self._log(logs)
+        if cfg.checkpoint.every_frames and self._due("checkpoint", cfg.checkpoint.every_frames):
+            self._save()
+        return logs
+
+    def _due(self, name: str, every: int) -> bool:
+        if self.counters.frames < self._next[name]:
+            return False
+        self._next[name] += every
+        return True
+
+    def _stop_message(self, logs: dict[str, float]) -> str | None:
+        """Saves and explains a stop by signal or by reaching ``eval.stop_return``."""
+        threshold = self.cfg.eval.stop_return
+        if self._stop_signal is not None:
+            return (
+                f"stopped by signal {self._stop_signal}: checkpoint {self._save()}; continue with resume=true"
+            )
+        if "eval/return" in logs and threshold is not None and logs["eval/return"] >= threshold:
+            self._save()
+            return (
+                f"solved: greedy return {logs['eval/return']:.1f} >= {threshold} "
+                f"at {self.counters.frames} frames"
+            )
+        return None
 
     def _periodic_metrics(self) -> dict[str, float]:
         metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}
