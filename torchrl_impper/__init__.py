@@ -13,6 +13,7 @@ The data path, one module per step::
 
 from torchrl_impper.objectives import ImpPERLoss, effective_sample_size, impper_weights
 from torchrl_impper.replay import (
+    IMPPER_STATE_FIELDS,
     REPLAY_KINDS,
     ImpPERSampler,
     ImpPERSchedule,
@@ -20,6 +21,7 @@ from torchrl_impper.replay import (
     ReplaySchedule,
     TDSumModel,
     TimestampWriter,
+    impper_state,
     make_replay_buffer,
     make_schedule,
     sweep_td_error,
@@ -28,6 +30,7 @@ from torchrl_impper.replay import (
 __all__ = [
     "REPLAY_KINDS",
     "ImpPERLoss",
+    "IMPPER_STATE_FIELDS",
     "ImpPERSampler",
     "ImpPERSchedule",
     "RealPrioritySchedule",
@@ -35,6 +38,7 @@ __all__ = [
     "TDSumModel",
     "TimestampWriter",
     "effective_sample_size",
+    "impper_state",
     "impper_weights",
     "make_replay_buffer",
     "make_schedule",

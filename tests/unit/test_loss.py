@@ -8,7 +8,7 @@ from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.objectives import HardUpdate, SoftUpdate
 
 from tests.pipelines import ddpg_loss_and_data, dqn_loss, transitions
-from torchrl_impper import ImpPERLoss, impper_weights, make_replay_buffer
+from torchrl_impper import ImpPERLoss, impper_state, impper_weights, make_replay_buffer
 
 
 def impper_batch(data, td_error_fn, batch_size=32):
@@ -22,14 +22,15 @@ def impper_batch(data, td_error_fn, batch_size=32):
 
 
 def manual_weights(batch, abs_td):
+    state = impper_state(batch)
     return impper_weights(
         abs_td,
         batch["stored_probability"],
-        batch["predicted_sum"],
-        batch["min_q"],
-        alpha=batch["priority_alpha"],
-        eps=batch["priority_eps"],
-        beta=batch["priority_beta"],
+        state["predicted_sum"],
+        state["min_q"],
+        alpha=state["alpha"],
+        eps=state["eps"],
+        beta=state["beta"],
     )
 
 
@@ -141,7 +142,7 @@ def test_beta_annealed_by_torchrl_scheduler_reaches_the_batch():
     for _ in range(2):
         scheduler.step()
     assert rb.sampler.beta == pytest.approx(0.7)
-    assert torch.allclose(rb.sample()["priority_beta"], torch.tensor(0.7, dtype=torch.float64))
+    assert torch.allclose(impper_state(rb.sample())["beta"], torch.tensor(0.7, dtype=torch.float64))
     for _ in range(5):
         scheduler.step()
     assert rb.sampler.beta == pytest.approx(1.0)
@@ -149,8 +150,8 @@ def test_beta_annealed_by_torchrl_scheduler_reaches_the_batch():
 
 def test_batches_already_sampled_keep_their_constants():
     rb, batch = impper_batch(transitions(100), ImpPERLoss(dqn_loss(0)).td_error)
-    before = batch["predicted_sum"].clone()
+    before = impper_state(batch)["predicted_sum"].clone()
     rb.update_priority(torch.arange(100), torch.rand(100) * 10)
     rb.sampler.predict()
-    assert torch.equal(batch["predicted_sum"], before)
-    assert not torch.equal(rb.sample()["predicted_sum"], before)
+    assert torch.equal(impper_state(batch)["predicted_sum"], before)
+    assert not torch.equal(impper_state(rb.sample())["predicted_sum"], before)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from tests.pipelines import dqn_loss, transitions
-from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule, sweep_td_error
+from torchrl_impper import ImpPERLoss, impper_state, make_replay_buffer, make_schedule, sweep_td_error
 
 
 @pytest.fixture
@@ -52,8 +52,9 @@ def test_first_sweep_gives_exact_sum_and_min_q(dqn_buffer):
     fresh = (loss.td_error(rb.storage[:].clone()).double() + 1e-8) ** 0.6
     assert diagnostics["exact_sum"] == pytest.approx(float(fresh.sum()), rel=1e-6)
     batch = rb.sample()
-    assert float(batch["predicted_sum"][0]) == pytest.approx(float(fresh.sum()), rel=1e-6)
-    assert float(batch["min_q"][0]) == pytest.approx(float(fresh.min() / fresh.sum()), rel=1e-6)
+    state = impper_state(batch)
+    assert float(state["predicted_sum"][0]) == pytest.approx(float(fresh.sum()), rel=1e-6)
+    assert float(state["min_q"][0]) == pytest.approx(float(fresh.min() / fresh.sum()), rel=1e-6)
 
 
 def test_oracle_refresh_writes_every_fresh_priority(dqn_buffer):

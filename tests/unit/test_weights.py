@@ -10,7 +10,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 
 from tests.pipelines import dqn_loss, transitions
-from torchrl_impper import ImpPERLoss, impper_weights, make_replay_buffer
+from torchrl_impper import ImpPERLoss, impper_state, impper_weights, make_replay_buffer
 
 ALPHA, BETA = 0.6, 0.4
 
@@ -38,14 +38,15 @@ def test_fresh_priorities_and_exact_sum_give_w_one_and_torchrl_per_weight():
     batch, reference = impper.sample(), per.sample()
     torch.testing.assert_close(batch["index"], reference["index"])
     abs_td = loss.td_error(batch.clone())
+    state = impper_state(batch)
     out = impper_weights(
         abs_td,
         batch["stored_probability"],
-        batch["predicted_sum"],
-        batch["min_q"],
-        alpha=batch["priority_alpha"],
-        eps=batch["priority_eps"],
-        beta=batch["priority_beta"],
+        state["predicted_sum"],
+        state["min_q"],
+        alpha=state["alpha"],
+        eps=state["eps"],
+        beta=state["beta"],
     )
     torch.testing.assert_close(out.importance, torch.ones(32, dtype=torch.float64), rtol=1e-5, atol=0)
     torch.testing.assert_close(out.per, reference["priority_weight"].double(), rtol=1e-5, atol=0)

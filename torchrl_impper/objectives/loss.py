@@ -59,11 +59,7 @@ class ImpPERLoss(LossModule):
 
         priority_weight: NestedKey = "priority_weight"
         stored_probability: NestedKey = "stored_probability"
-        predicted_sum: NestedKey = "predicted_sum"
-        min_q: NestedKey = "min_q"
-        priority_alpha: NestedKey = "priority_alpha"
-        priority_eps: NestedKey = "priority_eps"
-        priority_beta: NestedKey = "priority_beta"
+        impper_state: NestedKey = "impper_state"  # columns: IMPPER_STATE_FIELDS
 
     default_keys = _AcceptedKeys
 
@@ -146,14 +142,15 @@ class ImpPERLoss(LossModule):
                 f"ImpPERLoss(correction='impper') needs {keys.stored_probability!r} in the "
                 "batch: sample with torchrl_impper.ImpPERSampler (and its TimestampWriter)."
             )
+        predicted_sum, min_q, alpha, eps, beta = tensordict.get(keys.impper_state).unbind(-1)
         out = impper_weights(
             abs_td,
             stored.reshape(-1),
-            tensordict.get(keys.predicted_sum).reshape(-1),
-            tensordict.get(keys.min_q).reshape(-1),
-            alpha=tensordict.get(keys.priority_alpha).reshape(-1),
-            eps=tensordict.get(keys.priority_eps).reshape(-1),
-            beta=tensordict.get(keys.priority_beta).reshape(-1),
+            predicted_sum,
+            min_q,
+            alpha=alpha,
+            eps=eps,
+            beta=beta,
             tau_min=self.tau_min,
             tau_max=self.tau_max,
         )

@@ -6,7 +6,7 @@ from torchrl_impper.replay.baselines import (
     make_replay_buffer,
     make_schedule,
 )
-from torchrl_impper.replay.sampler import ImpPERSampler
+from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
     RealPrioritySchedule,
@@ -21,6 +21,7 @@ __all__ = [
     "CORRECTIONS",
     "REPLAY_KINDS",
     "TIMESTAMP_KEY",
+    "IMPPER_STATE_FIELDS",
     "ImpPERSampler",
     "ImpPERSchedule",
     "RealPrioritySchedule",
@@ -28,6 +29,7 @@ __all__ = [
     "SlotTimestamps",
     "TDSumModel",
     "TimestampWriter",
+    "impper_state",
     "make_replay_buffer",
     "make_schedule",
     "sweep_td_error",

@@ -1,7 +1,8 @@
 """Imp-PER's sampler: proportional PER plus what the loss needs to correct for stale priorities.
 
-Sampling is TorchRL's :class:`~torchrl.data.PrioritizedSampler` unchanged: item ``j`` is drawn
-with the stored probability
+Sampling is TorchRL's proportional PER (inverse CDF on the sum-tree, the same random draws as
+:class:`~torchrl.data.PrioritizedSampler` for the same generator): item ``j`` is drawn with the
+stored probability
 
 .. math::  p_j = \\frac{(|\\delta_j| + \\epsilon)^\\alpha}{x_1}, \\qquad
            x_1 = \\sum_i (|\\delta_i| + \\epsilon)^\\alpha \\ \\text{(the sum-tree root)} .
@@ -14,11 +15,13 @@ On top of it the sampler keeps per-slot timestamps (:class:`SlotTimestamps`) and
     \\tilde Z \\leftarrow \\rho_1 \\tilde Z + (1 - \\rho_1) \\hat Z, \\qquad
     \\min_q \\leftarrow \\rho_2 \\min_q + (1 - \\rho_2) \\frac{\\widehat{\\min}_{td}}{\\tilde Z},
 
-and writes into every sampled batch ``stored_probability`` (:math:`p_j` at draw time) and the
-constants the loss needs for :math:`q_j = (|\\tilde\\delta_j| + \\epsilon)^\\alpha / \\tilde Z`:
-``predicted_sum`` (:math:`\\tilde Z`), ``min_q``, ``priority_alpha``, ``priority_eps`` and
-``priority_beta``. The weights themselves are computed by :func:`torchrl_impper.impper_weights`
-inside the loss, where the fresh TD error is known.
+and writes into every sampled batch ``stored_probability`` (:math:`p_j` at draw time) and
+``impper_state``, the constants of the draw the loss needs for
+:math:`q_j = (|\\tilde\\delta_j| + \\epsilon)^\\alpha / \\tilde Z`, one row per item with the
+columns of :data:`IMPPER_STATE_FIELDS` (:math:`\\tilde Z`, :math:`\\min_q`, :math:`\\alpha`,
+:math:`\\epsilon`, :math:`\\beta`; one key rather than five keeps the buffer's per-key cost down).
+TorchRL's ``priority_weight`` is not computed: the loss computes Imp-PER's weights with
+:func:`torchrl_impper.impper_weights`, where the fresh TD error is known.
 """
 
 from __future__ import annotations
@@ -36,7 +39,20 @@ from torchrl_impper.replay.timestamps import SlotTimestamps
 
 FEATURES = ("timestamp", "age")
 STAMP_SOURCES = ("last_write", "insertion")
-BATCH_KEYS = ("predicted_sum", "min_q", "priority_alpha", "priority_eps", "priority_beta")
+IMPPER_STATE_FIELDS = ("predicted_sum", "min_q", "alpha", "eps", "beta")
+
+
+def impper_state(batch) -> dict[str, torch.Tensor]:
+    """The columns of a batch's ``"impper_state"`` entry by name (:data:`IMPPER_STATE_FIELDS`).
+
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> row = torch.tensor([10.0, 0.01, 0.6, 1e-8, 0.4], dtype=torch.float64)
+    >>> state = impper_state(TensorDict(impper_state=row.expand(3, 5), batch_size=[3]))
+    >>> state["predicted_sum"].tolist(), state["beta"].tolist()
+    ([10.0, 10.0, 10.0], [0.4, 0.4, 0.4])
+    """
+    return dict(zip(IMPPER_STATE_FIELDS, batch["impper_state"].unbind(-1), strict=True))
 
 
 def _check_fraction(name: str, value: float) -> float:
@@ -156,15 +172,12 @@ class ImpPERSampler(PrioritizedSampler):
         self._reset_model()
 
     def _publish(self) -> None:
-        """Builds the 0-dim tensors copied (as expanded views) into every sampled batch.
+        """Builds the ``impper_state`` row copied (as an expanded view) into every sampled batch.
 
-        New tensors each time, never in-place: batches already handed out keep their values.
+        A new tensor each time, never in-place: batches already handed out keep their values.
         """
         values = (self._predicted_sum, self._min_q, self._alpha, self._eps, self._beta)
-        self._batch_constants = {
-            key: torch.tensor(float("nan") if value is None else value, dtype=torch.float64)
-            for key, value in zip(BATCH_KEYS, values, strict=True)
-        }
+        self._state = None if None in values else torch.tensor(values, dtype=torch.float64)
 
     @property
     def beta(self) -> float:
@@ -176,10 +189,7 @@ class ImpPERSampler(PrioritizedSampler):
         if not 0.0 <= value <= 1.0:
             raise ValueError(f"beta must be in [0, 1], got beta={value}.")
         self._beta = value
-        self._batch_constants = {
-            **self._batch_constants,
-            "priority_beta": torch.tensor(value, dtype=torch.float64),
-        }
+        self._publish()
 
     @property
     def alpha(self) -> float:
@@ -262,61 +272,74 @@ class ImpPERSampler(PrioritizedSampler):
         """Writes raw priorities ``|d|`` (the tree stores ``(|d| + eps) ** alpha``) and stamps
         the written slots with the current clock. Refuses bad input without changing anything.
         """
-        slots = self._check_index(index)
-        priority = self._check_priority(priority, slots.size).to(self.dtype)
-        super().update_priority(index, priority, storage=storage)
-        self._timestamps.touch(slots)
+        index, priority = torch.as_tensor(index), torch.as_tensor(priority).detach()
+        self._check_index(index)
+        self._check_priority(priority, index.numel())
+        super().update_priority(index, priority.to(self.dtype), storage=storage)
+        self._timestamps.touch(index.reshape(-1).cpu().numpy())
 
-    def _check_index(self, index: int | torch.Tensor) -> np.ndarray:
-        index = torch.as_tensor(index)
+    def _check_index(self, index: torch.Tensor) -> None:
         if index.is_floating_point() or index.is_complex() or index.ndim > 1:
             raise ValueError(
                 f"index must be a 0-d or 1-d integer tensor, got dtype={index.dtype} "
                 f"shape={tuple(index.shape)}; ImpPERSampler needs a 1-D storage."
             )
-        slots = np.asarray(index.reshape(-1).cpu())
         size = self._timestamps.size
-        if slots.size and (slots.min() < 0 or slots.max() >= size):
-            bad = slots[(slots < 0) | (slots >= size)][0]
+        if index.numel() == 0:
+            return
+        low, high = torch.aminmax(index)
+        if low < 0 or high >= size:
+            bad = index[(index < 0) | (index >= size)].reshape(-1)[0]
             raise ValueError(
-                f"index {bad} is out of range: the memory holds {size} items (valid indices "
+                f"index {int(bad)} is out of range: the memory holds {size} items (valid indices "
                 "0..size-1); use the 'index' entry of a sampled batch."
             )
-        return slots
 
     @staticmethod
-    def _check_priority(priority: float | torch.Tensor, count: int) -> torch.Tensor:
-        priority = torch.as_tensor(priority).detach()
+    def _check_priority(priority: torch.Tensor, count: int) -> None:
         if priority.numel() not in (1, count):
             raise ValueError(
                 f"priority has {priority.numel()} elements for {count} indices: pass one "
                 "priority per index (or a single number)."
             )
-        values = np.asarray(priority.reshape(-1).cpu().double())
-        if not (values.min() >= 0 and values.max() < np.inf):
-            bad = values[~(np.isfinite(values) & (values >= 0))][0]
+        low, high = torch.aminmax(priority)
+        if not (low >= 0 and high < float("inf")):  # also False for NaN
+            flat = priority.reshape(-1)
+            bad = flat[~(torch.isfinite(flat) & (flat >= 0))][0]
             raise ValueError(
-                f"priority must be finite and >= 0, got {bad}: pass |td_error| (check the loss "
-                "for NaN/inf before updating priorities)."
+                f"priority must be finite and >= 0, got {float(bad)}: pass |td_error| (check the "
+                "loss for NaN/inf before updating priorities)."
             )
-        return priority
 
     # ----------------------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        """Draws ``batch_size`` slots with probability :math:`p_j` (inverse CDF on the sum-tree)."""
         if storage.ndim > 1:
             raise ValueError(
                 f"ImpPERSampler needs a 1-D storage, got ndim={storage.ndim}: call "
                 "data.reshape(-1) before extend."
             )
-        if self._predicted_sum is None and len(storage):
+        size = len(storage)
+        if size == 0:
+            raise RuntimeError("Cannot sample from an empty storage.")
+        if self._state is None:
             self.predict()
-        index, info = super().sample(storage, batch_size)
-        del info["priority_weight"]  # Imp-PER's loss computes its own weights
-        stored = self._sum_tree[index.numpy()]
-        info["stored_probability"] = torch.from_numpy(stored / self.stored_sum)
-        for key, value in self._batch_constants.items():
-            info[key] = value.expand(index.shape)
-        return index, info
+        tree = self._sum_tree
+        x1 = tree.query(0, size)
+        if self._rng is None:  # the same draws as TorchRL's PrioritizedSampler
+            mass = np.random.uniform(0.0, x1, size=batch_size)
+        else:
+            mass = torch.rand(batch_size, generator=self._rng) * x1
+        index = np.minimum(np.asarray(tree.scan_lower_bound(mass)), size - 1)
+        stored = tree[index]
+        while not stored.all():  # round-off landed on an empty slot: step left, as TorchRL does
+            index = np.where(stored == 0, index - 1, index)
+            stored = tree[index]
+        info = {
+            "stored_probability": torch.from_numpy(stored / x1),
+            "impper_state": self._state.expand(batch_size, len(IMPPER_STATE_FIELDS)),
+        }
+        return torch.from_numpy(index), info
 
     # ----------------------------------------------------------------------------- sum model
     def predict(self) -> None:

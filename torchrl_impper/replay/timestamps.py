@@ -52,6 +52,7 @@ class SlotTimestamps:
     def reset(self) -> None:
         self.inserted = np.zeros(self.capacity, dtype=np.int64)
         self.last_write = np.zeros(self.capacity, dtype=np.int64)
+        self._scratch = np.zeros(self.capacity, dtype=np.int64)  # for de-duplicating indices
         self.inserted_sum = 0
         self.last_write_sum = 0
         self.size = 0
@@ -60,26 +61,25 @@ class SlotTimestamps:
     def insert(self, index: np.ndarray, stamps: np.ndarray) -> None:
         """Records that ``index[k]`` was written at clock ``stamps[k]``.
 
-        Where an index repeats (a single extend larger than the memory), the last write wins, as
-        it does in the storage.
+        The indices are round-robin positions, distinct unless one extend is longer than the
+        memory; then only the last ``capacity`` writes survive, as in the storage.
         """
-        if index.size > 1:
-            reversed_unique, first_in_reversed = np.unique(index[::-1], return_index=True)
-            stamps = stamps[::-1][first_in_reversed]
-            index = reversed_unique
+        index, stamps = index[-self.capacity :], stamps[-self.capacity :]
         old_inserted = self.inserted[index]
         self.size += int(np.count_nonzero(old_inserted == 0))
         self.inserted_sum += int(stamps.sum() - old_inserted.sum())
         self.last_write_sum += int(stamps.sum() - self.last_write[index].sum())
         self.inserted[index] = stamps
         self.last_write[index] = stamps
-        self.clock = max(self.clock, int(stamps.max()))
+        self.clock = max(self.clock, int(stamps[-1]))
 
     def touch(self, index: np.ndarray) -> None:
         """Records a priority write of ``index`` at the current clock (duplicates count once)."""
-        index = np.unique(index)
-        self.last_write_sum += self.clock * index.size - int(self.last_write[index].sum())
-        self.last_write[index] = self.clock
+        positions = np.arange(index.size)
+        self._scratch[index] = positions  # one position per slot survives, whichever it is
+        unique = index[self._scratch[index] == positions]
+        self.last_write_sum += self.clock * unique.size - int(self.last_write[unique].sum())
+        self.last_write[unique] = self.clock
 
     def stamps(self, source: str) -> np.ndarray:
         """The stamps of the filled slots ``[0, size)``: ``"last_write"`` or ``"insertion"``."""
