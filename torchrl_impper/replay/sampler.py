@@ -144,6 +144,7 @@ class ImpPERSampler(PrioritizedSampler):
         self.stamp = stamp
         self.history = _check_positive_int("history", history)
         self._timestamps = SlotTimestamps(max_capacity)
+        self._insertion_recorded = False  # set by record_insertion, consumed by mark_update
         super().__init__(
             max_capacity,
             alpha,
@@ -163,7 +164,6 @@ class ImpPERSampler(PrioritizedSampler):
         self._sum_ratio = 1.0  # Z / x1 at the last sweep: the fallback when the model fails
         self._min_ratio = 1.0  # min fresh / min stored at the last sweep (maps the min-tree)
         self.fallback: str | None = "no sweep yet"
-        self._insertion_recorded = False
         self._publish()
 
     def _empty(self) -> None:
