@@ -173,7 +173,8 @@ class OffPolicyTrainer:
         )
 
     # ----------------------------------------------------------------------------- steps
-    def _update(self) -> dict[str, float]:
+    def train_step(self) -> dict[str, float]:
+        """One gradient step in the data path's order; returns sweep diagnostics on sweep steps."""
         agent, logs = self.agent, {}
         with timeit("sum_model"):
             sweep = self.schedule.step()
@@ -281,7 +282,7 @@ class OffPolicyTrainer:
         self.agent.exploration_step(data.numel())
         if self.counters.frames > cfg.collector.init_random_frames:
             for _ in range(cfg.collector.updates_per_batch):
-                logs.update(self._update())
+                logs.update(self.train_step())
         finished = data["next", "done"].squeeze(-1)
         if finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
