@@ -119,9 +119,8 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1))
     for batch_size, summary in results["batch_sizes"].items():
-        print(
-            f"batch {batch_size}: ms per step (total / without sum model / sample / priority / learner / sum model), ratio to PER"
-        )
+        print(f"batch {batch_size}: ms per step: total / without sum model / sample / priority update /")
+        print("  learner / sum model, and the ratio of totals to PER")
         for kind, row in summary.items():
             ms = {k: 1e3 * v for k, v in row["median_seconds"].items()}
             print(
