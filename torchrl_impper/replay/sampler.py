@@ -145,6 +145,7 @@ class ImpPERSampler(PrioritizedSampler):
         self.history = _check_positive_int("history", history)
         self._timestamps = SlotTimestamps(max_capacity)
         self._insertion_recorded = False  # set by record_insertion, consumed by mark_update
+        self._last_draw: torch.Tensor | None = None  # the index of the latest sample()
         super().__init__(
             max_capacity,
             alpha,
@@ -169,6 +170,7 @@ class ImpPERSampler(PrioritizedSampler):
     def _empty(self) -> None:
         super()._empty()
         self._timestamps.reset()
+        self._last_draw = None
         self._reset_model()
 
     def _publish(self) -> None:
@@ -259,7 +261,9 @@ class ImpPERSampler(PrioritizedSampler):
                 "writer=torchrl_impper.TimestampWriter(), which owns the clock."
             )
         self._insertion_recorded = False
-        super().update_priority(index, self.default_priority, storage=storage)
+        slots = np.asarray(torch.as_tensor(index).reshape(-1))
+        priority = torch.as_tensor(self.default_priority)
+        self._write_priorities(slots, priority, float(priority))
 
     @torch.no_grad()
     def update_priority(
@@ -269,14 +273,34 @@ class ImpPERSampler(PrioritizedSampler):
         *,
         storage: Storage | None = None,
     ) -> None:
-        """Writes raw priorities ``|d|`` (the tree stores ``(|d| + eps) ** alpha``) and stamps
-        the written slots with the current clock. Refuses bad input without changing anything.
+        """Writes raw priorities ``|d|`` and stamps the written slots with the current clock.
+
+        Refuses bad input without changing anything. The index of this sampler's latest draw
+        (the batch's ``"index"``) skips the range check: it is in range by construction.
         """
         index, priority = torch.as_tensor(index), torch.as_tensor(priority).detach()
-        self._check_index(index)
-        self._check_priority(priority, index.numel())
-        super().update_priority(index, priority.to(self.dtype), storage=storage)
-        self._timestamps.touch(index.reshape(-1).cpu().numpy())
+        if index is not self._last_draw:
+            self._check_index(index)
+        highest = self._check_priority(priority, index.numel())
+        slots = index.reshape(-1).cpu().numpy()
+        self._write_priorities(slots, priority, highest)
+        self._timestamps.touch(slots)
+
+    def _write_priorities(self, slots: np.ndarray, priority: torch.Tensor, highest: float) -> None:
+        """``tree[slot] = (p + eps) ** alpha`` and the running max of the raw ``p`` (TorchRL's
+        transform and rule, written with NumPy indices, which the trees take ~10x faster)."""
+        if self._max_priority_within_buffer:  # TorchRL's own bookkeeping of a max that can leave
+            PrioritizedSampler.update_priority(self, torch.from_numpy(slots), priority.to(self.dtype))
+            return
+        values = torch.pow(priority.reshape(-1).to(self.dtype) + self._eps, self._alpha).numpy()
+        if values.size != slots.size:
+            values = np.full(slots.size, values[0], dtype=values.dtype)
+        self._sum_tree[slots] = values
+        self._min_tree[slots] = values
+        current = self._max_priority[0]
+        if current is None or highest > current:
+            slot = slots[int(np.argmax(values))]
+            self._max_priority = (torch.tensor(highest, dtype=self.dtype), torch.tensor(int(slot)))
 
     def _check_index(self, index: torch.Tensor) -> None:
         if index.is_floating_point() or index.is_complex() or index.ndim > 1:
@@ -287,7 +311,7 @@ class ImpPERSampler(PrioritizedSampler):
         size = self._timestamps.size
         if index.numel() == 0:
             return
-        low, high = torch.aminmax(index)
+        low, high = (int(v) for v in torch.aminmax(index))
         if low < 0 or high >= size:
             bad = index[(index < 0) | (index >= size)].reshape(-1)[0]
             raise ValueError(
@@ -296,13 +320,14 @@ class ImpPERSampler(PrioritizedSampler):
             )
 
     @staticmethod
-    def _check_priority(priority: torch.Tensor, count: int) -> None:
+    def _check_priority(priority: torch.Tensor, count: int) -> float:
+        """Refuses a wrong count, NaN, inf or negative values; returns the largest priority."""
         if priority.numel() not in (1, count):
             raise ValueError(
                 f"priority has {priority.numel()} elements for {count} indices: pass one "
                 "priority per index (or a single number)."
             )
-        low, high = torch.aminmax(priority)
+        low, high = (float(v) for v in torch.aminmax(priority))
         if not (low >= 0 and high < float("inf")):  # also False for NaN
             flat = priority.reshape(-1)
             bad = flat[~(torch.isfinite(flat) & (flat >= 0))][0]
@@ -310,6 +335,7 @@ class ImpPERSampler(PrioritizedSampler):
                 f"priority must be finite and >= 0, got {float(bad)}: pass |td_error| (check the "
                 "loss for NaN/inf before updating priorities)."
             )
+        return float(high)
 
     # ----------------------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
@@ -339,7 +365,8 @@ class ImpPERSampler(PrioritizedSampler):
             "stored_probability": torch.from_numpy(stored / x1),
             "impper_state": self._state.expand(batch_size, len(IMPPER_STATE_FIELDS)),
         }
-        return torch.from_numpy(index), info
+        self._last_draw = torch.from_numpy(index)
+        return self._last_draw, info
 
     # ----------------------------------------------------------------------------- sum model
     def predict(self) -> None:

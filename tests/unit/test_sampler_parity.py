@@ -1,0 +1,54 @@
+"""ImpPERSampler writes and draws exactly as TorchRL's PrioritizedSampler does."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
+
+from torchrl_impper import make_replay_buffer
+
+CAPACITY = 64
+
+
+def pair(seed: int):
+    impper = make_replay_buffer(
+        "impper", CAPACITY, batch_size=16, generator=torch.Generator().manual_seed(seed)
+    )
+    per = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(CAPACITY),
+        sampler=PrioritizedSampler(CAPACITY, 0.6, 0.4),
+        batch_size=16,
+        generator=torch.Generator().manual_seed(seed),
+    )
+    return impper, per
+
+
+def trees(rb) -> tuple[np.ndarray, np.ndarray]:
+    slots = np.arange(CAPACITY)
+    return np.asarray(rb.sampler._sum_tree[slots]), np.asarray(rb.sampler._min_tree[slots])
+
+
+def test_same_writes_same_trees_same_draws():
+    rng = np.random.default_rng(0)
+    impper, per = pair(0)
+    for step in range(30):
+        count = int(rng.integers(1, 40))
+        data = TensorDict(obs=torch.randn(count, 2), batch_size=[count])
+        impper.extend(data.clone())
+        per.extend(data.clone())
+        a, b = impper.sample(), per.sample()
+        assert torch.equal(a["index"], b["index"]), step
+        root = per.sampler._sum_tree.query(0, len(per))
+        expected = torch.as_tensor(per.sampler._sum_tree[b["index"].numpy()]) / root
+        torch.testing.assert_close(a["stored_probability"], expected)
+        priority = torch.as_tensor(rng.gamma(1.0, 2.0, 16), dtype=torch.float32)
+        if step % 5 == 0:
+            priority[:] = float(priority[0])
+        a["td_error"], b["td_error"] = priority.clone(), priority.clone()
+        impper.update_tensordict_priority(a)
+        per.update_tensordict_priority(b)
+        for mine, theirs in zip(trees(impper), trees(per), strict=True):
+            np.testing.assert_array_equal(mine, theirs)
+        assert float(impper.sampler.default_priority) == float(per.sampler.default_priority)
