@@ -16,17 +16,15 @@ Measured:
    * ``buffer``: ``rb.sample(B)``, ``batch["td_error"] = priority``,
      ``rb.update_tensordict_priority(batch)``.
 
+   ``sampler_split``: the sampler level's two calls, each timed alone in the same rounds:
+   ``sample``, and ``update_priority`` on index batches the sampler drew beforehand (used in turn).
+
 2. ``schedule_step``: ``ImpPERSchedule.step()`` on steps that neither sweep nor refit: one that only
    counts, and one that predicts the sum (``predict_every=1``). All memory sizes are timed in the
    same rounds, and each is compared with the smallest one.
 3. ``sweep``: one sweep and refit (``sweep_td_error`` + ``sampler.refit``) of the whole memory,
    against a bare no-grad forward pass of the same DQN loss over the same storage slices (same
    chunk size), and the value network's forward on the observations alone, for context.
-4. ``breakdown``: where ``ImpPERSampler``'s extra time goes. A step of TorchRL's own sample and
-   priority update is run on the Imp-PER sampler, and Imp-PER's extra operations are added one at a
-   time, in the order ``ImpPERSampler`` runs them (this re-states ``torchrl_impper/replay/sampler.py``
-   0.1.0 and calls its private helpers). The difference between two neighbouring lines is what that
-   operation costs where it runs.
 
 The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
 
@@ -49,6 +47,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from itertools import cycle
 from pathlib import Path
 
 import numpy as np
@@ -57,7 +56,7 @@ import torch
 import torchrl
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.data import PrioritizedSampler, TensorDictReplayBuffer
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.envs import GymEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
@@ -65,21 +64,15 @@ from torchrl.objectives import DQNLoss
 from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule, sweep_td_error
 
 SAMPLERS = ("per", "impper")
+LEVELS = ("sampler", "buffer")  # the sample + update levels the sampler-ratio target applies to
+SPLIT_LEVELS = ("sample", "update_priority")  # the sampler level's two calls, timed alone
+INDEX_POOL = 64  # index batches each sampler draws beforehand for timing update_priority alone
 NEVER = 10**15  # a refit/predict period that no benchmark reaches
 SAMPLER_RATIO_TARGET = 1.05
 SWEEP_RATIO_TARGET = 1.25
 # "Independent of N": the per-step cost at the largest memory is within this factor of the cost at
 # the smallest one (median of per-round ratios). Repeated runs on a shared machine move by ~10-20%.
 SCHEDULE_SPREAD_TARGET = 1.2
-BREAKDOWN_STEPS = (
-    "TorchRL sample + update_priority",
-    "+ stored_probability",
-    "+ 5 batch constants",
-    "+ index check",
-    "+ priority check",
-    "+ timestamps.touch",
-)
-BREAKDOWN_FULL = "ImpPERSampler sample + update_priority"
 
 Timings = dict[str, list[float]]
 
@@ -87,17 +80,20 @@ Timings = dict[str, list[float]]
 @dataclass(frozen=True)
 class Settings:
     sizes: tuple[int, ...]
-    rounds: int  # rounds of the sample/update, schedule and breakdown measurements
+    rounds: int  # rounds of the sample/update and schedule measurements
     calls: int  # sample/update calls per timed block
     schedule_calls: int  # schedule steps per timed block
-    sweep_rounds: int  # rounds of the sweep measurement (one sweep per block)
+    sweep_rounds: int  # rounds of the sweep measurement
     batch_sizes: tuple[int, ...] = (32, 256)
     sweep_batch_size: int = 1024
+    sweep_block_items: int = 200_000  # a sweep block repeats small memories up to this many items
     real_transitions: int = 4096
 
 
-FULL = Settings(sizes=(10_000, 100_000, 1_000_000), rounds=31, calls=300, schedule_calls=2000, sweep_rounds=9)
-QUICK = Settings(sizes=(10_000, 100_000), rounds=5, calls=100, schedule_calls=1000, sweep_rounds=3)
+FULL = Settings(
+    sizes=(10_000, 100_000, 1_000_000), rounds=31, calls=300, schedule_calls=2000, sweep_rounds=11
+)
+QUICK = Settings(sizes=(10_000, 100_000), rounds=7, calls=100, schedule_calls=1000, sweep_rounds=3)
 
 
 # --------------------------------------------------------------------------------------- timing
@@ -205,46 +201,57 @@ def buffer_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Ten
     return step
 
 
-def breakdown_step(
-    rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor, extras: int
+def sample_only_step(
+    rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor
 ) -> Callable[[], None]:
-    """TorchRL's sample + update on the Imp-PER sampler, plus ``ImpPERSampler``'s first ``extras``
-    extra operations (``BREAKDOWN_STEPS[1:]``), written as in ``ImpPERSampler``."""
     sampler, storage = rb.sampler, rb.storage
 
     def step() -> None:
-        index, info = PrioritizedSampler.sample(sampler, storage, batch_size)
-        if extras >= 1:
-            stored = sampler._sum_tree[index.numpy()]
-            info["stored_probability"] = torch.from_numpy(stored / sampler.stored_sum)
-        if extras >= 2:
-            for key, value in sampler._batch_constants.items():
-                info[key] = value.expand(index.shape)
-        if extras >= 3:
-            slots = sampler._check_index(index)
-        if extras >= 4:
-            sampler._check_priority(priority, slots.size)
-        PrioritizedSampler.update_priority(sampler, index, priority)
-        if extras >= 5:
-            sampler.timestamps.touch(slots)
+        sampler.sample(storage, batch_size)
 
     return step
+
+
+def update_only_step(
+    rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor
+) -> Callable[[], None]:
+    """``update_priority`` on ``INDEX_POOL`` index batches the sampler draws now, used in turn.
+
+    Both samplers draw the same pool (same generator state), so their trees stay identical.
+    """
+    sampler, storage = rb.sampler, rb.storage
+    pool = cycle([sampler.sample(storage, batch_size)[0] for _ in range(INDEX_POOL)])
+
+    def step() -> None:
+        sampler.update_priority(next(pool), priority)
+
+    return step
+
+
+STEPS = {
+    "sampler": sampler_step,
+    "buffer": buffer_step,
+    "sample": sample_only_step,
+    "update_priority": update_only_step,
+}
 
 
 # ---------------------------------------------------------------------------------- benchmarks
 def bench_sample_update(
     buffers: dict[int, dict[str, TensorDictReplayBuffer]], settings: Settings
-) -> list[dict[str, object]]:
+) -> dict[str, list[dict[str, object]]]:
+    """Rows of ``sample_update`` (levels ``LEVELS``) and ``sampler_split`` (``SPLIT_LEVELS``),
+    all timed in the same rounds."""
     groups, keys = {}, {}
     for size, pair in buffers.items():
         for batch_size in settings.batch_sizes:
             priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
-            for level, make_step in (("sampler", sampler_step), ("buffer", buffer_step)):
+            for level in (*LEVELS, *SPLIT_LEVELS):
                 name = f"{level} N={size} B={batch_size}"
-                groups[name] = {kind: make_step(pair[kind], batch_size, priority) for kind in SAMPLERS}
+                groups[name] = {kind: STEPS[level](pair[kind], batch_size, priority) for kind in SAMPLERS}
                 keys[name] = {"level": level, "N": size, "B": batch_size}
     timings = interleave(groups, settings.rounds, settings.calls)
-    return [
+    rows = [
         {
             **keys[name],
             **summarize(times),
@@ -252,15 +259,22 @@ def bench_sample_update(
         }
         for name, times in timings.items()
     ]
+    by_level = {level: [row for row in rows if row["level"] == level] for level in (*LEVELS, *SPLIT_LEVELS)}
+    return {
+        "sample_update": [row for level in LEVELS for row in by_level[level]],
+        "sampler_split": [row for level in SPLIT_LEVELS for row in by_level[level]],
+    }
 
 
 def bench_sweep(
     rb: TensorDictReplayBuffer, loss: ImpPERLoss, mlp: nn.Module, settings: Settings
 ) -> dict[str, object]:
     storage, sampler, chunk = rb.storage, rb.sampler, settings.sweep_batch_size
-    slices = [storage.get(slice(start, start + chunk)) for start in range(0, len(storage), chunk)]
+    starts = range(0, len(storage), chunk)
+    slices = [storage.get(slice(start, start + chunk)) for start in starts]
     observations = [piece["observation"] for piece in slices]
     fresh = sweep_td_error(rb, loss.td_error, batch_size=chunk)
+    calls = max(1, round(settings.sweep_block_items / len(storage)))
 
     def sweep_refit() -> None:
         sampler.refit(sweep_td_error(rb, loss.td_error, batch_size=chunk))
@@ -275,19 +289,26 @@ def bench_sweep(
         for obs in observations:
             mlp(obs)
 
+    def storage_slicing() -> None:
+        for start in starts:
+            storage.get(slice(start, start + chunk))
+
     candidates = {
         "sweep_refit": sweep_refit,
         "refit": lambda: sampler.refit(fresh),
+        "storage_slicing": storage_slicing,
         "bare_forward": bare_forward,
         "value_net_forward": value_net_forward,
     }
-    times = interleave({"sweep": candidates}, settings.sweep_rounds, 1)["sweep"]
+    times = interleave({"sweep": candidates}, settings.sweep_rounds, calls)["sweep"]
     return {
         "N": len(storage),
         "chunk": chunk,
+        "calls_per_block": calls,
         **summarize(times),
         "ratio_sweep_refit_over_bare": median_ratio(times["sweep_refit"], times["bare_forward"]),
         "ratio_refit_over_bare": median_ratio(times["refit"], times["bare_forward"]),
+        "ratio_slicing_over_bare": median_ratio(times["storage_slicing"], times["bare_forward"]),
         "ratio_sweep_refit_over_value_net": median_ratio(times["sweep_refit"], times["value_net_forward"]),
     }
 
@@ -321,32 +342,6 @@ def bench_schedule_steps(
     return results
 
 
-def bench_breakdown(
-    buffers: dict[int, TensorDictReplayBuffer], settings: Settings
-) -> list[dict[str, object]]:
-    groups, keys = {}, {}
-    for size, rb in buffers.items():
-        for batch_size in settings.batch_sizes:
-            priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
-            name = f"N={size} B={batch_size}"
-            groups[name] = {
-                label: breakdown_step(rb, batch_size, priority, extras)
-                for extras, label in enumerate(BREAKDOWN_STEPS)
-            }
-            groups[name][BREAKDOWN_FULL] = sampler_step(rb, batch_size, priority)
-            keys[name] = {"N": size, "B": batch_size}
-    timings = interleave(groups, settings.rounds, settings.calls)
-    results = []
-    for name, times in timings.items():
-        base = times[BREAKDOWN_STEPS[0]]
-        steps = {
-            label: {"us": median(values), "ratio_to_torchrl": median_ratio(values, base)}
-            for label, values in times.items()
-        }
-        results.append({**keys[name], "steps": steps})
-    return results
-
-
 # ------------------------------------------------------------------------------------- report
 def cpu_model() -> str:
     try:
@@ -360,7 +355,12 @@ def cpu_model() -> str:
 
 def environment() -> dict[str, object]:
     return {
-        "machine": {"platform": platform.platform(), "cpu": cpu_model(), "cores": os.cpu_count()},
+        "machine": {
+            "platform": platform.platform(),
+            "cpu": cpu_model(),
+            "cores": os.cpu_count(),
+            "load_average_at_start": os.getloadavg(),  # 1, 5, 15 min; other work on a shared machine
+        },
         "versions": {
             "python": platform.python_version(),
             "torch": torch.__version__,
@@ -405,6 +405,22 @@ def markdown_tables(results: dict[str, object]) -> str:
             f"| {row['level']} | {row['N']:.0e} | {row['B']} | {row['per_us']:.1f} | {row['impper_us']:.1f} "
             f"| {row['ratio_impper_over_per']:.3f} |"
         )
+    split = {(row["level"], row["N"], row["B"]): row for row in results["sampler_split"]}
+    lines += [
+        "",
+        "| N | B | sample PER (µs) | sample Imp-PER (µs) | ratio | update PER (µs) "
+        "| update Imp-PER (µs) | ratio |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for row in results["sample_update"]:
+        if row["level"] != "sampler":
+            continue
+        cells = []
+        for level in SPLIT_LEVELS:
+            part = split[(level, row["N"], row["B"])]
+            ratio = part["ratio_impper_over_per"]
+            cells.append(f"{part['per_us']:.1f} | {part['impper_us']:.1f} | {ratio:.3f}")
+        lines.append(f"| {row['N']:.0e} | {row['B']} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "| N | count step (µs) | vs smallest N | predict step (µs) | vs smallest N |",
@@ -417,21 +433,17 @@ def markdown_tables(results: dict[str, object]) -> str:
         )
     lines += [
         "",
-        "| N | sweep + refit (ms) | refit (ms) | bare loss forward (ms) | value-net forward (ms) "
-        "| sweep+refit / bare | refit / bare |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| N | sweep + refit (ms) | refit (ms) | storage slicing (ms) | bare loss forward (ms) "
+        "| value-net forward (ms) | sweep+refit / bare | refit / bare | slicing / bare |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in results["sweep"]:
         lines.append(
             f"| {row['N']:.0e} | {row['sweep_refit_us'] / 1e3:.1f} | {row['refit_us'] / 1e3:.2f} "
-            f"| {row['bare_forward_us'] / 1e3:.1f} | {row['value_net_forward_us'] / 1e3:.1f} "
-            f"| {row['ratio_sweep_refit_over_bare']:.3f} | {row['ratio_refit_over_bare']:.3f} |"
+            f"| {row['storage_slicing_us'] / 1e3:.2f} | {row['bare_forward_us'] / 1e3:.1f} "
+            f"| {row['value_net_forward_us'] / 1e3:.1f} | {row['ratio_sweep_refit_over_bare']:.3f} "
+            f"| {row['ratio_refit_over_bare']:.3f} | {row['ratio_slicing_over_bare']:.3f} |"
         )
-    sizes = [f"N={row['N']:.0e} B={row['B']}" for row in results["breakdown"]]
-    lines += ["", "| step (µs, cumulative) | " + " | ".join(sizes) + " |", "|---|" + "---:|" * len(sizes)]
-    for label in (*BREAKDOWN_STEPS, BREAKDOWN_FULL):
-        cells = [f"{row['steps'][label]['us']:.1f}" for row in results["breakdown"]]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -447,26 +459,20 @@ def main() -> None:
     warnings.filterwarnings("ignore", message="No target network updater")
     warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # rb.sample(B) is intended
 
+    report = {**environment(), "mode": "quick" if args.quick else "full", "settings": asdict(settings)}
+    started = time.perf_counter()
     env = GymEnv("CartPole-v1")
     transitions = cartpole_transitions(settings.real_transitions, env)
     loss, mlp = cartpole_dqn_loss(env)
     buffers = {size: filled_buffers(transitions, size) for size in settings.sizes}
     impper = {size: pair["impper"] for size, pair in buffers.items()}
-
-    started = time.perf_counter()
-    results: dict[str, object] = {"sample_update": bench_sample_update(buffers, settings)}
+    results: dict[str, object] = dict(bench_sample_update(buffers, settings))
     results["sweep"] = [bench_sweep(rb, loss, mlp, settings) for rb in impper.values()]
     results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
-    results["breakdown"] = bench_breakdown(impper, settings)
     results["targets"] = targets(results)
 
-    report = {
-        **environment(),
-        "mode": "quick" if args.quick else "full",
-        "settings": asdict(settings),
-        "wall_s": round(time.perf_counter() - started, 1),
-        **results,
-    }
+    report["machine"]["load_average_at_end"] = os.getloadavg()
+    report.update(wall_s=round(time.perf_counter() - started, 1), **results)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=1) + "\n")
     print(markdown_tables(results))
