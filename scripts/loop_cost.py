@@ -44,6 +44,7 @@ def build(kind: str, batch_size: int, fill: int, run_dir: Path) -> OffPolicyTrai
     ]
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         trainer = OffPolicyTrainer(compose(config_name="config", overrides=overrides), run_dir)
+    trainer.agent.loss.report_diagnostics = False  # as the trainer runs every step but the logged one
     for data in trainer.collector:  # random-action frames only: fill the memory
         trainer.replay.extend(data.reshape(-1))
         if len(trainer.replay) >= fill:

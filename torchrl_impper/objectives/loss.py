@@ -25,7 +25,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.objectives import DDPGLoss, LossModule
 
-from torchrl_impper.objectives.weights import effective_sample_size, impper_weights
+from torchrl_impper.objectives.weights import ImpPERWeights, effective_sample_size, impper_weights
 
 CORRECTIONS = ("impper", "per", "none")
 
@@ -50,7 +50,8 @@ class ImpPERLoss(LossModule):
     ``"loss_actor"`` for DDPG), the batch means of the inner loss's other outputs, and
     diagnostics: ``weight_mean``, ``weight_max``, ``ess`` (Kish's effective sample size of
     :math:`u`) and, for Imp-PER, ``w_mean``, ``w_max``, ``v_mean``, ``v_max``,
-    ``clip_fraction``.
+    ``clip_fraction``. Set ``loss.report_diagnostics = False`` to skip them on steps nobody logs
+    (about ten small reductions; the trainers compute them only on the step before a log).
     """
 
     @dataclass
@@ -86,6 +87,7 @@ class ImpPERLoss(LossModule):
         loss_module.use_prioritized_weights = False
         self.loss_module = loss_module
         self.correction = correction
+        self.report_diagnostics = True
         self.tau_min = float(tau_min)
         self.tau_max = tau_max
         self.is_ddpg = isinstance(loss_module, DDPGLoss)
@@ -124,10 +126,11 @@ class ImpPERLoss(LossModule):
     @torch.no_grad()
     def _sample_weights(
         self, tensordict: TensorDictBase, abs_td: torch.Tensor
-    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    ) -> tuple[torch.Tensor, ImpPERWeights | None]:
+        """The weights ``u`` (constants for autograd) and, for Imp-PER, their parts."""
         keys = self.tensor_keys
         if self.correction == "none":
-            return torch.ones_like(abs_td), {}
+            return torch.ones_like(abs_td), None
         if self.correction == "per":
             weight = tensordict.get(keys.priority_weight, None)
             if weight is None:
@@ -135,7 +138,7 @@ class ImpPERLoss(LossModule):
                     f"ImpPERLoss(correction='per') needs {keys.priority_weight!r} in the batch: "
                     "sample with torchrl.data.PrioritizedSampler."
                 )
-            return weight.reshape(-1).to(abs_td.dtype), {}
+            return weight.reshape(-1).to(abs_td.dtype), None
         stored = tensordict.get(keys.stored_probability, None)
         if stored is None:
             raise KeyError(
@@ -154,20 +157,30 @@ class ImpPERLoss(LossModule):
             tau_min=self.tau_min,
             tau_max=self.tau_max,
         )
-        weight = (out.importance * out.per).to(abs_td.dtype)
-        diagnostics = {
-            "w_mean": out.importance.mean(),
-            "w_max": out.importance.max(),
-            "v_mean": out.per.mean(),
-            "v_max": out.per.max(),
-            "clip_fraction": out.clipped.float().mean(),
+        return (out.importance * out.per).to(abs_td.dtype), out
+
+    @staticmethod
+    @torch.no_grad()
+    def _diagnostics(weight: torch.Tensor, parts: ImpPERWeights | None) -> dict[str, torch.Tensor]:
+        stats = {
+            "weight_mean": weight.mean(),
+            "weight_max": weight.max(),
+            "ess": effective_sample_size(weight),
         }
-        return weight, diagnostics
+        if parts is not None:
+            stats.update(
+                w_mean=parts.importance.mean(),
+                w_max=parts.importance.max(),
+                v_mean=parts.per.mean(),
+                v_max=parts.per.max(),
+                clip_fraction=parts.clipped.float().mean(),
+            )
+        return stats
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         per_sample = self.loss_module(tensordict)
         abs_td = self._abs_td_error(tensordict)
-        weight, diagnostics = self._sample_weights(tensordict, abs_td)
+        weight, parts = self._sample_weights(tensordict, abs_td)
         out = {}
         for key, value in per_sample.items():
             if key in self.weighted_keys:
@@ -176,11 +189,6 @@ class ImpPERLoss(LossModule):
                 out[key] = value.mean() if key.startswith("loss") else value.detach().mean()
             else:
                 out[key] = value
-        weight = weight.detach()
-        out.update(
-            weight_mean=weight.mean(),
-            weight_max=weight.max(),
-            ess=effective_sample_size(weight),
-            **{key: value.detach() for key, value in diagnostics.items()},
-        )
+        if self.report_diagnostics:
+            out.update(self._diagnostics(weight, parts))
         return TensorDict(out, batch_size=[])

@@ -281,7 +281,9 @@ class OffPolicyTrainer:
         self.counters.frames += data.numel()
         self.agent.exploration_step(data.numel())
         if self.counters.frames > cfg.collector.init_random_frames:
-            for _ in range(cfg.collector.updates_per_batch):
+            log_due = self.counters.frames >= self._next["log"]
+            for step in range(cfg.collector.updates_per_batch):
+                self.agent.loss.report_diagnostics = log_due and step == cfg.collector.updates_per_batch - 1
                 logs.update(self.train_step())
         finished = data["next", "done"].squeeze(-1)
         if finished.any():
