@@ -189,3 +189,17 @@ def test_loss_without_stored_probability_names_the_sampler():
     rb.extend(transitions(16))
     with pytest.raises(KeyError, match="ImpPERSampler"):
         ImpPERLoss(dqn_loss())(rb.sample())
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [({"feature": "age"}, "fitted with"), ({"num_fragments": 4}, "fitted with")],
+)
+def test_a_sampler_state_fitted_with_other_options_is_refused_and_nothing_loads(options, match):
+    saved = filled_buffer().sampler.state_dict()
+    other = make_replay_buffer("impper", 32, batch_size=4, **options)
+    other.extend(TensorDict(obs=torch.randn(5, 3), batch_size=[5]))
+    before = snapshot(other)
+    with pytest.raises(ValueError, match=match):
+        other.sampler.load_state_dict(saved)
+    assert_unchanged(before, snapshot(other))

@@ -26,6 +26,7 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import DDPGLoss, LossModule
 
 from torchrl_impper.objectives.weights import ImpPERWeights, effective_sample_size, impper_weights
+from torchrl_impper.replay.sampler import impper_state
 
 CORRECTIONS = ("impper", "per", "none")
 
@@ -145,15 +146,15 @@ class ImpPERLoss(LossModule):
                 f"ImpPERLoss(correction='impper') needs {keys.stored_probability!r} in the "
                 "batch: sample with torchrl_impper.ImpPERSampler (and its TimestampWriter)."
             )
-        predicted_sum, min_q, alpha, eps, beta = tensordict.get(keys.impper_state).unbind(-1)
+        state = impper_state(tensordict, keys.impper_state)
         out = impper_weights(
             abs_td,
             stored.reshape(-1),
-            predicted_sum,
-            min_q,
-            alpha=alpha,
-            eps=eps,
-            beta=beta,
+            state["predicted_sum"],
+            state["min_q"],
+            alpha=state["alpha"],
+            eps=state["eps"],
+            beta=state["beta"],
             tau_min=self.tau_min,
             tau_max=self.tau_max,
         )

@@ -42,7 +42,7 @@ STAMP_SOURCES = ("last_write", "insertion")
 IMPPER_STATE_FIELDS = ("predicted_sum", "min_q", "alpha", "eps", "beta")
 
 
-def impper_state(batch) -> dict[str, torch.Tensor]:
+def impper_state(batch, key: str = "impper_state") -> dict[str, torch.Tensor]:
     """The columns of a batch's ``"impper_state"`` entry by name (:data:`IMPPER_STATE_FIELDS`).
 
     >>> import torch
@@ -52,7 +52,7 @@ def impper_state(batch) -> dict[str, torch.Tensor]:
     >>> state["predicted_sum"].tolist(), state["beta"].tolist()
     ([10.0, 10.0, 10.0], [0.4, 0.4, 0.4])
     """
-    return dict(zip(IMPPER_STATE_FIELDS, batch["impper_state"].unbind(-1), strict=True))
+    return dict(zip(IMPPER_STATE_FIELDS, batch[key].unbind(-1), strict=True))
 
 
 def _check_fraction(name: str, value: float) -> float:
@@ -278,11 +278,12 @@ class ImpPERSampler(PrioritizedSampler):
         Refuses bad input without changing anything. The index of this sampler's latest draw
         (the batch's ``"index"``) skips the range check: it is in range by construction.
         """
-        index, priority = torch.as_tensor(index), torch.as_tensor(priority).detach()
+        index, priority = torch.as_tensor(index), torch.as_tensor(priority).detach().cpu()
         if index is not self._last_draw:
+            index = index.cpu()
             self._check_index(index)
         highest = self._check_priority(priority, index.numel())
-        slots = index.reshape(-1).cpu().numpy()
+        slots = index.reshape(-1).numpy()
         self._write_priorities(slots, priority, highest)
         self._timestamps.touch(slots)
 
@@ -292,7 +293,7 @@ class ImpPERSampler(PrioritizedSampler):
         if self._max_priority_within_buffer:  # TorchRL's own bookkeeping of a max that can leave
             PrioritizedSampler.update_priority(self, torch.from_numpy(slots), priority.to(self.dtype))
             return
-        values = torch.pow(priority.reshape(-1).to(self.dtype) + self._eps, self._alpha).numpy()
+        values = torch.pow(priority.reshape(-1) + self._eps, self._alpha).to(self.dtype).numpy()
         if values.size != slots.size:
             values = np.full(slots.size, values[0], dtype=values.dtype)
         self._sum_tree[slots] = values
@@ -352,6 +353,8 @@ class ImpPERSampler(PrioritizedSampler):
             self.predict()
         tree = self._sum_tree
         x1 = tree.query(0, size)
+        if x1 <= 0:
+            raise RuntimeError(f"the stored priorities sum to {x1}: nothing can be drawn")
         if self._rng is None:  # the same draws as TorchRL's PrioritizedSampler
             mass = np.random.uniform(0.0, x1, size=batch_size)
         else:
@@ -360,6 +363,8 @@ class ImpPERSampler(PrioritizedSampler):
         stored = tree[index]
         while not stored.all():  # round-off landed on an empty slot: step left, as TorchRL does
             index = np.where(stored == 0, index - 1, index)
+            if index.min() < 0:
+                raise RuntimeError("no written slot left of a draw: the sum-tree is inconsistent")
             stored = tree[index]
         info = {
             "stored_probability": torch.from_numpy(stored / x1),
@@ -452,9 +457,19 @@ class ImpPERSampler(PrioritizedSampler):
         }
 
     # ----------------------------------------------------------------------------- persistence
+    def _settings(self) -> dict[str, Any]:
+        """The options a saved sum model was fitted under; a checkpoint must match them."""
+        return {
+            "feature": self.feature,
+            "stamp": self.stamp,
+            "num_fragments": self.num_fragments,
+            "history": self.history,
+        }
+
     def _impper_state(self) -> dict[str, Any]:
         return {
             "_schema_version": self._IMPPER_SCHEMA_VERSION,
+            "settings": self._settings(),
             "timestamps": self._timestamps.state_dict(),
             "model": self._model.state_dict(),
             "predicted_sum": self._predicted_sum,
@@ -465,13 +480,27 @@ class ImpPERSampler(PrioritizedSampler):
             "rng": None if self._rng is None else self._rng.get_state(),
         }
 
-    def _load_impper_state(self, state: dict[str, Any]) -> None:
+    def _check_loadable(self, state: dict[str, Any]) -> None:
+        """Refuses a state of another schema, capacity or sum-model setting before anything loads."""
         version = state.get("_schema_version")
         if version != self._IMPPER_SCHEMA_VERSION:
             raise ValueError(
                 f"ImpPERSampler state has schema version {version}, this code reads "
                 f"{self._IMPPER_SCHEMA_VERSION}: load it with the torchrl-impper that wrote it."
             )
+        if state["settings"] != self._settings():
+            raise ValueError(
+                f"the checkpoint's sum model was fitted with {state['settings']}, this sampler has "
+                f"{self._settings()}: build the sampler with the checkpoint's options."
+            )
+        saved_capacity = len(state["timestamps"]["inserted"])
+        if saved_capacity != self._max_capacity:
+            raise ValueError(
+                f"the checkpoint holds {saved_capacity} slots, this sampler {self._max_capacity}: "
+                "build the sampler with the checkpoint's capacity."
+            )
+
+    def _load_impper_state(self, state: dict[str, Any]) -> None:
         self._timestamps.load_state_dict(state["timestamps"])
         self._model.load_state_dict(state["model"])
         self._predicted_sum, self._min_q = state["predicted_sum"], state["min_q"]
@@ -485,6 +514,7 @@ class ImpPERSampler(PrioritizedSampler):
         return {**super().state_dict(), "impper": self._impper_state()}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._check_loadable(state_dict["impper"])
         super().load_state_dict(state_dict)
         self._load_impper_state(state_dict["impper"])
 
@@ -493,8 +523,9 @@ class ImpPERSampler(PrioritizedSampler):
         torch.save(self._impper_state(), Path(path).absolute() / "impper_sampler.pt")
 
     def loads(self, path: str | Path) -> None:
-        super().loads(path)
         state = torch.load(Path(path).absolute() / "impper_sampler.pt", weights_only=False)
+        self._check_loadable(state)
+        super().loads(path)
         self._load_impper_state(state)
 
     def __repr__(self) -> str:

@@ -94,6 +94,6 @@ class TDSumModel:
         return {"max_rows": self.max_rows, "rows": self.rows.copy(), "coef": self.coef}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.max_rows = int(state["max_rows"])
-        self.rows = np.asarray(state["rows"], dtype=np.float64).reshape(-1, 4)
+        """Restores rows and coefficients; this model's ``max_rows`` stays as configured."""
+        self.rows = np.asarray(state["rows"], dtype=np.float64).reshape(-1, 4)[-self.max_rows :]
         self.coef = None if state["coef"] is None else np.asarray(state["coef"], np.float64)
