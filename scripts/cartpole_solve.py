@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -33,8 +34,15 @@ def read_metric(run_dir: Path, name: str) -> list[tuple[int, float]]:
 
 def one_run(replay: str, seed: int, runs_dir: Path) -> dict:
     run_dir = runs_dir / f"{replay}_s{seed}"
-    command = [sys.executable, "-m", "torchrl_impper.train", f"replay={replay}", f"seed={seed}",
-               "progress=false", f"hydra.run.dir={run_dir}"]
+    command = [
+        sys.executable,
+        "-m",
+        "torchrl_impper.train",
+        f"replay={replay}",
+        f"seed={seed}",
+        "progress=false",
+        f"hydra.run.dir={run_dir}",
+    ]
     start = time.perf_counter()
     proc = subprocess.run(command, capture_output=True, text=True)
     seconds = time.perf_counter() - start
@@ -67,9 +75,14 @@ def main() -> None:
 
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
     done = {(r["replay"], r["seed"]) for r in results["runs"]}
-    results["machine"] = {"platform": platform.platform(), "processor": platform.processor(),
-                          "cores": __import__("os").cpu_count(), "python": platform.python_version(),
-                          "torch": torch.__version__, "torchrl": torchrl.__version__}
+    results["machine"] = {
+        "platform": platform.platform(),
+        "processor": platform.processor(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "torchrl": torchrl.__version__,
+    }
     results["command"] = " ".join(["python", *sys.argv])
     for seed in args.seeds:
         for replay in args.replays:
@@ -79,14 +92,19 @@ def main() -> None:
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(results, indent=1))
             run = results["runs"][-1]
-            print(f"{replay} seed {seed}: solved={run['solved']} frames={run['frames']} "
-                  f"{run['wall_seconds']:.0f}s final={run['final_eval_return']:.1f}", flush=True)
+            print(
+                f"{replay} seed {seed}: solved={run['solved']} frames={run['frames']} "
+                f"{run['wall_seconds']:.0f}s final={run['final_eval_return']:.1f}",
+                flush=True,
+            )
     for replay in args.replays:
         runs = [r for r in results["runs"] if r["replay"] == replay]
         if runs:
-            print(f"{replay}: solved {sum(r['solved'] for r in runs)}/{len(runs)}, median "
-                  f"{statistics.median(r['wall_seconds'] for r in runs):.0f}s, median frames "
-                  f"{statistics.median(r['frames'] for r in runs):.0f}")
+            print(
+                f"{replay}: solved {sum(r['solved'] for r in runs)}/{len(runs)}, median "
+                f"{statistics.median(r['wall_seconds'] for r in runs):.0f}s, median frames "
+                f"{statistics.median(r['frames'] for r in runs):.0f}"
+            )
 
 
 if __name__ == "__main__":
