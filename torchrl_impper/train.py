@@ -19,6 +19,7 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
@@ -36,14 +37,18 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
     (run_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     from torchrl_impper.trainers.loop import OffPolicyTrainer  # heavy imports after validation
 
-    return OffPolicyTrainer(cfg, run_dir).train()
+    trainer = OffPolicyTrainer(cfg, run_dir)
+    try:
+        return trainer.train()
+    finally:
+        trainer.close()
 
 
 @hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
 def hydra_app(cfg: DictConfig) -> float:
     try:
         result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
-    except (ValueError, FileNotFoundError, PermissionError, OSError) as err:
+    except (ValueError, FileNotFoundError, PermissionError, OSError, CollectorWorkerError) as err:
         sys.exit(f"impper-train: error: {err}")
     print(f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
     return result["eval_return"]

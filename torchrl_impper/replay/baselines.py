@@ -15,6 +15,7 @@ and the clock is checkpointed the same way whatever the scheme.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import torch
@@ -54,9 +55,16 @@ def make_replay_buffer(
     eps: float = 1e-8,
     storage: Storage | None = None,
     generator: torch.Generator | None = None,
+    buffer_class: type[TensorDictReplayBuffer] = TensorDictReplayBuffer,
+    buffer_options: dict[str, Any] | None = None,
     **impper_options: Any,
 ) -> TensorDictReplayBuffer:
     """A ``TensorDictReplayBuffer`` for ``kind``; ``impper_options`` go to :class:`ImpPERSampler`.
+
+    Storage, sampler and writer are handed to ``buffer_class`` as constructors, which TorchRL's
+    buffers call; ``buffer_options`` go to ``buffer_class`` too. With
+    ``buffer_options={"service_backend": "ray", ...}`` the components are built inside a Ray
+    actor (:mod:`torchrl_impper.distributed.replay`).
 
     Examples:
         >>> rb = make_replay_buffer("impper", 1000, batch_size=32, num_fragments=8)
@@ -65,17 +73,18 @@ def make_replay_buffer(
     """
     _check_kind(kind)
     if kind == "uniform":
-        sampler = RandomSampler()
+        sampler = RandomSampler
     elif kind == "impper":
-        sampler = ImpPERSampler(capacity, alpha, beta, eps, **impper_options)
+        sampler = partial(ImpPERSampler, capacity, alpha, beta, eps, **impper_options)
     else:
-        sampler = PrioritizedSampler(capacity, alpha, beta, eps)
-    return TensorDictReplayBuffer(
-        storage=storage if storage is not None else LazyTensorStorage(capacity),
+        sampler = partial(PrioritizedSampler, capacity, alpha, beta, eps)
+    return buffer_class(
+        storage=storage if storage is not None else partial(LazyTensorStorage, capacity),
         sampler=sampler,
-        writer=TimestampWriter(),
+        writer=TimestampWriter,
         batch_size=batch_size,
         generator=generator,
+        **(buffer_options or {}),
     )
 
 

@@ -126,10 +126,13 @@ class ImpPERSchedule(_SweepingSchedule):
         sweep_batch_size: int = 1024,
         device: torch.device | str | None = None,
     ) -> None:
-        if not isinstance(replay_buffer.sampler, ImpPERSampler):
+        sampler = replay_buffer.sampler
+        # a remote buffer's sampler handle names the class of the sampler it reaches
+        sampler_type = getattr(sampler, "sampler_type", type(sampler))
+        if not issubclass(sampler_type, ImpPERSampler):
             raise TypeError(
                 "ImpPERSchedule needs a buffer sampled by torchrl_impper.ImpPERSampler, got "
-                f"{type(replay_buffer.sampler).__name__}."
+                f"{sampler_type.__name__}."
             )
         super().__init__(replay_buffer, td_error_fn, sweep_batch_size=sweep_batch_size, device=device)
         self.refit_every = _check_positive_int("refit_every", refit_every)

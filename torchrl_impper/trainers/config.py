@@ -7,18 +7,21 @@ before any environment is built (``replay.alpha=-1`` fails with one line naming 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.replay.baselines import REPLAY_KINDS
 from torchrl_impper.replay.sampler import FEATURES, STAMP_SOURCES
 
 ALGOS = ("dqn", "ddpg")
 ENV_KINDS = ("classic", "atari", "mujoco")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
+BACKENDS = ("local", "ray")
 
 
 @dataclass
@@ -74,6 +77,7 @@ class ReplayConfig:
     tau_min: float = 0.0
     tau_max: float | None = None  # None: sqrt(batch_size)
     sweep_batch_size: int = 1024
+    backend: str = "local"  # local | ray: the memory (storage, sampler, writer) in one Ray actor
 
 
 @dataclass
@@ -82,6 +86,17 @@ class CollectorConfig:
     frames_per_batch: int = 10
     init_random_frames: int = 1_000  # uniform-random actions before learning starts
     updates_per_batch: int = 10  # gradient steps per collected batch
+    backend: str = "local"  # local | ray: TorchRL's RayCollector over num_workers actors
+    num_workers: int = 1  # ray: collector actors; frames_per_batch is split evenly among them
+
+
+@dataclass
+class RayConfig:
+    address: str | None = None  # null: a private Ray on this machine (loopback); auto | ray://host:port
+    num_cpus: int | None = None  # the private instance's CPUs (null: all cores)
+    worker_cpus: float = 1.0  # CPUs Ray reserves per collector worker
+    buffer_cpus: float = 0.0  # CPUs Ray reserves for the replay actor
+    log_to_driver: bool = True  # print the workers' output in the learner's
 
 
 @dataclass
@@ -114,6 +129,7 @@ class TrainConfig:
     collector: CollectorConfig = field(default_factory=CollectorConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
     seed: int = 0
     device: str = "cpu"  # networks and learner batches; the sum-trees stay on the CPU
     num_threads: int = 1  # torch threads (two made small-network runs slower here)
@@ -144,6 +160,8 @@ def validate(cfg: Any) -> None:
     _choice("replay.stamp", replay.stamp, STAMP_SOURCES)
     _choice("logger.backend", cfg.logger.backend, LOGGERS)
     _choice("algo.loss_function", algo.loss_function, ("l2", "smooth_l1", "l1"))
+    _choice("collector.backend", col.backend, BACKENDS)
+    _choice("replay.backend", replay.backend, BACKENDS)
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")
     _check(0 <= algo.eps_end <= algo.eps_start <= 1, "need 0 <= algo.eps_end <= algo.eps_start <= 1")
@@ -174,6 +192,7 @@ def validate(cfg: Any) -> None:
         "collector.total_frames": col.total_frames,
         "collector.frames_per_batch": col.frames_per_batch,
         "collector.updates_per_batch": col.updates_per_batch,
+        "collector.num_workers": col.num_workers,
         "eval.episodes": cfg.eval.episodes,
         "eval.every_frames": cfg.eval.every_frames,
         "logger.every_frames": cfg.logger.every_frames,
@@ -190,3 +209,36 @@ def validate(cfg: Any) -> None:
         f"collector.init_random_frames={col.init_random_frames} must be >= replay.batch_size="
         f"{replay.batch_size} (learning starts once a batch can be drawn)",
     )
+    _validate_distribution(cfg)
+
+
+def _validate_distribution(cfg: Any) -> None:
+    """Ray installed when asked for, workers that divide the batch and fit the private Ray."""
+    col, ray_cfg = cfg.collector, cfg.ray
+    for option in (f"collector.backend={col.backend}", f"replay.backend={cfg.replay.backend}"):
+        if option.endswith("=ray"):
+            missing = ray_missing(option)
+            _check(missing is None, missing or "")
+    if col.backend == "local":
+        _check(
+            col.num_workers == 1,
+            f"collector.num_workers={col.num_workers} needs collector.backend=ray "
+            "(a local run has one collector)",
+        )
+        return
+    _check(
+        col.frames_per_batch % col.num_workers == 0,
+        f"collector.frames_per_batch={col.frames_per_batch} must be a multiple of collector.num_workers="
+        f"{col.num_workers} (each worker collects an equal share of a batch)",
+    )
+    for name in ("worker_cpus", "buffer_cpus"):
+        _check(getattr(ray_cfg, name) >= 0, f"ray.{name}={getattr(ray_cfg, name)} must be >= 0")
+    if ray_cfg.address is None:
+        cpus = ray_cfg.num_cpus if ray_cfg.num_cpus is not None else os.cpu_count()
+        wanted = col.num_workers * ray_cfg.worker_cpus + ray_cfg.buffer_cpus
+        _check(
+            wanted <= cpus,
+            f"collector.num_workers={col.num_workers} x ray.worker_cpus={ray_cfg.worker_cpus} + "
+            f"ray.buffer_cpus={ray_cfg.buffer_cpus} = {wanted} CPUs, more than the {cpus} of this "
+            "Ray instance: lower ray.worker_cpus (e.g. 0.5) or join a cluster (ray.address=auto)",
+        )

@@ -10,6 +10,11 @@ One iteration, in the data path's order::
         replay.update_tensordict_priority(batch)   # |td| written back, slots re-stamped
         beta annealing (TorchRL's LinearScheduler on the sampler's beta)
 
+``collector.backend=ray`` runs the collection on TorchRL Ray workers and ``replay.backend=ray``
+puts the memory in a Ray actor (:mod:`torchrl_impper.distributed`); with both, the workers
+write their batches straight into the actor and the learner only samples, updates priorities
+and runs the schedule through the buffer client. The loop is the same in every mode.
+
 Timings per part come from TorchRL's ``timeit`` (``time/sample``, ``time/priority_update``,
 ``time/learner``, ``time/sum_model``, ``time/collect``: seconds per call).
 """
@@ -25,12 +30,20 @@ from typing import Any
 import torch
 import tqdm
 from torchrl import timeit
-from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
+from torchrl.checkpoint import (
+    Checkpoint,
+    CheckpointRotation,
+    GlobalRNGState,
+    StateDictCheckpointAdapter,
+)
 from torchrl.collectors import Collector
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
+from torchrl_impper.distributed.collector import collect, make_ray_collector
+from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
+from torchrl_impper.distributed.runtime import CollectorWorkerError, ray_init_config
 from torchrl_impper.envs import make_env
 from torchrl_impper.replay import CORRECTIONS, make_replay_buffer, make_schedule
 from torchrl_impper.trainers.agent import Agent
@@ -117,22 +130,13 @@ class OffPolicyTrainer:
             col.updates_per_batch
         )
         self.beta_scheduler = (
-            LinearScheduler(self.replay, "beta", final_value=rc.beta_end, num_steps=total_updates)
+            LinearScheduler(self.replay.sampler, "beta", final_value=rc.beta_end, num_steps=total_updates)
             if replay_kind != "uniform"
             else None
         )
-        self.collector = Collector(
-            self.env,
-            self.agent.policy,
-            frames_per_batch=col.frames_per_batch,
-            total_frames=col.total_frames,
-            init_random_frames=col.init_random_frames,
-            policy_device=self.device,
-            storing_device="cpu",
-            auto_register_policy_transforms=False,
-        )
+        self.remote_collector = col.backend == "ray"
+        self.collector = self._make_collector(cfg)
         self.counters = Counters()
-        self.env_state = EnvState(self.collector)
         self.logger = get_logger(
             cfg.logger.backend,
             logger_name=str(self.run_dir / "logs"),
@@ -144,16 +148,20 @@ class OffPolicyTrainer:
             "optimizer": self.agent.optimizer,
             "policy": self.agent.policy,
             "target_updater": self.agent.target_updater,
-            "replay": self.replay,
             "schedule": self.schedule,
-            "collector": self.collector,
-            "env_state": self.env_state,
             "counters": self.counters,
             "rng": GlobalRNGState(),
         }
+        if not self.remote_collector:  # Ray workers restart their episodes on resume
+            self.env_state = EnvState(self.collector)
+            components.update(collector=self.collector, env_state=self.env_state)
         if self.beta_scheduler is not None:
             components["beta_scheduler"] = self.beta_scheduler
         self.checkpoint = Checkpoint(**components)
+        # a remote memory is saved from and restored into the actor through its state_dict
+        remote = isinstance(self.replay, RemoteReplayBuffer)
+        adapter = StateDictCheckpointAdapter(payload_format="torch") if remote else None  # sum-trees pickle
+        self.checkpoint.register("replay", self.replay, adapter=adapter)
         self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=cfg.checkpoint.keep_last)
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")
@@ -161,7 +169,16 @@ class OffPolicyTrainer:
     def _make_replay(self, cfg: Any):
         rc = cfg.replay
         options = {name: rc[name] for name in IMPPER_OPTIONS} if rc.kind == "impper" else {}
-        return make_replay_buffer(
+        if rc.backend == "ray":
+            service = {
+                "ray_init_config": ray_init_config(cfg.ray),
+                "remote_config": {"num_cpus": cfg.ray.buffer_cpus},
+            }
+            options.update(
+                buffer_class=ReplayService,
+                buffer_options={"service_backend": "ray", "service_backend_options": service},
+            )
+        replay = make_replay_buffer(
             rc.kind,
             rc.capacity,
             batch_size=rc.batch_size,
@@ -171,6 +188,31 @@ class OffPolicyTrainer:
             generator=torch.Generator().manual_seed(cfg.seed),
             **options,
         )
+        return RemoteReplayBuffer(replay) if rc.backend == "ray" else replay
+
+    def _make_collector(self, cfg: Any):
+        if self.remote_collector:
+            service = self.replay.service if isinstance(self.replay, RemoteReplayBuffer) else None
+            collector = make_ray_collector(cfg, self.env, self.agent.policy, replay_service=service)
+            collector.update_policy_weights_(self.agent.policy)
+            return collector
+        col = cfg.collector
+        return Collector(
+            self.env,
+            self.agent.policy,
+            frames_per_batch=col.frames_per_batch,
+            total_frames=col.total_frames,
+            init_random_frames=col.init_random_frames,
+            policy_device=self.device,
+            storing_device="cpu",
+            auto_register_policy_transforms=False,
+        )
+
+    def close(self) -> None:
+        """Stops the collector and, in Ray mode, the replay actor (and a Ray it started)."""
+        self.collector.shutdown()
+        if isinstance(self.replay, RemoteReplayBuffer):
+            self.replay.shutdown()
 
     # ----------------------------------------------------------------------------- steps
     def train_step(self) -> dict[str, float]:
@@ -224,7 +266,10 @@ class OffPolicyTrainer:
         if self.rotation.latest() is None:
             raise FileNotFoundError(f"resume=true but no checkpoint in {self.run_dir / 'checkpoints'}")
         self.rotation.load_latest(self.checkpoint)
-        if not self.env_state.restored:
+        if self.remote_collector:
+            self.collector.collected_frames = self.counters.frames
+            print("resume: the Ray collector workers start new episodes")
+        elif not self.env_state.restored:
             print("resume: this environment's state does not pickle; its episode restarts")
 
     # ----------------------------------------------------------------------------- loop
@@ -251,10 +296,10 @@ class OffPolicyTrainer:
         }
         try:
             timeit.mark_start("collect")
-            for data in self.collector:
+            for data in collect(self.collector) if self.remote_collector else self.collector:
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
-                bar.update(data.numel())
+                bar.update(self.counters.frames - bar.n)
                 bar.set_postfix(
                     train_return=self.last_train_return,
                     eval_return=self.last_eval_return,
@@ -267,6 +312,11 @@ class OffPolicyTrainer:
                 timeit.mark_start("collect")
             else:
                 self._save()
+        except CollectorWorkerError as err:
+            raise CollectorWorkerError(
+                f"{err}; the replay buffer and learner are intact: checkpoint {self._save()}; "
+                "continue with resume=true"
+            ) from err
         finally:
             bar.close()
             self.collector.shutdown()
@@ -275,18 +325,23 @@ class OffPolicyTrainer:
         return {"frames": self.counters.frames, "eval_return": self.last_eval_return}
 
     def _iteration(self, data) -> dict[str, float]:
-        """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence."""
+        """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence.
+
+        ``data`` is ``None`` when Ray workers wrote the batch into the replay actor themselves.
+        """
         cfg, logs = self.cfg, {}
-        self.replay.extend(data.reshape(-1))
-        self.counters.frames += data.numel()
-        self.agent.exploration_step(data.numel())
+        frames = cfg.collector.frames_per_batch if data is None else data.numel()
+        if data is not None:
+            self.replay.extend(data.reshape(-1))
+        self.counters.frames += frames
+        self.agent.exploration_step(frames)
         if self.counters.frames > cfg.collector.init_random_frames:
             log_due = self.counters.frames >= self._next["log"]
             for step in range(cfg.collector.updates_per_batch):
                 self.agent.loss.report_diagnostics = log_due and step == cfg.collector.updates_per_batch - 1
                 logs.update(self.train_step())
-        finished = data["next", "done"].squeeze(-1)
-        if finished.any():
+        finished = None if data is None else data["next", "done"].squeeze(-1)
+        if finished is not None and finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
             logs["train/episode_return"] = self.last_train_return
         if self._due("log", cfg.logger.every_frames):
@@ -328,7 +383,7 @@ class OffPolicyTrainer:
                 {f"train/{key}": float(value.detach()) for key, value in out.items() if value.numel() == 1}
             )
         sampler = self.replay.sampler
-        if hasattr(sampler, "diagnostics"):
+        if self.cfg.replay.kind == "impper":
             state = sampler.diagnostics()
             metrics.update(
                 {f"impper/{key}": float(state[key]) for key in ("predicted_sum", "min_q", "stored_sum")}

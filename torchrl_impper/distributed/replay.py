@@ -1,0 +1,146 @@
+"""The replay memory as a Ray actor, through TorchRL's own Ray service backend.
+
+``make_replay_buffer(..., buffer_class=ReplayService, buffer_options={"service_backend": "ray"})``
+returns TorchRL's :class:`~torchrl.data.RayReplayBuffer`: storage, :class:`ImpPERSampler` and
+:class:`TimestampWriter` are built *inside* one actor, so the timestamps, the clock and the sum
+model live with the data and every writer (the learner, or each collector worker through
+``RayReplayBuffer.client()``) is stamped by the same clock, in the order the actor receives the
+writes. ``sample``, ``extend``, ``update_tensordict_priority``, ``state_dict`` and
+``load_state_dict`` are TorchRL's remote calls.
+
+What TorchRL does not forward is the sampler itself: a Ray actor exposes the methods of its
+class only, and ``sampler`` is an attribute. :class:`ReplayService` adds the two methods that
+reach it, and :class:`RemoteReplayBuffer` gives the learner ``.sampler`` and ``.storage`` views
+built on them, so :class:`ImpPERSchedule` (sweep, refit, predict), TorchRL's ``LinearScheduler``
+(beta) and the trainer's diagnostics run unchanged. A sweep reads the memory through the
+buffer's ``__getitem__`` (the actor applies the buffer's transform), so the learner's copy of
+the transform is empty.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torchrl.data import TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.envs import Compose
+
+
+class ReplayService(TensorDictReplayBuffer):
+    """The buffer class the Ray actor hosts: a ``TensorDictReplayBuffer`` whose sampler can be
+    called remotely."""
+
+    def sampler_call(self, name: str, *args: Any, **kwargs: Any) -> Any:
+        """Returns ``getattr(self.sampler, name)(*args, **kwargs)``."""
+        return getattr(self.sampler, name)(*args, **kwargs)
+
+    def sampler_attribute(self, name: str, *value: Any) -> Any:
+        """Reads the sampler's attribute ``name``, or sets it to the one optional ``value``."""
+        if value:
+            setattr(self.sampler, name, *value)
+            return None
+        return getattr(self.sampler, name)
+
+    def sampler_type(self) -> type:
+        return type(self.sampler)
+
+
+class RemoteSampler(Sampler):
+    """The learner's handle on the sampler in the replay actor (one round trip per call).
+
+    A TorchRL ``Sampler`` so that TorchRL's ``LinearScheduler`` anneals its ``beta``;
+    ``sampler_type`` is the class of the remote sampler, which :class:`ImpPERSchedule` checks.
+    Drawing stays in the actor (``replay.sample()``).
+    """
+
+    def __init__(self, client: Any) -> None:
+        self._client = client
+        self.sampler_type = client.sampler_type()
+
+    def _call(self, name: str, *args: Any, **kwargs: Any) -> Any:
+        return self._client.sampler_call(name, *args, **kwargs)
+
+    def sample(self, storage: Any, batch_size: int) -> tuple[Any, dict]:
+        raise TypeError("the remote sampler draws inside the replay actor: call replay.sample()")
+
+    def refit(self, td_error: torch.Tensor) -> dict[str, float]:
+        return self._call("refit", td_error)
+
+    def predict(self) -> None:
+        return self._call("predict")
+
+    def diagnostics(self) -> dict[str, Any]:
+        return self._call("diagnostics")
+
+    def update_priority(self, index: Any, priority: Any, **kwargs: Any) -> None:
+        return self._call("update_priority", index, priority, **kwargs)
+
+    def mark_update(self, index: Any, **kwargs: Any) -> None:
+        return self._call("mark_update", index, **kwargs)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self._call("state_dict")
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        return self._call("load_state_dict", state_dict)
+
+    def _empty(self) -> None:
+        return self._call("_empty")
+
+    def dumps(self, path: Any) -> None:
+        return self._call("dumps", path)
+
+    def loads(self, path: Any) -> None:
+        return self._call("loads", path)
+
+    def __getattr__(self, name: str) -> Any:
+        """Other public attributes (``beta``, ``clock``, ``stored_sum``) are read remotely."""
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return self._client.sampler_attribute(name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name.startswith("_") or name == "sampler_type":
+            object.__setattr__(self, name, value)
+        else:
+            self._client.sampler_attribute(name, value)
+
+
+class RemoteStorage:
+    """``len`` and ``get`` of the actor's storage, what a sweep reads."""
+
+    def __init__(self, client: Any) -> None:
+        self._client = client
+
+    def __len__(self) -> int:
+        return len(self._client)
+
+    def get(self, index: Any) -> Any:
+        return self._client[index]
+
+
+class RemoteReplayBuffer:
+    """The learner's view of a :class:`~torchrl.data.RayReplayBuffer` hosting a
+    :class:`ReplayService`: TorchRL's owner object plus ``sampler``, ``storage`` and
+    ``transform`` as the local buffer has them.
+
+    Every other attribute (``sample``, ``extend``, ``update_tensordict_priority``,
+    ``update_priority``, ``state_dict``, ``load_state_dict``, ``client``, ``write_count``,
+    ``shutdown``) is the owner's.
+    """
+
+    def __init__(self, service: Any) -> None:
+        self.service = service
+        client = service.client()
+        self.sampler = RemoteSampler(client)
+        self.storage = RemoteStorage(client)
+        self.transform = Compose()
+
+    def __len__(self) -> int:
+        return len(self.service)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "service":  # not set yet (e.g. while unpickling)
+            raise AttributeError(name)
+        return getattr(self.service, name)
