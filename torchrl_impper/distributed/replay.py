@@ -12,17 +12,20 @@ What TorchRL does not forward is the sampler itself: a Ray actor exposes the met
 class only, and ``sampler`` is an attribute. :class:`ReplayService` adds the two methods that
 reach it, and :class:`RemoteReplayBuffer` gives the learner ``.sampler`` and ``.storage`` views
 built on them, so :class:`ImpPERSchedule` (sweep, refit, predict), TorchRL's ``LinearScheduler``
-(beta) and the trainer's diagnostics run unchanged. A sweep reads the memory through the
+(beta) and the trainer's diagnostics run unchanged, and ``dump``/``load`` that write and read
+the local buffer's checkpoint format on the learner's disk. A sweep reads the memory through the
 buffer's ``__getitem__`` (the actor applies the buffer's transform), so the learner's copy of
 the transform is empty.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.envs import Compose
 
@@ -123,19 +126,39 @@ class RemoteStorage:
 class RemoteReplayBuffer:
     """The learner's view of a :class:`~torchrl.data.RayReplayBuffer` hosting a
     :class:`ReplayService`: TorchRL's owner object plus ``sampler``, ``storage`` and
-    ``transform`` as the local buffer has them.
+    ``transform`` as the local buffer has them, and ``dump``/``load`` in the local format.
+
+    Args:
+        service: the ``RayReplayBuffer``.
+        make_local: builds an empty local buffer of the same kind and options.
 
     Every other attribute (``sample``, ``extend``, ``update_tensordict_priority``,
-    ``update_priority``, ``state_dict``, ``load_state_dict``, ``client``, ``write_count``,
-    ``shutdown``) is the owner's.
+    ``update_priority``, ``state_dict``, ``load_state_dict``, ``empty``, ``client``,
+    ``write_count``, ``shutdown``) is the owner's.
     """
 
-    def __init__(self, service: Any) -> None:
+    def __init__(self, service: Any, make_local: Callable[[], ReplayBuffer]) -> None:
         self.service = service
+        self.make_local = make_local
         client = service.client()
         self.sampler = RemoteSampler(client)
         self.storage = RemoteStorage(client)
         self.transform = Compose()
+
+    def dump(self, path: str | Path) -> None:
+        """Fetches the actor's whole state (storage, sampler with its timestamps and sum model,
+        writer, RNG) into a local twin and lets TorchRL dump the twin: a checkpoint on the
+        learner's disk, in the same format as a local run's, whichever node hosts the actor."""
+        twin = self.make_local()
+        twin.load_state_dict(self.service.state_dict())
+        twin.dump(path)
+
+    def load(self, path: str | Path) -> None:
+        """Loads a dump (from a local or a Ray run) into a local twin and pushes its state into
+        the actor."""
+        twin = self.make_local()
+        twin.load(path)
+        self.service.load_state_dict(twin.state_dict())
 
     def __len__(self) -> int:
         return len(self.service)

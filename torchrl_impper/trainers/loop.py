@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import pickle
 import signal
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,6 @@ from torchrl.checkpoint import (
     Checkpoint,
     CheckpointRotation,
     GlobalRNGState,
-    StateDictCheckpointAdapter,
 )
 from torchrl.collectors import Collector
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
@@ -148,6 +148,7 @@ class OffPolicyTrainer:
             "optimizer": self.agent.optimizer,
             "policy": self.agent.policy,
             "target_updater": self.agent.target_updater,
+            "replay": self.replay,
             "schedule": self.schedule,
             "counters": self.counters,
             "rng": GlobalRNGState(),
@@ -158,10 +159,6 @@ class OffPolicyTrainer:
         if self.beta_scheduler is not None:
             components["beta_scheduler"] = self.beta_scheduler
         self.checkpoint = Checkpoint(**components)
-        # a remote memory is saved from and restored into the actor through its state_dict
-        remote = isinstance(self.replay, RemoteReplayBuffer)
-        adapter = StateDictCheckpointAdapter(payload_format="torch") if remote else None  # sum-trees pickle
-        self.checkpoint.register("replay", self.replay, adapter=adapter)
         self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=cfg.checkpoint.keep_last)
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")
@@ -169,26 +166,29 @@ class OffPolicyTrainer:
     def _make_replay(self, cfg: Any):
         rc = cfg.replay
         options = {name: rc[name] for name in IMPPER_OPTIONS} if rc.kind == "impper" else {}
-        if rc.backend == "ray":
-            service = {
-                "ray_init_config": ray_init_config(cfg.ray),
-                "remote_config": {"num_cpus": cfg.ray.buffer_cpus},
-            }
-            options.update(
-                buffer_class=ReplayService,
-                buffer_options={"service_backend": "ray", "service_backend_options": service},
-            )
-        replay = make_replay_buffer(
+        make = partial(
+            make_replay_buffer,
             rc.kind,
             rc.capacity,
             batch_size=rc.batch_size,
             alpha=rc.alpha,
             beta=rc.beta,
             eps=rc.eps,
-            generator=torch.Generator().manual_seed(cfg.seed),
             **options,
         )
-        return RemoteReplayBuffer(replay) if rc.backend == "ray" else replay
+        generator = torch.Generator().manual_seed(cfg.seed)
+        if rc.backend == "local":
+            return make(generator=generator)
+        service = {
+            "ray_init_config": ray_init_config(cfg.ray),
+            "remote_config": {"num_cpus": cfg.ray.buffer_cpus},
+        }
+        remote = make(
+            generator=generator,
+            buffer_class=ReplayService,
+            buffer_options={"service_backend": "ray", "service_backend_options": service},
+        )
+        return RemoteReplayBuffer(remote, make_local=make)
 
     def _make_collector(self, cfg: Any):
         if self.remote_collector:

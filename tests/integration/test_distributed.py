@@ -1,0 +1,189 @@
+"""Ray mode on a private Ray instance (2 CPUs, loopback): the Imp-PER buffer in a TorchRL
+``RayReplayBuffer`` actor, two TorchRL Ray collector workers writing into it, the learner
+sampling, updating priorities and sweeping through the client; checkpoints, a dead worker, and
+the config checks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import ray
+import torch
+from torchrl.checkpoint import Checkpoint
+
+from tests.integration.helpers import compose_config, scalars
+from torchrl_impper import make_replay_buffer
+from torchrl_impper.distributed import INSTALL_HINT, CollectorWorkerError
+from torchrl_impper.trainers.config import validate
+from torchrl_impper.trainers.loop import OffPolicyTrainer
+
+RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
+# 2,000 CartPole frames, 900 updates: enough for the greedy policy to beat random play
+LEARN = [
+    "collector.total_frames=2000",
+    "collector.frames_per_batch=20",
+    "collector.init_random_frames=200",
+    "collector.updates_per_batch=10",
+    "algo.lr=2e-3",
+    "algo.target_update_every=50",
+    "algo.eps_frames=1000",
+    "algo.eps_end=0.05",
+    "replay.capacity=2000",
+    "replay.batch_size=64",
+    "replay.refit_every=200",
+    "replay.predict_every=20",
+    "eval.every_frames=500",
+    "eval.episodes=5",
+    "eval.max_steps=500",
+    "eval.stop_return=null",
+    "checkpoint.every_frames=1000",
+    "logger.every_frames=500",
+    "progress=false",
+]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    """One Ray instance for the module: 2 CPUs (this machine), loopback only, no dashboard."""
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def local_copy(cfg, state: dict):
+    """A local buffer built from ``cfg`` holding ``state`` (the actor's, or a checkpoint's)."""
+    rc = cfg.replay
+    rb = make_replay_buffer(
+        "impper", rc.capacity, batch_size=rc.batch_size, alpha=rc.alpha, beta=rc.beta, eps=rc.eps
+    )
+    rb.load_state_dict(state)
+    return rb
+
+
+def replay_only(trainer: OffPolicyTrainer) -> Checkpoint:
+    return Checkpoint(replay=trainer.replay)
+
+
+def random_return(trainer: OffPolicyTrainer, episodes: int) -> float:
+    """Mean return of uniform-random play on the evaluation environment."""
+    env, returns = trainer.eval_env, []
+    for episode in range(episodes):
+        env.set_seed(1234 + episode)
+        returns.append(float(env.rollout(500)["next", "reward"].sum()))
+    return sum(returns) / len(returns)
+
+
+def test_distributed_cartpole_two_writers_one_learner(tmp_path):
+    cfg = compose_config(*RAY, *LEARN)
+    trainer = OffPolicyTrainer(cfg, tmp_path)
+    try:
+        result = trainer.train()
+        assert result["frames"] == 2000
+
+        # the run learns: finite losses, greedy return well above random play
+        metrics = scalars(tmp_path)
+        assert metrics["train/loss"] and all(math.isfinite(v) for _, v in metrics["train/loss"])
+        assert all(v == 0.0 for _, v in metrics["impper/fallback"])  # sweeps ran in the actor
+        best = max(v for _, v in metrics["eval/return"])
+        assert best > 2 * random_return(trainer, 5), metrics["eval/return"]
+
+        # two writers, one clock: every stored stamp is distinct and the stamps are the last
+        # len(memory) ticks of a clock that counted every frame of both workers
+        rb = local_copy(cfg, trainer.replay.state_dict())
+        stamps = rb.storage[:]["timestamp"]
+        assert rb.writer.clock == 2000 and len(rb) == 2000
+        assert torch.equal(stamps.sort().values, torch.arange(1, 2001))
+        timestamps = rb.sampler.timestamps
+        np.testing.assert_array_equal(timestamps.stamps("insertion"), stamps.numpy())
+        for source in ("insertion", "last_write"):
+            assert timestamps.stamp_sum(source) == int(timestamps.stamps(source).sum())
+        assert trainer.replay.sampler.feature_sum() == float(timestamps.stamp_sum("last_write"))
+
+        # the priorities the learner writes are the ones the actor-side sampler holds
+        batch = trainer.replay.sample()
+        batch["td_error"] = torch.rand(batch.shape[0], generator=torch.Generator().manual_seed(0)) + 0.1
+        trainer.replay.update_tensordict_priority(batch)
+        held = local_copy(cfg, trainer.replay.state_dict()).sampler
+        last = {int(i): float(td) for i, td in zip(batch["index"], batch["td_error"], strict=True)}
+        index = torch.tensor(list(last))
+        expected = (torch.tensor(list(last.values())) + cfg.replay.eps) ** cfg.replay.alpha
+        torch.testing.assert_close(torch.as_tensor(held._sum_tree[index.numpy()]), expected)
+        assert held.timestamps.stamps("last_write")[index.numpy()].tolist() == [2000] * len(index)
+
+        # the checkpoint written at the end holds the actor's memory and pushes it back
+        before = trainer.replay.state_dict()
+        trainer.replay.empty()
+        assert len(trainer.replay) == 0
+        replay_only(trainer).load(trainer.rotation.latest(), components=["replay"])
+        after = trainer.replay.state_dict()
+        assert len(trainer.replay) == 2000
+        assert torch.equal(
+            before["_storage"]["_storage"]["timestamp"], after["_storage"]["_storage"]["timestamp"]
+        )
+        assert after["_writer"]["_write_count"] == 2000
+    finally:
+        trainer.close()
+
+
+def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
+    cfg = compose_config("debug=smoke", *RAY, "checkpoint.every_frames=0")
+    trainer = OffPolicyTrainer(cfg, tmp_path)
+    iteration = trainer._iteration
+
+    def kill_worker_after_200_frames(data):
+        logs = iteration(data)
+        if trainer.counters.frames == 200:
+            ray.kill(trainer.collector.remote_collectors[0])
+        return logs
+
+    trainer._iteration = kill_worker_after_200_frames
+    try:
+        with pytest.raises(CollectorWorkerError, match="collector worker died .* checkpoint .*resume=true"):
+            trainer.train()
+        # the actor kept every frame written before the death (and the surviving worker's last)
+        kept = len(trainer.replay)
+        assert kept in (200, 205)
+        checkpoint = trainer.rotation.latest()
+        assert int(checkpoint.name.split("-")[1]) == 200
+        trainer.replay.empty()
+        replay_only(trainer).load(checkpoint, components=["replay"])
+        assert len(trainer.replay) == kept
+    finally:
+        trainer.close()
+
+
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (["collector.backend=slurm"], "collector.backend='slurm' is not one of"),
+        (["replay.backend=remote"], "replay.backend='remote' is not one of"),
+        (["collector.num_workers=2"], "collector.num_workers=2 needs collector.backend=ray"),
+        (["collector.backend=ray", "collector.num_workers=0"], "collector.num_workers=0 must be >= 1"),
+        (
+            ["collector.backend=ray", "collector.num_workers=3"],
+            "collector.frames_per_batch=10 must be a multiple of collector.num_workers=3",
+        ),
+        (
+            ["collector.backend=ray", "collector.num_workers=2", "ray.num_cpus=2", "ray.buffer_cpus=1"],
+            r"= 3.0 CPUs, more than the 2 of this Ray instance: lower ray.worker_cpus",
+        ),
+    ],
+)
+def test_bad_distribution_settings_fail_validation(overrides, match):
+    with pytest.raises(ValueError, match=match):
+        validate(compose_config(*overrides))
+
+
+@pytest.mark.parametrize("option", ["collector.backend=ray", "replay.backend=ray"])
+def test_without_ray_the_backend_names_the_extra(option, monkeypatch):
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "ray" else find_spec(name, *a)
+    )
+    with pytest.raises(ValueError, match=f"^{option} needs Ray, which is not installed: ") as err:
+        validate(compose_config(option))
+    assert str(err.value).endswith(INSTALL_HINT) and "\n" not in str(err.value)
