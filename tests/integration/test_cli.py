@@ -47,15 +47,14 @@ def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
     assert_finite_metrics(tmp_path)
 
 
-def test_cli_sweep_two_by_two_with_the_joblib_launcher(tmp_path):
+def test_cli_sweep_two_by_two_with_the_project_joblib_preset(tmp_path):
     proc = cli(
         "-m",
         "debug=smoke",
         "replay=per,impper",
         "seed=0,1",
         f"hydra.sweep.dir={tmp_path}",
-        "hydra/launcher=joblib",
-        "hydra.launcher.n_jobs=2",
+        "hydra/launcher=impper_joblib",  # the joblib launcher, 2 processes
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     runs = sorted(p for p in tmp_path.iterdir() if p.is_dir())

@@ -51,7 +51,8 @@ def test_every_replay_field_feeds_a_constructor():
     from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule
     from torchrl_impper.trainers.config import ReplayConfig
 
-    consumed = {"kind", "beta_end"}  # the buffer factory's first argument; the beta scheduler
+    # the buffer factory's first argument; the beta scheduler; the trainer's choice of buffer class
+    consumed = {"kind", "beta_end", "backend"}
     for constructor in (ImpPERSampler.__init__, make_replay_buffer, make_schedule, ImpPERLoss.__init__):
         consumed |= set(inspect.signature(constructor).parameters)
     assert {f.name for f in fields(ReplayConfig)} <= consumed
@@ -72,6 +73,26 @@ def test_every_replay_field_feeds_a_constructor():
 def test_bad_values_fail_validation(override, match):
     with pytest.raises(ValueError, match=match):
         validate(compose_config(override))
+
+
+@pytest.mark.parametrize(
+    ("preset", "launcher"),
+    [
+        ("impper_joblib", "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"),
+        ("impper_slurm", "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"),
+        ("impper_ray", "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher"),
+    ],
+)
+def test_launcher_presets_compose_onto_their_plugins(preset, launcher):
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_impper.train import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[f"hydra/launcher={preset}"], return_hydra_config=True)
+    assert cfg.hydra.launcher._target_ == launcher
+    if preset == "impper_slurm":  # the plugin's schema underneath: its fields are all there
+        assert cfg.hydra.launcher.partition is None and cfg.hydra.launcher.cpus_per_task == 4
 
 
 def test_type_errors_fail_at_compose():
