@@ -9,14 +9,19 @@ fit at once). Side by side in one process, the order of the modes rotating each 
 * ``collect``: frames per second of the collector alone (each batch stored; no learning);
 * ``sample_update``: seconds per ``replay.sample()`` + ``replay.update_tensordict_priority()``
   on the same filled memory (``--fill`` items), the learner-side cost of a remote memory;
-* ``train``: a fresh ``OffPolicyTrainer.train()`` of ``--train-frames`` frames per mode and round
-  (``--train-rounds`` rounds)
-  (collection, ``updates_per_batch`` updates per batch, sweeps, the final checkpoint): frames/s
-  and updates/s end to end, and the seconds to build it (Ray workers start).
+* ``train``: a fresh ``OffPolicyTrainer.train()`` of ``--train-frames`` frames per mode, in each
+  of ``--train-rounds`` rounds (collection, ``updates_per_batch`` updates per batch, sweeps, the
+  final checkpoint): frames/s and updates/s end to end, and the seconds to build it (Ray
+  workers start).
+
+``--frames-per-batch`` (default 10, the trainer's) sets the frames per collector batch, split
+evenly among the workers; ``--train-rounds 0`` skips the training runs.
 
 Medians over rounds, and medians of per-round ratios to ``local``.
 
-    python scripts/bench_distributed.py --rounds 5
+    python scripts/bench_distributed.py
+    python scripts/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
+        --out docs/results/bench_distributed_fpb100.json
 """
 
 from __future__ import annotations
@@ -53,6 +58,7 @@ def config(mode: str, args: argparse.Namespace, *extra: str):
         "ray.log_to_driver=false",
         "progress=false",
         "eval.stop_return=null",
+        f"collector.frames_per_batch={args.frames_per_batch}",
         *extra,
     ]
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
@@ -147,6 +153,7 @@ def main() -> None:
     parser.add_argument("--sample-updates", type=int, default=100, help="sample + update calls per round")
     parser.add_argument("--train-rounds", type=int, default=3, help="training runs per mode")
     parser.add_argument("--train-frames", type=int, default=800, help="frames per training run")
+    parser.add_argument("--frames-per-batch", type=int, default=10)
     parser.add_argument("--num-cpus", type=int, default=2)
     parser.add_argument("--worker-cpus", type=float, default=0.5)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench_distributed.json")
@@ -161,7 +168,7 @@ def main() -> None:
         live_times = measure_live(live, args)
         for trainer, _ in live.values():
             trainer.close()
-        train_times = measure_training(args, Path(tmp))
+        train_times = measure_training(args, Path(tmp)) if args.train_rounds else {}
     ray.shutdown()
     results = {
         "command": "python scripts/bench_distributed.py "
@@ -175,9 +182,10 @@ def main() -> None:
             "ray": ray.__version__,
             "torch_threads": 1,
         },
-        "config": "impper-train defaults: CartPole-v1, Imp-PER DDQN, batch 32, 10 updates per 10-frame batch",
+        "config": "impper-train defaults (CartPole-v1, Imp-PER DDQN, batch 32, 10 updates per batch), "
+        f"{args.frames_per_batch} frames per collector batch",
         "live": summarise(live_times),
-        "train": summarise(train_times),
+        "train": summarise(train_times) if args.train_rounds else {},
     }
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     for section in ("live", "train"):

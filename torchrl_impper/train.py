@@ -5,7 +5,7 @@ Examples::
     impper-train                                     # Imp-PER DDQN on CartPole-v1
     impper-train replay=per seed=3
     impper-train algo=ddpg env=inverted_pendulum replay=impper
-    impper-train -m replay=uniform,per,impper seed=0,1,2 hydra/launcher=joblib
+    impper-train -m replay=uniform,per,impper seed=0,1,2 hydra/launcher=impper_joblib
     impper-train hydra.run.dir=outputs/my_run resume=true
 """
 
