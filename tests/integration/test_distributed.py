@@ -155,6 +155,30 @@ def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
 
 
 @pytest.mark.parametrize(
+    "overrides",
+    [
+        ["collector.backend=ray", "collector.num_workers=2"],  # workers send batches to the learner
+        ["replay.backend=ray"],  # a local collector, the learner writes into the actor
+        [*RAY, "algo=ddpg", "env=inverted_pendulum"],
+    ],
+    ids=["ray-collector", "ray-replay", "ddpg"],
+)
+def test_each_backend_alone_and_ddpg_run(overrides, tmp_path):
+    cfg = compose_config("debug=smoke", "ray.log_to_driver=false", *overrides)
+    trainer = OffPolicyTrainer(cfg, tmp_path)
+    try:
+        assert trainer.train()["frames"] == 400
+        assert len(trainer.replay) == 300  # the capacity: every frame reached the memory
+        assert trainer.replay.write_count == 400
+    finally:
+        trainer.close()
+    metrics = scalars(tmp_path)
+    losses = [key for key in metrics if key in ("train/loss", "train/loss_value")]
+    assert losses and all(math.isfinite(v) for key in losses for _, v in metrics[key])
+    assert list((tmp_path / "checkpoints").iterdir())
+
+
+@pytest.mark.parametrize(
     ("overrides", "match"),
     [
         (["collector.backend=slurm"], "collector.backend='slurm' is not one of"),
