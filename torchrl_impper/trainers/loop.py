@@ -31,11 +31,7 @@ from typing import Any
 import torch
 import tqdm
 from torchrl import timeit
-from torchrl.checkpoint import (
-    Checkpoint,
-    CheckpointRotation,
-    GlobalRNGState,
-)
+from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
 from torchrl.collectors import Collector
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.envs import ExplorationType, set_exploration_type
