@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 import pickle
 import signal
+import time
 from pathlib import Path
 from typing import Any
 
@@ -77,11 +78,12 @@ class Counters:
         self.frames = 0
         self.updates = 0
         self.evaluations = 0
+        self.train_seconds = 0.0  # wall-clock of the run so far, evaluations excluded
 
-    def state_dict(self) -> dict[str, int]:
+    def state_dict(self) -> dict[str, float]:
         return dict(vars(self))
 
-    def load_state_dict(self, state: dict[str, int]) -> None:
+    def load_state_dict(self, state: dict[str, float]) -> None:
         vars(self).update(state)
 
 
@@ -249,6 +251,7 @@ class OffPolicyTrainer:
                 ("checkpoint", cfg.checkpoint.every_frames),
             )
         }
+        self._clock = time.perf_counter()
         try:
             timeit.mark_start("collect")
             for data in self.collector:
@@ -292,7 +295,11 @@ class OffPolicyTrainer:
         if self._due("log", cfg.logger.every_frames):
             logs.update(self._periodic_metrics())
         if self._due("eval", cfg.eval.every_frames):
+            now = time.perf_counter()
+            self.counters.train_seconds += now - self._clock
+            logs["time/train_seconds"] = self.counters.train_seconds
             self.last_eval_return = logs["eval/return"] = self.evaluate()
+            self._clock = time.perf_counter()
         self._log(logs)
         if cfg.checkpoint.every_frames and self._due("checkpoint", cfg.checkpoint.every_frames):
             self._save()

@@ -1,0 +1,5 @@
+"""Reading run folders and aggregating results: the tools behind ``scripts/`` studies and plots."""
+
+from torchrl_impper.analysis.machine import environment
+
+__all__ = ["environment"]
