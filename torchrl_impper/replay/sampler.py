@@ -207,6 +207,11 @@ class ImpPERSampler(PrioritizedSampler):
         self._reset_model()
 
     @property
+    def eps(self) -> float:
+        """:math:`\\epsilon`, the priority offset."""
+        return self._eps
+
+    @property
     def timestamps(self) -> SlotTimestamps:
         """The per-slot stamps and their running sums (read-only use)."""
         return self._timestamps
@@ -230,6 +235,11 @@ class ImpPERSampler(PrioritizedSampler):
     def stored_min(self) -> float:
         """The smallest stored tree value :math:`\\min_i (|\\delta_i| + \\epsilon)^\\alpha`."""
         return float(self._min_tree.query(0, self._max_capacity))
+
+    def stored_priorities(self) -> np.ndarray:
+        """The stored tree values :math:`(|\\delta_i| + \\epsilon)^\\alpha` of slots ``0..size-1``
+        (float64; they sum to :attr:`stored_sum`)."""
+        return np.asarray(self._sum_tree[np.arange(self._timestamps.size)], dtype=np.float64)
 
     def feature_sum(self) -> float:
         """:math:`x_2`: the timestamp sum, or the age sum :math:`t\\,n - \\sum_i \\tau_i`."""
@@ -411,7 +421,7 @@ class ImpPERSampler(PrioritizedSampler):
         if not (fresh.min() >= 0 and fresh.max() < np.inf):
             raise ValueError("refit got a NaN, inf or negative |td_error|; nothing was changed.")
         fresh = (fresh + self._eps) ** self._alpha
-        stored = np.asarray(self._sum_tree[np.arange(n)], dtype=np.float64)
+        stored = self.stored_priorities()
         features = self._slot_features()
         x1, x2 = stored.sum(), features.sum()
         model_before = self._model.predict(x1, x2, n)

@@ -1,0 +1,69 @@
+"""Run folders (one ``impper-train`` run each, e.g. a Hydra multirun's job folders) as data.
+
+A run folder holds ``config_resolved.yaml`` (written by the trainer before it starts) and the CSV
+logger's scalars under ``logs/metrics/scalars/<name>.csv`` (``frame,value`` rows).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_FILE = "config_resolved.yaml"
+
+
+@dataclass
+class Run:
+    path: Path
+    config: DictConfig
+    scalars: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (frames, values)
+
+    def get(self, key: str) -> object:
+        """A config value by dotted key, e.g. ``run.get("replay.kind")``."""
+        return OmegaConf.select(self.config, key, throw_on_missing=True)
+
+    def curve(self, metric: str) -> tuple[np.ndarray, np.ndarray]:
+        if metric not in self.scalars:
+            raise KeyError(f"{self.path}: no scalar {metric!r}; it has {sorted(self.scalars)}")
+        return self.scalars[metric]
+
+
+def read_scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every scalar the CSV logger wrote: name -> (frames, values), in logging order."""
+    root = Path(run_dir) / "logs" / "metrics" / "scalars"
+    out = {}
+    for path in sorted(root.rglob("*.csv")):
+        rows = np.loadtxt(path, delimiter=",", ndmin=2)
+        out[str(path.relative_to(root).with_suffix(""))] = (rows[:, 0].astype(np.int64), rows[:, 1])
+    return out
+
+
+def find_runs(*roots: Path) -> list[Run]:
+    """Every run folder under ``roots`` (searched recursively), sorted by path."""
+    folders = sorted({p.parent for root in roots for p in Path(root).rglob(CONFIG_FILE)})
+    if not folders:
+        raise FileNotFoundError(f"no run folder ({CONFIG_FILE}) under {', '.join(map(str, roots))}")
+    return [Run(folder, OmegaConf.load(folder / CONFIG_FILE), read_scalars(folder)) for folder in folders]
+
+
+def group_runs(runs: list[Run], *keys: str) -> dict[tuple, list[Run]]:
+    """Runs grouped by the values of config ``keys`` (e.g. ``"env.name", "replay.kind"``)."""
+    groups: dict[tuple, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(tuple(run.get(key) for key in keys), []).append(run)
+    return groups
+
+
+def curves_on_grid(runs: list[Run], metric: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(frames, values[run, point])`` on the frames every run logged (runs cut to the shortest)."""
+    curves = [run.curve(metric) for run in runs]
+    common = curves[0][0]
+    for frames, _ in curves[1:]:
+        common = np.intersect1d(common, frames)
+    if common.size == 0:
+        raise ValueError(f"the runs share no logged frame for {metric!r}")
+    values = np.stack([vals[np.searchsorted(frames, common)] for frames, vals in curves])
+    return common, values
