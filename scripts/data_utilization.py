@@ -26,7 +26,16 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
+from torchrl_impper.analysis import environment
+from torchrl_impper.analysis.curves import first_reach, normalized_auc, value_at
+from torchrl_impper.analysis.plotting import plot_iqm_curves
+from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, group_runs
+from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
+
 ROOT = Path(__file__).resolve().parents[1]
+BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
@@ -103,8 +112,6 @@ def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> None:
-    from torchrl_impper.analysis import environment
-
     jobs = [(CELLS[name], r, seed) for name in args.cells for seed in args.seeds for r in CELLS[name].replays]
 
     args.runs_dir.mkdir(parents=True, exist_ok=True)
@@ -114,18 +121,95 @@ def run(args: argparse.Namespace) -> None:
             print(message, flush=True)
 
 
-def report(args: argparse.Namespace) -> None:
-    from torchrl_impper.analysis import write_report
-
-    cells = {name: CELLS[name] for name in args.cells if (args.runs_dir / name).exists()}
-    write_report(
-        {name: (args.runs_dir / name, cell.threshold) for name, cell in cells.items()},
-        out_json=args.out,
-        figure_prefix=args.out.with_suffix(""),
-        baseline="per",
-        candidate="impper",
-        bootstrap_reps=args.reps,
+def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
+    """One run's summary: return at fixed budgets, normalised AUC, final greedy return, and frames
+    and wall-clock seconds (evaluations excluded) to the cell's threshold. A run that never reached
+    it is censored at its budget and at its total seconds (lower bounds); ``reached`` says which."""
+    frames, returns = run.curve("eval/return")
+    seconds_frames, seconds = run.curve("time/train_seconds")
+    budget = float(run.get("collector.total_frames"))
+    reach = first_reach(frames, returns, cell.threshold)
+    reached = bool(np.isfinite(reach))
+    metrics = {
+        f"return_at_{int(f * 100)}pct": value_at(frames, returns, f * budget) for f in BUDGET_FRACTIONS
+    }
+    metrics.update(
+        auc=normalized_auc(frames, returns),
+        final_return=float(returns[-1]),
+        frames_to_threshold=reach if reached else budget,
+        seconds_to_threshold=value_at(seconds_frames, seconds, reach) if reached else float(seconds[-1]),
+        reached=float(reached),
     )
+    return metrics
+
+
+def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
+    """Per replay and metric: the IQM and 95% CI over seeds, and P(Imp-PER > PER)."""
+    per_run = {replay: [run_metrics(r, cell) for r in group] for replay, group in runs.items()}
+    out = {
+        "threshold": cell.threshold,
+        "budget_frames": float(next(iter(runs.values()))[0].get("collector.total_frames")),
+        "reached": {replay: float(np.mean([r["reached"] for r in rows])) for replay, rows in per_run.items()},
+        "metrics": {},
+    }
+    for metric in (m for m in next(iter(per_run.values()))[0] if m != "reached"):
+        scores = {replay: np.array([r[metric] for r in rows]) for replay, rows in per_run.items()}
+        out["metrics"][metric] = iqm_with_ci(scores, reps=reps)
+        if "per" in scores and "impper" in scores:
+            sign = -1.0 if metric.endswith("to_threshold") else 1.0  # fewer frames / seconds is better
+            out["metrics"][metric]["p_impper_better_than_per"] = probability_of_improvement(
+                sign * scores["impper"], sign * scores["per"], reps=reps
+            )
+    return out
+
+
+def report(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    results = {"environment": environment(), "command": " ".join(["python", *sys.argv]), "cells": {}}
+    names = [name for name in args.cells if (args.runs_dir / name).exists()]
+    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        finished = [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
+        groups = {kind: runs for (kind,), runs in group_runs(finished, "replay.kind").items()}
+        groups = {kind: groups[kind] for kind in CELLS[name].replays if kind in groups}
+        results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
+        plot_iqm_curves(ax, {k: curves_on_grid(v, "eval/return") for k, v in groups.items()}, reps=args.reps)
+        ax.axhline(CELLS[name].threshold, color="grey", ls=":", lw=1)
+        ax.set_title(f"{finished[0].get('env.name')} ({finished[0].get('algo.name')})")
+        ax.set_xlabel("frames")
+    axes[0, 0].set_ylabel("greedy return (IQM, 95% CI)")
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out.with_suffix(".png"), dpi=110)
+    args.out.write_text(json.dumps(results, indent=1))
+    print(markdown_tables(results))
+
+
+def markdown_tables(results: dict) -> str:
+    lines = []
+    for name, cell in results["cells"].items():
+        metrics = cell["metrics"]
+        lines += [
+            f"**{name}** (threshold {cell['threshold']:g}, budget {cell['budget_frames']:.0f} frames)",
+            "",
+        ]
+        lines += ["| metric | " + " | ".join(cell["reached"]) + " | P(Imp-PER > PER) |"]
+        lines += ["|---" * (len(cell["reached"]) + 2) + "|"]
+        for metric, row in metrics.items():
+            cells = [
+                f"{row[k]['iqm']:.4g} [{row[k]['ci'][0]:.4g}, {row[k]['ci'][1]:.4g}]" for k in cell["reached"]
+            ]
+            poi = row.get("p_impper_better_than_per")
+            poi_text = f"{poi['p']:.2f} [{poi['ci'][0]:.2f}, {poi['ci'][1]:.2f}]" if poi else ""
+            lines.append(f"| {metric} | " + " | ".join(cells) + f" | {poi_text} |")
+        reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
+        runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
+        lines += ["", f"Seeds that reached the threshold: {reached}. Runs: {runs}.", ""]
+    return "\n".join(lines)
 
 
 def main() -> None:

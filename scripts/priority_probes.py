@@ -52,19 +52,20 @@ TASKS = {
         ["experiment=small_ddpg", "env=inverted_pendulum", "collector.total_frames=10000"],
         250,
     ),
-    "pong": (
+    "pong": (  # the Nature-CNN costs ~0.3 s per step on this CPU: a short run on a 5,000-frame memory
         [
             "env=pong",
-            "collector.total_frames=20000",
+            "collector.total_frames=10000",
             "collector.frames_per_batch=4",
             "collector.updates_per_batch=1",
-            "collector.init_random_frames=5000",
+            "collector.init_random_frames=4000",
             "algo.lr=1e-4",
-            "algo.eps_frames=20000",
-            "replay.refit_every=1000",
-            "replay.predict_every=100",
+            "algo.eps_frames=10000",
+            "replay.capacity=5000",
+            "replay.refit_every=500",
+            "replay.predict_every=50",
         ],
-        230,
+        115,
     ),
 }
 ESTIMATORS = ("uniform", "stored", "importance", "importance_truncated")

@@ -7,12 +7,24 @@ import numpy as np
 from torchrl_impper.analysis.stats import iqm_curve
 
 
-def plot_iqm_curves(ax, groups: dict[str, tuple[np.ndarray, np.ndarray]], *, reps: int = 2000) -> None:
+def plot_iqm_curves(
+    ax, groups: dict[str, tuple[np.ndarray, np.ndarray]], *, reps: int = 2000
+) -> dict[str, dict[str, list]]:
     """One line per group: the IQM over runs of ``values[run, point]`` at ``frames``, with its
-    95% stratified-bootstrap band; the legend gives each group's number of runs."""
+    95% stratified-bootstrap band; the legend gives each group's number of runs. Returns the
+    plotted numbers per group (``runs``, ``frames``, ``iqm``, ``ci_low``, ``ci_high``)."""
+    plotted = {}
     for label, (frames, values) in groups.items():
         center, (low, high) = iqm_curve(values, reps=reps)
         (line,) = ax.plot(frames, center, label=f"{label} (n={len(values)})")
         ax.fill_between(frames, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        plotted[label] = {
+            "runs": len(values),
+            "frames": np.asarray(frames).tolist(),
+            "iqm": center.tolist(),
+            "ci_low": low.tolist(),
+            "ci_high": high.tolist(),
+        }
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small")
+    return plotted

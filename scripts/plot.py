@@ -1,0 +1,71 @@
+"""Learning curves with 95% confidence bands from any set of run folders (e.g. a Hydra multirun).
+
+Finds every run folder under the given paths (a folder with ``config_resolved.yaml``), makes one
+panel per task (``--task``, default ``env.name``) and one curve per group (``--group``, default
+``replay.kind``): the interquartile mean over the group's runs at each logged frame, with a
+stratified-bootstrap 95% band (rliable). Runs in a group are cut to the frames they all logged.
+Also writes the plotted numbers next to the figure (``<out>.json``).
+
+    impper-train -m replay=per,impper seed=0,1,2,3,4 hydra.sweep.dir=multirun/cartpole
+    python scripts/plot.py multirun/cartpole --out cartpole.png
+    python scripts/plot.py runs/ --metric train/episode_return --group replay.kind algo.name
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from torchrl_impper.analysis.plotting import plot_iqm_curves  # noqa: E402
+from torchrl_impper.analysis.runs import curves_on_grid, find_runs, group_runs  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+", type=Path)
+    parser.add_argument("--metric", default="eval/return", help="a logged scalar, e.g. train/episode_return")
+    parser.add_argument("--group", nargs="+", default=["replay.kind"], help="config keys, one curve each")
+    parser.add_argument("--task", default="env.name", help="config key, one panel each")
+    parser.add_argument("--out", type=Path, default=Path("curves.png"))
+    parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    args = parser.parse_args(argv)
+    try:
+        runs = find_runs(*args.folders)
+        tasks = group_runs(runs, args.task)
+        panels = {
+            task: {
+                "/".join(map(str, key)): curves_on_grid(members, args.metric)
+                for key, members in group_runs(task_runs, *args.group).items()
+            }
+            for (task,), task_runs in tasks.items()
+        }
+    except (FileNotFoundError, KeyError, ValueError) as err:
+        sys.exit(f"plot.py: error: {err}")
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8), squeeze=False)
+    numbers = {}
+    for ax, (task, groups) in zip(axes[0], panels.items(), strict=True):
+        numbers[str(task)] = plot_iqm_curves(ax, groups, reps=args.reps)
+        ax.set_title(str(task))
+        ax.set_xlabel("frames")
+        ax.set_ylabel(f"{args.metric} (IQM, 95% CI)")
+        for label, curve in numbers[str(task)].items():
+            last = curve["iqm"][-1], curve["ci_low"][-1], curve["ci_high"][-1]
+            print(
+                f"{task} {label}: {curve['runs']} runs, last IQM {last[0]:.4g} [{last[1]:.4g}, {last[2]:.4g}]"
+            )
+    fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.out, dpi=110)
+    args.out.with_suffix(".json").write_text(json.dumps({"metric": args.metric, "panels": numbers}, indent=1))
+    print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
+
+
+if __name__ == "__main__":
+    main()

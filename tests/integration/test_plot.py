@@ -1,0 +1,72 @@
+"""``scripts/plot.py`` and the data-utilization summary on a user's own (tiny) Hydra sweep."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tests.integration.helpers import cli
+from torchrl_impper.analysis.runs import find_runs, group_runs
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("sweep")
+    proc = cli("-m", "debug=smoke", "replay=per,impper", "seed=0,1", f"hydra.sweep.dir={folder}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return folder
+
+
+def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_path):
+    out = tmp_path / "figures" / "curves.png"
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--out", str(out), "--reps", "50"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert out.stat().st_size > 10_000  # a real PNG with drawn content
+    panels = json.loads(out.with_suffix(".json").read_text())["panels"]
+    assert list(panels) == ["CartPole-v1"]
+    groups = panels["CartPole-v1"]
+    assert sorted(groups) == ["impper", "per"]
+    for curve in groups.values():
+        assert curve["runs"] == 2 and curve["frames"] == [200, 400]
+        bands = zip(curve["ci_low"], curve["iqm"], curve["ci_high"], strict=True)
+        assert all(lo <= mid <= hi for lo, mid, hi in bands)
+
+
+def test_plot_script_names_a_missing_metric(sweep):
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--metric", "eval/nope"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "eval/nope" in proc.stderr and "eval/return" in proc.stderr
+
+
+def test_data_utilization_summary_on_the_sweep(sweep):
+    spec = importlib.util.spec_from_file_location("data_utilization", SCRIPTS / "data_utilization.py")
+    study = sys.modules["data_utilization"] = importlib.util.module_from_spec(spec)  # dataclasses need it
+    spec.loader.exec_module(study)
+    groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.kind").items()}
+    cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0)
+    summary = study.summarize_cell(cell, groups, reps=50)
+    assert summary["budget_frames"] == 400
+    final = summary["metrics"]["final_return"]
+    for kind in ("per", "impper"):
+        assert final[kind]["runs"] == 2
+        finals = [study.run_metrics(run, cell)["final_return"] for run in groups[kind]]
+        assert min(finals) <= final[kind]["iqm"] <= max(finals)
+    assert 0.0 <= final["p_impper_better_than_per"]["p"] <= 1.0
+    assert "| final_return |" in study.markdown_tables({"cells": {"smoke": summary}})
