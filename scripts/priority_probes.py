@@ -146,6 +146,8 @@ def run_task(task: str, feature: str, seed: int, args: argparse.Namespace, out: 
     with tempfile.TemporaryDirectory() as tmp:
         trainer = ProbedTrainer(cfg, Path(tmp), args.probe_every or probe_every, args.draws, args.batches)
         result = trainer.train()
+    if trainer._stop_signal is not None:  # stopped early: not a finished run, record nothing
+        raise SystemExit(f"{task} {feature}: stopped by signal {trainer._stop_signal}; nothing recorded")
     record = {
         "task": task,
         "feature": feature,
@@ -288,15 +290,35 @@ def main() -> None:
                 if not out.exists():
                     record = run_task(task, feature, args.seed, args, out)
                     print(f"{task} {feature}: {len(record['probes'])} probes", flush=True)
-    summary = report(args.results_dir, args.out)
+    print(markdown_tables(report(args.results_dir, args.out)))
+
+
+def markdown_tables(summary: dict) -> str:
+    """The two tables of docs/results.md: prediction errors and batch-loss errors by stage (%)."""
+
+    def stages(values: list[float]) -> str:
+        return " / ".join(f"{v:.3g}" for v in values)
+
+    lines = [
+        "| task | feature | probes | sum Z~ | min q | q_j (Imp-PER) | q_j from stored p_j |",
+        "|---|---|---:|---|---|---|---|",
+    ]
     for run in summary["runs"]:
-        stages = run["stages_percent"]
-        print(
-            f"{run['task']:18s} {run['feature']:9s} sum APE % by stage "
-            + " / ".join(f"{v:.2f}" for v in stages["sum_ape"])
-            + "   stored-p APE % "
-            + " / ".join(f"{v:.1f}" for v in stages["q_ape_stored"])
+        st = run["stages_percent"]
+        lines.append(
+            f"| {run['task']} | {run['feature']} | {run['probes']} | {stages(st['sum_ape'])} | "
+            f"{stages(st['min_q_ape'])} | {stages(st['q_ape_impper'])} | {stages(st['q_ape_stored'])} |"
         )
+    lines += ["", "| task | feature | " + " | ".join(ESTIMATORS) + " | w > sqrt(B) | w > 10 | median w |"]
+    lines += ["|---" * (len(ESTIMATORS) + 5) + "|"]
+    for run in summary["runs"]:
+        st, w = run["stages_percent"], run["weights"]
+        errors = " | ".join(stages(st[f"loss_ape_{name}"]) for name in ESTIMATORS)
+        lines.append(
+            f"| {run['task']} | {run['feature']} | {errors} | {100 * w['fraction_above_sqrt_batch']:.2f}% | "
+            f"{100 * w['fraction_above_10']:.2f}% | {w['median']:.3f} |"
+        )
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
