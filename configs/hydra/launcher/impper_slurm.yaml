@@ -1,8 +1,7 @@
 # Runs of a sweep as SLURM jobs: Hydra's submitit launcher (hydra-submitit-launcher, in the
 # distributed extra), one job array, one run per job. Sized for one CPU run of the paper's
 # Atari grid (1.5e7 frames); set partition/account for your cluster on the command line:
-#   impper-train -m hydra/launcher=impper_slurm hydra.launcher.partition=<p> \
-#       experiment=paper_atari env=pong,breakout replay=per,impper seed=0,1,2,3,4
+#   impper-train -m experiment=paper_atari_grid hydra/launcher=impper_slurm hydra.launcher.partition=<p>
 # A job killed at its time limit gets SIGTERM, writes a checkpoint and exits; resubmit the run
 # with hydra.run.dir=<its folder> resume=true.
 defaults:
