@@ -10,7 +10,7 @@ seed by seed so that a partial study stays balanced. ``--jobs`` runs that many a
     python scripts/data_utilization.py run --cells cartpole --seeds 0 1
     python scripts/data_utilization.py report                       # tables + figures
 
-``report`` writes ``docs/results/data_utilization.json`` and ``docs/results/data_utilization_*.png``
+``report`` writes ``docs/results/data_utilization.json`` and ``docs/results/data_utilization.png``
 from whatever runs have finished.
 """
 

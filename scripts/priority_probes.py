@@ -146,8 +146,8 @@ def run_task(task: str, feature: str, seed: int, args: argparse.Namespace, out: 
     with tempfile.TemporaryDirectory() as tmp:
         trainer = ProbedTrainer(cfg, Path(tmp), args.probe_every or probe_every, args.draws, args.batches)
         result = trainer.train()
-    if trainer._stop_signal is not None:  # stopped early: not a finished run, record nothing
-        raise SystemExit(f"{task} {feature}: stopped by signal {trainer._stop_signal}; nothing recorded")
+    if trainer.stop_signal is not None:  # stopped early: not a finished run, record nothing
+        raise SystemExit(f"{task} {feature}: stopped by signal {trainer.stop_signal}; nothing recorded")
     record = {
         "task": task,
         "feature": feature,

@@ -52,3 +52,14 @@ def test_same_writes_same_trees_same_draws():
         for mine, theirs in zip(trees(impper), trees(per), strict=True):
             np.testing.assert_array_equal(mine, theirs)
         assert float(impper.sampler.default_priority) == float(per.sampler.default_priority)
+
+
+def test_stored_priorities_are_the_tree_values_of_the_written_slots():
+    rb = make_replay_buffer("impper", CAPACITY, batch_size=16, alpha=0.5, eps=0.01)
+    rb.extend(TensorDict(obs=torch.arange(40.0), batch_size=[40]))
+    td = torch.linspace(0.0, 3.0, 10)
+    rb.update_priority(torch.arange(10), td)
+    stored = rb.sampler.stored_priorities()
+    assert stored.shape == (40,) and rb.sampler.eps == 0.01
+    np.testing.assert_allclose(stored[:10], ((td + 0.01) ** 0.5).numpy(), rtol=1e-6)
+    np.testing.assert_allclose(stored.sum(), rb.sampler.stored_sum, rtol=1e-6)

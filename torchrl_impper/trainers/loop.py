@@ -396,6 +396,11 @@ class OffPolicyTrainer:
             metrics["replay/beta"] = float(sampler.beta)
         return metrics
 
+    @property
+    def stop_signal(self) -> int | None:
+        """The signal that stopped the last ``train()`` early (SIGINT / SIGTERM), else ``None``."""
+        return self._stop_signal
+
     def _on_signal(self, signum: int, frame: Any) -> None:
         self._stop_signal = signum
 
