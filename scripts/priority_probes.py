@@ -154,6 +154,7 @@ def run_task(task: str, feature: str, seed: int, args: argparse.Namespace, out: 
         "seed": seed,
         "overrides": overrides,
         "probe_every": probe_every,
+        "batch_size": cfg.replay.batch_size,
         "final_eval_return": result["eval_return"],
         "probes": trainer.records,
     }
@@ -197,9 +198,7 @@ def report(results_dir: Path, out_json: Path) -> dict:
                 "weights": {
                     "median": float(np.median(weights)),
                     "fraction_above_10": float(np.mean(weights > 10)),
-                    "fraction_above_sqrt_batch": float(
-                        np.mean(weights > math.sqrt(int(_override(run, "replay.batch_size", 32))))
-                    ),
+                    "fraction_above_sqrt_batch": float(np.mean(weights > math.sqrt(_batch_size(run)))),
                     "max": float(weights.max()),
                 },
             }
@@ -209,11 +208,12 @@ def report(results_dir: Path, out_json: Path) -> dict:
     return summary
 
 
-def _override(run: dict, key: str, default):
-    for item in run["overrides"]:
-        if item.startswith(f"{key}="):
-            return item.split("=", 1)[1]
-    return default
+def _batch_size(run: dict) -> int:
+    """The run's replay batch size, from its record or (older records) its composed config."""
+    if "batch_size" in run:
+        return run["batch_size"]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=run["overrides"]).replay.batch_size
 
 
 def plot(runs: list[dict], prefix: Path) -> None:
