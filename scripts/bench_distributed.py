@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -37,9 +35,9 @@ from pathlib import Path
 
 import ray
 import torch
-import torchrl
 from hydra import compose, initialize_config_dir
 
+from torchrl_impper.analysis import environment
 from torchrl_impper.train import CONFIG_DIR
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -173,15 +171,8 @@ def main() -> None:
     results = {
         "command": "python scripts/bench_distributed.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torchrl": torchrl.__version__,
-            "ray": ray.__version__,
-            "torch_threads": 1,
-        },
+        "environment": environment("ray"),
+        "torch_threads": 1,
         "config": "impper-train defaults (CartPole-v1, Imp-PER DDQN, batch 32, 10 updates per batch), "
         f"{args.frames_per_batch} frames per collector batch",
         "live": summarise(live_times),

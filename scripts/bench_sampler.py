@@ -34,12 +34,10 @@ The data are real CartPole transitions from a random policy, tiled to ``N`` item
 from __future__ import annotations
 
 import argparse
-import datetime
 import gc
 import json
 import logging
 import os
-import platform
 import shlex
 import statistics
 import sys
@@ -50,10 +48,7 @@ from dataclasses import asdict, dataclass
 from itertools import cycle
 from pathlib import Path
 
-import numpy as np
-import tensordict
 import torch
-import torchrl
 from tensordict import TensorDictBase
 from torch import nn
 from torchrl.data import TensorDictReplayBuffer
@@ -62,6 +57,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule, sweep_td_error
+from torchrl_impper.analysis import environment
 
 SAMPLERS = ("per", "impper")
 LEVELS = ("sampler", "buffer")  # the sample + update levels the sampler-ratio target applies to
@@ -343,37 +339,6 @@ def bench_schedule_steps(
 
 
 # ------------------------------------------------------------------------------------- report
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def environment() -> dict[str, object]:
-    return {
-        "machine": {
-            "platform": platform.platform(),
-            "cpu": cpu_model(),
-            "cores": os.cpu_count(),
-            "load_average_at_start": os.getloadavg(),  # 1, 5, 15 min; other work on a shared machine
-        },
-        "versions": {
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torchrl": torchrl.__version__,
-            "tensordict": tensordict.__version__,
-            "numpy": np.__version__,
-        },
-        "torch_threads": torch.get_num_threads(),
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "command": shlex.join(["python", *sys.argv]),
-    }
-
-
 def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
     """The worst measured value of each target's quantity, its limit, and whether it was met."""
     worst = {
@@ -459,7 +424,13 @@ def main() -> None:
     warnings.filterwarnings("ignore", message="No target network updater")
     warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # rb.sample(B) is intended
 
-    report = {**environment(), "mode": "quick" if args.quick else "full", "settings": asdict(settings)}
+    report = {
+        "environment": environment(),
+        "torch_threads": torch.get_num_threads(),
+        "command": shlex.join(["python", *sys.argv]),
+        "mode": "quick" if args.quick else "full",
+        "settings": asdict(settings),
+    }
     started = time.perf_counter()
     env = GymEnv("CartPole-v1")
     transitions = cartpole_transitions(settings.real_transitions, env)
@@ -471,7 +442,7 @@ def main() -> None:
     results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
     results["targets"] = targets(results)
 
-    report["machine"]["load_average_at_end"] = os.getloadavg()
+    report["load_average_at_end"] = os.getloadavg()
     report.update(wall_s=round(time.perf_counter() - started, 1), **results)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=1) + "\n")

@@ -13,52 +13,34 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
-import subprocess
 import sys
-import time
 from pathlib import Path
+
+from torchrl_impper.analysis import environment
+from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
 
 ROOT = Path(__file__).resolve().parents[1]
 TIMINGS = ("sample", "priority_update", "learner", "sum_model", "collect")
 
 
-def read_metric(run_dir: Path, name: str) -> list[tuple[int, float]]:
-    path = run_dir / "logs" / "metrics" / "scalars" / f"{name}.csv"
-    if not path.exists():
-        return []
-    return [(int(f), float(v)) for f, v in (line.split(",") for line in path.read_text().split())]
-
-
 def one_run(replay: str, seed: int, runs_dir: Path) -> dict:
     run_dir = runs_dir / f"{replay}_s{seed}"
-    command = [
-        sys.executable,
-        "-m",
-        "torchrl_impper.train",
-        f"replay={replay}",
-        f"seed={seed}",
-        "progress=false",
-        f"hydra.run.dir={run_dir}",
-    ]
-    start = time.perf_counter()
-    proc = subprocess.run(command, capture_output=True, text=True)
-    seconds = time.perf_counter() - start
+    proc, seconds = train_in_subprocess([f"replay={replay}", f"seed={seed}", "progress=false"], run_dir)
     if proc.returncode:
-        raise RuntimeError(f"{' '.join(command)} failed:\n{proc.stderr[-3000:]}")
-    returns = read_metric(run_dir, "eval/return")
+        raise RuntimeError(f"{' '.join(proc.args)} failed:\n{proc.stderr[-3000:]}")
+    scalars = read_scalars(run_dir)
+    frames, returns = scalars["eval/return"]
     return {
         "replay": replay,
         "seed": seed,
         "wall_seconds": seconds,
-        "frames": returns[-1][0],
+        "frames": int(frames[-1]),
         "solved": "solved:" in proc.stdout,
-        "final_eval_return": returns[-1][1],
-        "eval_returns": returns,
+        "final_eval_return": float(returns[-1]),
+        "eval_returns": list(zip(frames.tolist(), returns.tolist(), strict=True)),
         "seconds_per_call": {
-            part: statistics.median(v for _, v in read_metric(run_dir, f"time/{part}")) for part in TIMINGS
+            part: statistics.median(scalars[f"time/{part}"][1].tolist()) for part in TIMINGS
         },
     }
 
@@ -70,19 +52,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "cartpole_solve.json")
     parser.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "cartpole_solve")
     args = parser.parse_args()
-    import torch
-    import torchrl
-
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
     done = {(r["replay"], r["seed"]) for r in results["runs"]}
-    results["machine"] = {
-        "platform": platform.platform(),
-        "processor": platform.processor(),
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "torchrl": torchrl.__version__,
-    }
+    results.pop("machine", None)  # written by earlier versions of this script
+    results["environment"] = environment()
     results["command"] = " ".join(["python", *sys.argv])
     for seed in args.seeds:
         for replay in args.replays:

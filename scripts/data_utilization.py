@@ -19,9 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +29,7 @@ import numpy as np
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.curves import first_reach, normalized_auc, value_at
 from torchrl_impper.analysis.plotting import plot_iqm_curves
-from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, group_runs
+from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, group_runs, train_in_subprocess
 from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,25 +87,19 @@ def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
     if (run_dir / "done.json").exists():
         return f"{run_dir.name}: done before"
     shutil.rmtree(run_dir, ignore_errors=True)
-    command = [
-        sys.executable,
-        "-m",
-        "torchrl_impper.train",
+    overrides = [
         *cell.overrides,
         f"replay={replay}",
         f"seed={seed}",
         "eval.stop_return=null",
         "checkpoint.every_frames=0",
         "progress=false",
-        f"hydra.run.dir={run_dir}",
     ]
-    start = time.perf_counter()
-    proc = subprocess.run(command, capture_output=True, text=True)
-    seconds = time.perf_counter() - start
+    proc, seconds = train_in_subprocess(overrides, run_dir)
     if proc.returncode:
         (run_dir / "failed.log").write_text(proc.stderr)
         return f"{cell.name}/{run_dir.name}: FAILED ({run_dir / 'failed.log'})"
-    (run_dir / "done.json").write_text(json.dumps({"wall_seconds": seconds, "command": command}))
+    (run_dir / "done.json").write_text(json.dumps({"wall_seconds": seconds, "command": proc.args}))
     return f"{cell.name}/{run_dir.name}: {seconds:.0f} s"
 
 

@@ -19,17 +19,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import torch
-import torchrl
 from hydra import compose, initialize_config_dir
 from torchrl import timeit
 
+from torchrl_impper.analysis import environment
 from torchrl_impper.train import CONFIG_DIR
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -117,16 +116,7 @@ def main() -> None:
             for k, v in vars(args).items()
             if k != "out"
         ),
-        "machine": {
-            "platform": platform.platform(),
-            "cores": os.cpu_count(),
-            "load_average_before": os.getloadavg(),
-        },
-        "versions": {
-            "python": platform.python_version(),
-            "torch": torch.__version__,
-            "torchrl": torchrl.__version__,
-        },
+        "environment": environment(),
         "torch_threads": torch.get_num_threads(),
         "cases": {},
     }
@@ -140,7 +130,7 @@ def main() -> None:
             results["cases"][case]["impper"]["sweep"] = sweep_cost(trainers["impper"])
             for trainer in trainers.values():
                 trainer.collector.shutdown()
-    results["machine"]["load_average_after"] = os.getloadavg()
+    results["load_average_after"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1))
     for case, summary in results["cases"].items():

@@ -198,7 +198,7 @@ def report(results_dir: Path, out_json: Path) -> dict:
                 "weights": {
                     "median": float(np.median(weights)),
                     "fraction_above_10": float(np.mean(weights > 10)),
-                    "fraction_above_sqrt_batch": float(np.mean(weights > math.sqrt(_batch_size(run)))),
+                    "fraction_above_sqrt_batch": float(np.mean(weights > math.sqrt(run["batch_size"]))),
                     "max": float(weights.max()),
                 },
             }
@@ -206,14 +206,6 @@ def report(results_dir: Path, out_json: Path) -> dict:
     out_json.write_text(json.dumps(summary, indent=1))
     plot(runs, out_json.with_suffix(""))
     return summary
-
-
-def _batch_size(run: dict) -> int:
-    """The run's replay batch size, from its record or (older records) its composed config."""
-    if "batch_size" in run:
-        return run["batch_size"]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=run["overrides"]).replay.batch_size
 
 
 def plot(runs: list[dict], prefix: Path) -> None:

@@ -12,8 +12,9 @@ from pathlib import Path
 PACKAGES = ("torch", "torchrl", "tensordict", "gymnasium", "ale-py", "hydra-core", "numpy")
 
 
-def environment() -> dict[str, object]:
-    """Machine, library versions, git commit and date, as one JSON-ready dict."""
+def environment(*extra_packages: str) -> dict[str, object]:
+    """Machine, library versions (``PACKAGES`` and ``extra_packages``), git commit, date and the
+    load average (1, 5, 15 min: other work on a shared machine), as one JSON-ready dict."""
     root = Path(__file__).resolve().parents[2]
     commit = subprocess.run(
         ["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
@@ -21,15 +22,17 @@ def environment() -> dict[str, object]:
     return {
         "date": time.strftime("%Y-%m-%d %H:%M %Z"),
         "platform": platform.platform(),
-        "processor": _cpu_name(),
+        "processor": cpu_name(),
         "cores": os.cpu_count(),
+        "load_average": os.getloadavg(),
         "python": platform.python_version(),
-        "versions": {name: version(name) for name in PACKAGES},
+        "versions": {name: version(name) for name in (*PACKAGES, *extra_packages)},
         "commit": commit or None,
     }
 
 
-def _cpu_name() -> str:
+def cpu_name() -> str:
+    """The CPU model from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):

@@ -6,6 +6,10 @@ logger's scalars under ``logs/metrics/scalars/<name>.csv`` (``frame,value`` rows
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +33,15 @@ class Run:
         if metric not in self.scalars:
             raise KeyError(f"{self.path}: no scalar {metric!r}; it has {sorted(self.scalars)}")
         return self.scalars[metric]
+
+
+def train_in_subprocess(overrides: Sequence[str], run_dir: Path) -> tuple[subprocess.CompletedProcess, float]:
+    """Runs the README's command, ``python -m torchrl_impper.train <overrides>``, into ``run_dir``;
+    returns the finished process (output captured) and its wall-clock seconds."""
+    command = [sys.executable, "-m", "torchrl_impper.train", *overrides, f"hydra.run.dir={run_dir}"]
+    start = time.perf_counter()
+    proc = subprocess.run(command, capture_output=True, text=True)
+    return proc, time.perf_counter() - start
 
 
 def read_scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
