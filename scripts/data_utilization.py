@@ -54,6 +54,22 @@ class Cell:
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
 _DDPG = ("experiment=small_ddpg", "eval.every_frames=1000", "eval.episodes=5")
+# MountainCar: rl-baselines3-zoo's tuned DQN (train every 16 steps, 8 updates, batch 128, lr 4e-3,
+# 256x256, target every 600, 20% epsilon decay to 0.07) at half its 1.2e5 steps, to fit 2 cores.
+_MOUNTAINCAR = (
+    "algo=dqn",
+    "env=mountaincar",
+    "collector.frames_per_batch=16",
+    "collector.updates_per_batch=8",
+    "replay.batch_size=128",
+    "algo.lr=4e-3",
+    "algo.hidden=[256,256]",
+    "algo.target_update_every=600",
+    "algo.eps_frames=12000",
+    "algo.eps_end=0.07",
+    "eval.every_frames=3000",
+    "eval.episodes=5",
+)
 CELLS = {
     cell.name: cell
     for cell in (
@@ -64,22 +80,16 @@ CELLS = {
             DDPG_REPLAYS,
             950.0,
         ),
-        Cell("acrobot", (*_DQN, "env=acrobot", "collector.total_frames=20000"), DQN_REPLAYS, -100.0),
         Cell(
             "inverted_double_pendulum",
             (*_DDPG, "env=inverted_double_pendulum", "collector.total_frames=20000", "algo.eps_frames=20000"),
             DDPG_REPLAYS,
             9100.0,
         ),
-        Cell(
-            "mountaincar",
-            (*_DQN, "env=mountaincar", "collector.total_frames=100000", "algo.eps_frames=20000"),
-            DQN_REPLAYS,
-            -110.0,
-        ),
+        Cell("mountaincar", (*_MOUNTAINCAR, "collector.total_frames=60000"), DQN_REPLAYS, -110.0),
     )
 }
-DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "acrobot", "inverted_double_pendulum")
+DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "mountaincar", "inverted_double_pendulum")
 
 
 def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
