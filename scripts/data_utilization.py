@@ -4,7 +4,8 @@ replay scheme on small tasks, many seeds, then IQM / bootstrap CIs / probability
 Each run is the README's command (``python -m torchrl_impper.train``) with the cell's overrides,
 in ``<runs-dir>/<cell>/<replay>_s<seed>/``; a run that finished (``done.json``) is never redone, an
 interrupted one is restarted from scratch (its wall-clock must be one uninterrupted run). Runs go
-seed by seed so that a partial study stays balanced. ``--jobs`` runs that many at once.
+seed by seed so that a partial study stays balanced. ``--jobs`` runs that many at once. Each
+``done.json`` records the run's wall-clock, command, machine, versions, commit and load average.
 
     python scripts/data_utilization.py run --jobs 2                  # every cell, 10 seeds
     python scripts/data_utilization.py run --cells cartpole --seeds 0 1
@@ -97,6 +98,7 @@ def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
     if (run_dir / "done.json").exists():
         return f"{run_dir.name}: done before"
     shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir.mkdir(parents=True)
     overrides = [
         *cell.overrides,
         f"replay={replay}",
@@ -109,15 +111,14 @@ def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
     if proc.returncode:
         (run_dir / "failed.log").write_text(proc.stderr)
         return f"{cell.name}/{run_dir.name}: FAILED ({run_dir / 'failed.log'})"
-    (run_dir / "done.json").write_text(json.dumps({"wall_seconds": seconds, "command": proc.args}))
+    record = {"wall_seconds": seconds, "command": proc.args, "environment": environment()}
+    (run_dir / "done.json").write_text(json.dumps(record, indent=1))
     return f"{cell.name}/{run_dir.name}: {seconds:.0f} s"
 
 
 def run(args: argparse.Namespace) -> None:
     jobs = [(CELLS[name], r, seed) for name in args.cells for seed in args.seeds for r in CELLS[name].replays]
 
-    args.runs_dir.mkdir(parents=True, exist_ok=True)
-    (args.runs_dir / "environment.json").write_text(json.dumps(environment(), indent=1))
     with ThreadPoolExecutor(args.jobs) as pool:
         for message in pool.map(lambda job: run_one(*job, args.runs_dir), jobs):
             print(message, flush=True)
