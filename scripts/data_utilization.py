@@ -55,20 +55,23 @@ class Cell:
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
 _DDPG = ("experiment=small_ddpg", "eval.every_frames=1000", "eval.episodes=5")
-# MountainCar: rl-baselines3-zoo's tuned DQN (train every 16 steps, 8 updates, batch 128, lr 4e-3,
-# 256x256, target every 600, 20% epsilon decay to 0.07) at half its 1.2e5 steps, to fit 2 cores.
+# MountainCar: rl-baselines3-zoo's tuned DQN (batch 128, lr 4e-3, 256x256, target every 600, 20%
+# epsilon decay to 0.07, a batch of 16 frames per train step), scaled to fit 2 cores: 1e5 frames
+# (zoo: 1.2e5) and 4 updates per batch (zoo: 8). Exploration is what limits this task: the zoo's
+# 8 updates at 6e4 frames learned nothing in a 2-seed pilot (return -200 throughout, the goal
+# reached in 4 of 300 training episodes), so frames were kept and updates halved.
 _MOUNTAINCAR = (
     "algo=dqn",
     "env=mountaincar",
     "collector.frames_per_batch=16",
-    "collector.updates_per_batch=8",
+    "collector.updates_per_batch=4",
     "replay.batch_size=128",
     "algo.lr=4e-3",
     "algo.hidden=[256,256]",
     "algo.target_update_every=600",
-    "algo.eps_frames=12000",
+    "algo.eps_frames=20000",
     "algo.eps_end=0.07",
-    "eval.every_frames=3000",
+    "eval.every_frames=4000",
     "eval.episodes=5",
 )
 CELLS = {
@@ -87,7 +90,7 @@ CELLS = {
             DDPG_REPLAYS,
             9100.0,
         ),
-        Cell("mountaincar", (*_MOUNTAINCAR, "collector.total_frames=60000"), DQN_REPLAYS, -110.0),
+        Cell("mountaincar", (*_MOUNTAINCAR, "collector.total_frames=100000"), DQN_REPLAYS, -110.0),
     )
 }
 DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "mountaincar", "inverted_double_pendulum")
