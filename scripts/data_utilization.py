@@ -56,15 +56,15 @@ class Cell:
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
 _DDPG = ("experiment=small_ddpg", "eval.every_frames=1000", "eval.episodes=5")
 # MountainCar: rl-baselines3-zoo's tuned DQN (batch 128, lr 4e-3, 256x256, target every 600, 20%
-# epsilon decay to 0.07, a batch of 16 frames per train step), scaled to fit 2 cores: 1e5 frames
-# (zoo: 1.2e5) and 4 updates per batch (zoo: 8). Exploration is what limits this task: the zoo's
-# 8 updates at 6e4 frames learned nothing in a 2-seed pilot (return -200 throughout, the goal
-# reached in 4 of 300 training episodes), so frames were kept and updates halved.
+# epsilon decay to 0.07, train every 16 frames), scaled to fit 2 cores: 1e5 frames (zoo: 1.2e5) and
+# 2 updates per 16 frames (zoo: 8; CleanRL's classic-control DQN: 1 per 10). Pilots here, which
+# are not part of the study: the zoo's 8 updates at 6e4 frames (2 seeds) and 4 updates at 1e5
+# (1 seed) stayed at -200, so frames were kept and the costly updates cut.
 _MOUNTAINCAR = (
     "algo=dqn",
     "env=mountaincar",
     "collector.frames_per_batch=16",
-    "collector.updates_per_batch=4",
+    "collector.updates_per_batch=2",
     "replay.batch_size=128",
     "algo.lr=4e-3",
     "algo.hidden=[256,256]",
