@@ -4,7 +4,8 @@ replay scheme on small tasks, many seeds, then IQM / bootstrap CIs / probability
 Each run is the README's command (``python -m torchrl_impper.train``) with the cell's overrides,
 in ``<runs-dir>/<cell>/<replay>_s<seed>/``; a run that finished (``done.json``) is never redone, an
 interrupted one is restarted from scratch (its wall-clock must be one uninterrupted run). Runs go
-seed by seed so that a partial study stays balanced. ``--jobs`` runs that many at once. Each
+seed by seed so that a partial study stays balanced. ``--jobs`` runs that many at once, and
+runners started later on the same runs directory share the remaining work (a lock per run). Each
 ``done.json`` records the run's wall-clock, command, machine, versions, commit and load average.
 
     python scripts/data_utilization.py run --jobs 2                  # every cell, 10 seeds
@@ -18,10 +19,12 @@ from whatever runs have finished.
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import shutil
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,10 +99,32 @@ CELLS = {
 DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "mountaincar", "inverted_double_pendulum")
 
 
+@contextmanager
+def claimed(run_dir: Path):
+    """Yields whether this process holds ``run_dir``'s lock: several runners can share one runs
+    directory, each skipping the runs another is making. The OS drops the lock when its holder
+    dies, so an interrupted run is free to be restarted."""
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(run_dir.with_name(run_dir.name + ".lock"), "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+
+
 def run_one(cell: Cell, replay: str, seed: int, runs_dir: Path) -> str:
     run_dir = runs_dir / cell.name / f"{replay}_s{seed}"
-    if (run_dir / "done.json").exists():
-        return f"{run_dir.name}: done before"
+    with claimed(run_dir) as mine:
+        if not mine:
+            return f"{cell.name}/{run_dir.name}: being made by another runner"
+        if (run_dir / "done.json").exists():
+            return f"{cell.name}/{run_dir.name}: done before"
+        return make_run(cell, replay, seed, run_dir)
+
+
+def make_run(cell: Cell, replay: str, seed: int, run_dir: Path) -> str:
     shutil.rmtree(run_dir, ignore_errors=True)
     run_dir.mkdir(parents=True)
     overrides = [
