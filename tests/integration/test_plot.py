@@ -55,10 +55,15 @@ def test_plot_script_names_a_missing_metric(sweep):
     assert "eval/nope" in proc.stderr and "eval/return" in proc.stderr
 
 
-def test_data_utilization_summary_on_the_sweep(sweep):
+@pytest.fixture(scope="module")
+def study():
     spec = importlib.util.spec_from_file_location("data_utilization", SCRIPTS / "data_utilization.py")
-    study = sys.modules["data_utilization"] = importlib.util.module_from_spec(spec)  # dataclasses need it
-    spec.loader.exec_module(study)
+    module = sys.modules["data_utilization"] = importlib.util.module_from_spec(spec)  # dataclasses need it
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_data_utilization_summary_on_the_sweep(sweep, study):
     groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.kind").items()}
     cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0)
     summary = study.summarize_cell(cell, groups, reps=50)
@@ -70,3 +75,16 @@ def test_data_utilization_summary_on_the_sweep(sweep):
         assert min(finals) <= final[kind]["iqm"] <= max(finals)
     assert 0.0 <= final["p_impper_better_than_per"]["p"] <= 1.0
     assert "| final_return |" in study.markdown_tables({"cells": {"smoke": summary}})
+
+
+def test_data_utilization_runner_skips_a_run_another_runner_holds(study, tmp_path):
+    run_dir = tmp_path / "cartpole" / "per_s0"
+    run_dir.mkdir(parents=True)
+    (run_dir / "partial.csv").write_text("in progress")
+    with study.claimed(run_dir) as mine:
+        assert mine
+        message = study.run_one(study.CELLS["cartpole"], "per", 0, tmp_path)
+        assert "another runner" in message
+        assert (run_dir / "partial.csv").read_text() == "in progress"  # not cleared, not restarted
+    with study.claimed(run_dir) as mine:
+        assert mine  # released with its holder
