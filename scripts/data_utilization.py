@@ -153,9 +153,11 @@ def run(args: argparse.Namespace) -> None:
 
 
 def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
-    """One run's summary: return at fixed budgets, normalised AUC, final greedy return, and frames
-    and wall-clock seconds (evaluations excluded) to the cell's threshold. A run that never reached
-    it is censored at its budget and at its total seconds (lower bounds); ``reached`` says which."""
+    """One run's summary: greedy return at fixed budgets, normalised AUC, final greedy return, the
+    online return (mean of the exploring policy's logged episode returns over the whole run), and
+    frames and wall-clock seconds (evaluations excluded) to the cell's threshold. A run that never
+    reached it is censored at its budget and at its total seconds (lower bounds); ``reached`` says
+    which."""
     frames, returns = run.curve("eval/return")
     seconds_frames, seconds = run.curve("time/train_seconds")
     budget = float(run.get("collector.total_frames"))
@@ -167,6 +169,7 @@ def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
     metrics.update(
         auc=normalized_auc(frames, returns),
         final_return=float(returns[-1]),
+        online_return=float(np.mean(run.curve("train/episode_return")[1])),
         frames_to_threshold=reach if reached else budget,
         seconds_to_threshold=value_at(seconds_frames, seconds, reach) if reached else float(seconds[-1]),
         reached=float(reached),
