@@ -41,6 +41,7 @@ BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
+COLORS = {"uniform": "C0", "per": "C1", "oracle": "C2", "impper": "C3"}  # the same in every panel
 
 
 @dataclass(frozen=True)
@@ -211,7 +212,8 @@ def report(args: argparse.Namespace) -> None:
         groups = {kind: runs for (kind,), runs in group_runs(finished, "replay.kind").items()}
         groups = {kind: groups[kind] for kind in CELLS[name].replays if kind in groups}
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
-        plot_iqm_curves(ax, {k: curves_on_grid(v, "eval/return") for k, v in groups.items()}, reps=args.reps)
+        curves = {kind: curves_on_grid(runs, "eval/return") for kind, runs in groups.items()}
+        plot_iqm_curves(ax, curves, reps=args.reps, colors=COLORS)
         ax.axhline(CELLS[name].threshold, color="grey", ls=":", lw=1)
         ax.set_title(f"{finished[0].get('env.name')} ({finished[0].get('algo.name')})")
         ax.set_xlabel("frames")

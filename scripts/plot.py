@@ -49,9 +49,11 @@ def main(argv: list[str] | None = None) -> None:
     except (FileNotFoundError, KeyError, ValueError) as err:
         sys.exit(f"plot.py: error: {err}")
     fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8), squeeze=False)
+    labels = sorted({label for groups in panels.values() for label in groups})
+    colors = {label: f"C{i % 10}" for i, label in enumerate(labels)}  # one colour per group, every panel
     numbers = {}
     for ax, (task, groups) in zip(axes[0], panels.items(), strict=True):
-        numbers[str(task)] = plot_iqm_curves(ax, groups, reps=args.reps)
+        numbers[str(task)] = plot_iqm_curves(ax, groups, reps=args.reps, colors=colors)
         ax.set_title(str(task))
         ax.set_xlabel("frames")
         ax.set_ylabel(f"{args.metric} (IQM, 95% CI)")

@@ -57,3 +57,17 @@ def test_iqm_curve_matches_pointwise_trimmed_means():
     center, band = iqm_curve(values, reps=200)
     np.testing.assert_allclose(center, trim_mean(values, 0.25, axis=0))
     assert band.shape == (2, 5) and np.all(band[0] <= center) and np.all(center <= band[1])
+
+
+def test_intervals_are_reproducible_and_leave_the_global_generator_alone():
+    scores = {"a": np.arange(10.0) ** 1.5, "b": np.arange(10.0)}
+    np.random.seed(123)
+    before = np.random.get_state()[1].copy()
+    first = iqm_with_ci(scores, reps=200)
+    assert np.array_equal(np.random.get_state()[1], before)  # the caller's draws are not consumed
+    assert iqm_with_ci(scores, reps=200) == first
+    assert iqm_with_ci(scores, reps=200, seed=1) != first
+    x, y = np.arange(10.0), np.arange(10.0)[::-1] + 0.5
+    assert probability_of_improvement(x, y, reps=200) == probability_of_improvement(x, y, reps=200)
+    curve = np.arange(30.0).reshape(10, 3)
+    assert np.array_equal(iqm_curve(curve, reps=200)[1], iqm_curve(curve, reps=200)[1])

@@ -8,15 +8,21 @@ from torchrl_impper.analysis.stats import iqm_curve
 
 
 def plot_iqm_curves(
-    ax, groups: dict[str, tuple[np.ndarray, np.ndarray]], *, reps: int = 2000
+    ax,
+    groups: dict[str, tuple[np.ndarray, np.ndarray]],
+    *,
+    reps: int = 2000,
+    colors: dict[str, str] | None = None,
 ) -> dict[str, dict[str, list]]:
     """One line per group: the IQM over runs of ``values[run, point]`` at ``frames``, with its
-    95% stratified-bootstrap band; the legend gives each group's number of runs. Returns the
-    plotted numbers per group (``runs``, ``frames``, ``iqm``, ``ci_low``, ``ci_high``)."""
+    95% stratified-bootstrap band; the legend gives each group's number of runs. ``colors`` fixes
+    a group's colour (the same scheme in every panel). Returns the plotted numbers per group
+    (``runs``, ``frames``, ``iqm``, ``ci_low``, ``ci_high``)."""
     plotted = {}
     for label, (frames, values) in groups.items():
         center, (low, high) = iqm_curve(values, reps=reps)
-        (line,) = ax.plot(frames, center, label=f"{label} (n={len(values)})")
+        color = (colors or {}).get(label)
+        (line,) = ax.plot(frames, center, label=f"{label} (n={len(values)})", color=color)
         ax.fill_between(frames, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
         plotted[label] = {
             "runs": len(values),

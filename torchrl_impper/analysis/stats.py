@@ -15,6 +15,7 @@ Install with ``pip install -e .[studies]``.
 from __future__ import annotations
 
 import warnings
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -29,16 +30,30 @@ def _rliable():
     return library, metrics
 
 
+@contextmanager
+def _seeded(seed: int):
+    """rliable's stratified bootstraps draw from NumPy's global generator (its ``random_state``
+    argument reaches arch but not the draws), so the draws are seeded here and the caller's global
+    state is restored afterwards: the same scores give the same intervals in every run."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield np.random.RandomState(seed)
+    finally:
+        np.random.set_state(state)
+
+
 def iqm_with_ci(scores: dict[str, np.ndarray], *, reps: int = 2000, seed: int = 0) -> dict[str, dict]:
     """IQM and its 95% stratified-bootstrap CI for each entry of ``scores`` (``(runs, tasks)``)."""
     library, metrics = _rliable()
     scores = {k: np.asarray(v, dtype=np.float64).reshape(len(v), -1) for k, v in scores.items()}
-    points, intervals = library.get_interval_estimates(
-        scores,
-        lambda x: np.array([metrics.aggregate_iqm(x)]),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
+    with _seeded(seed) as random_state:
+        points, intervals = library.get_interval_estimates(
+            scores,
+            lambda x: np.array([metrics.aggregate_iqm(x)]),
+            reps=reps,
+            random_state=random_state,
+        )
     return {
         k: {"iqm": float(points[k][0]), "ci": [float(c) for c in intervals[k][:, 0]], "runs": len(scores[k])}
         for k in scores
@@ -52,12 +67,13 @@ def probability_of_improvement(
     library, metrics = _rliable()
     x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
     y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
-    points, intervals = library.get_interval_estimates(
-        {"pair": [x, y]},
-        lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
+    with _seeded(seed) as random_state:
+        points, intervals = library.get_interval_estimates(
+            {"pair": [x, y]},
+            lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+            reps=reps,
+            random_state=random_state,
+        )
     return {"p": float(points["pair"][0]), "ci": [float(c) for c in intervals["pair"][:, 0]]}
 
 
@@ -65,10 +81,11 @@ def iqm_curve(values: np.ndarray, *, reps: int = 2000, seed: int = 0) -> tuple[n
     """IQM over runs at each point of ``values[run, point]`` and its ``(2, points)`` 95% CI."""
     library, metrics = _rliable()
     values = np.asarray(values, dtype=np.float64)
-    points, intervals = library.get_interval_estimates(
-        {"curve": values[:, None, :]},
-        lambda x: np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])]),
-        reps=reps,
-        random_state=np.random.RandomState(seed),
-    )
+    with _seeded(seed) as random_state:
+        points, intervals = library.get_interval_estimates(
+            {"curve": values[:, None, :]},
+            lambda x: np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])]),
+            reps=reps,
+            random_state=random_state,
+        )
     return points["curve"], intervals["curve"]
