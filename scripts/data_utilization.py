@@ -179,13 +179,18 @@ def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
 
 
 def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
-    """Per replay and metric: the IQM and 95% CI over seeds, and P(Imp-PER > PER)."""
+    """Per replay and metric: the IQM and 95% CI over seeds, and P(Imp-PER > PER); ``runs`` keeps
+    each seed's own metrics."""
     per_run = {replay: [run_metrics(r, cell) for r in group] for replay, group in runs.items()}
     out = {
         "threshold": cell.threshold,
         "budget_frames": float(next(iter(runs.values()))[0].get("collector.total_frames")),
         "reached": {replay: float(np.mean([r["reached"] for r in rows])) for replay, rows in per_run.items()},
         "metrics": {},
+        "runs": {
+            replay: [{"seed": run.get("seed"), **row} for run, row in zip(runs[replay], rows, strict=True)]
+            for replay, rows in per_run.items()
+        },
     }
     for metric in (m for m in next(iter(per_run.values()))[0] if m != "reached"):
         scores = {replay: np.array([r[metric] for r in rows]) for replay, rows in per_run.items()}
@@ -212,6 +217,8 @@ def report(args: argparse.Namespace) -> None:
         groups = {kind: runs for (kind,), runs in group_runs(finished, "replay.kind").items()}
         groups = {kind: groups[kind] for kind in CELLS[name].replays if kind in groups}
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
+        run_seconds = sum(json.loads((r.path / "done.json").read_text())["wall_seconds"] for r in finished)
+        results["cells"][name]["run_hours"] = run_seconds / 3600
         curves = {kind: curves_on_grid(runs, "eval/return") for kind, runs in groups.items()}
         plot_iqm_curves(ax, curves, reps=args.reps, colors=COLORS)
         ax.axhline(CELLS[name].threshold, color="grey", ls=":", lw=1)
@@ -244,7 +251,8 @@ def markdown_tables(results: dict) -> str:
             lines.append(f"| {metric} | " + " | ".join(cells) + f" | {poi_text} |")
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
-        lines += ["", f"Seeds that reached the threshold: {reached}. Runs: {runs}.", ""]
+        hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""
+        lines += ["", f"Seeds that reached the threshold: {reached}. Runs: {runs}{hours}.", ""]
     return "\n".join(lines)
 
 

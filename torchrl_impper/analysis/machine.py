@@ -22,7 +22,7 @@ def environment(*extra_packages: str) -> dict[str, object]:
     return {
         "date": time.strftime("%Y-%m-%d %H:%M %Z"),
         "platform": platform.platform(),
-        "processor": cpu_name(),
+        "processor": _cpu_name(),
         "cores": os.cpu_count(),
         "load_average": os.getloadavg(),
         "python": platform.python_version(),
@@ -31,7 +31,7 @@ def environment(*extra_packages: str) -> dict[str, object]:
     }
 
 
-def cpu_name() -> str:
+def _cpu_name() -> str:
     """The CPU model from ``/proc/cpuinfo`` (``platform.processor()`` elsewhere)."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

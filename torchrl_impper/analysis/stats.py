@@ -14,7 +14,6 @@ Install with ``pip install -e .[studies]``.
 
 from __future__ import annotations
 
-import warnings
 from contextlib import contextmanager
 
 import numpy as np
@@ -25,8 +24,6 @@ def _rliable():
         from rliable import library, metrics
     except ImportError as err:  # optional: only the studies and plots need it
         raise ImportError("aggregating results needs rliable: pip install -e .[studies]") from err
-    # arch's bootstrap warns that rliable still passes a RandomState; the draws are unaffected.
-    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
     return library, metrics
 
 
@@ -38,7 +35,7 @@ def _seeded(seed: int):
     state = np.random.get_state()
     np.random.seed(seed)
     try:
-        yield np.random.RandomState(seed)
+        yield
     finally:
         np.random.set_state(state)
 
@@ -47,12 +44,11 @@ def iqm_with_ci(scores: dict[str, np.ndarray], *, reps: int = 2000, seed: int = 
     """IQM and its 95% stratified-bootstrap CI for each entry of ``scores`` (``(runs, tasks)``)."""
     library, metrics = _rliable()
     scores = {k: np.asarray(v, dtype=np.float64).reshape(len(v), -1) for k, v in scores.items()}
-    with _seeded(seed) as random_state:
+    with _seeded(seed):
         points, intervals = library.get_interval_estimates(
             scores,
             lambda x: np.array([metrics.aggregate_iqm(x)]),
             reps=reps,
-            random_state=random_state,
         )
     return {
         k: {"iqm": float(points[k][0]), "ci": [float(c) for c in intervals[k][:, 0]], "runs": len(scores[k])}
@@ -67,12 +63,11 @@ def probability_of_improvement(
     library, metrics = _rliable()
     x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
     y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
-    with _seeded(seed) as random_state:
+    with _seeded(seed):
         points, intervals = library.get_interval_estimates(
             {"pair": [x, y]},
             lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
             reps=reps,
-            random_state=random_state,
         )
     return {"p": float(points["pair"][0]), "ci": [float(c) for c in intervals["pair"][:, 0]]}
 
@@ -81,11 +76,10 @@ def iqm_curve(values: np.ndarray, *, reps: int = 2000, seed: int = 0) -> tuple[n
     """IQM over runs at each point of ``values[run, point]`` and its ``(2, points)`` 95% CI."""
     library, metrics = _rliable()
     values = np.asarray(values, dtype=np.float64)
-    with _seeded(seed) as random_state:
+    with _seeded(seed):
         points, intervals = library.get_interval_estimates(
             {"curve": values[:, None, :]},
             lambda x: np.array([metrics.aggregate_iqm(x[..., i]) for i in range(x.shape[-1])]),
             reps=reps,
-            random_state=random_state,
         )
     return points["curve"], intervals["curve"]
