@@ -11,6 +11,9 @@ runners started later on the same runs directory share the remaining work (a loc
     python scripts/data_utilization.py run --jobs 2                  # every cell, 10 seeds
     python scripts/data_utilization.py run --cells cartpole --seeds 0 1
     python scripts/data_utilization.py report                       # tables + figures
+    python scripts/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 --seeds 0 1 2
+    python scripts/data_utilization.py report --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
+        --out docs/results/regime_search.json                      # issue #12's regime search
 
 ``report`` writes ``docs/results/data_utilization.json`` and ``docs/results/data_utilization.png``
 from whatever runs have finished.
@@ -41,7 +44,25 @@ BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
-COLORS = {"uniform": "C0", "per": "C1", "oracle": "C2", "impper": "C3"}  # the same in every panel
+ALL_REPLAYS = ("uniform", "per", "oracle", "impper", "laber", "impper_sn")
+COLORS = {"uniform": "C0", "per": "C1", "oracle": "C2", "impper": "C3", "laber": "C4", "impper_sn": "C5"}
+# (better, worse): the comparisons the report makes where both ran, P(first > second)
+PAIRS = (
+    ("per", "uniform"),
+    ("oracle", "per"),
+    ("impper", "per"),
+    ("laber", "per"),
+    ("impper_sn", "per"),
+    ("impper", "impper_sn"),
+)
+# the staleness metrics an Imp-PER or oracle run logs at each sweep (docs/training.md, Metrics)
+STALENESS = (
+    "sweep/tv_distance",
+    "sweep/kl_real_stored",
+    "sweep/mean_age_frames",
+    "sweep/mean_age_updates",
+    "sweep/never_replayed",
+)
 
 
 @dataclass(frozen=True)
@@ -105,6 +126,38 @@ CELLS = {
 DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "mountaincar", "inverted_double_pendulum")
 
 
+def samples_per_lifetime_cell(task: str, overrides: tuple[str, ...], threshold: float, spl: int) -> Cell:
+    """Issue #12's regime search: ``spl`` samples drawn per item lifetime (batch 32 x updates per
+    frame; an item lives ``capacity`` frames whatever the memory size) at a fixed 20k gradient
+    steps, 10 per collector batch: ``frames_per_batch = 320 / spl`` and ``20k x 10 / spl x 32``
+    frames. Exploration decays over the first quarter of the frames and the policy is evaluated
+    ten times, as in the ``cartpole`` cell (which is ``spl = 32``)."""
+    frames_per_batch = 320 // spl
+    frames = 2_000 * frames_per_batch
+    return Cell(
+        f"{task}_spl{spl}",
+        (
+            *overrides,
+            f"collector.frames_per_batch={frames_per_batch}",
+            "collector.updates_per_batch=10",
+            f"collector.total_frames={frames}",
+            f"algo.eps_frames={frames // 4}",
+            f"eval.every_frames={frames // 10}",
+            "eval.episodes=5",
+        ),
+        ("uniform", "per", "impper"),
+        threshold,
+    )
+
+
+for _spl in (32, 8, 2):
+    for _cell in (
+        samples_per_lifetime_cell("cartpole", ("algo=dqn", "env=cartpole"), 475.0, _spl),
+        samples_per_lifetime_cell("acrobot", ("algo=dqn", "env=acrobot"), -100.0, _spl),
+    ):
+        CELLS[_cell.name] = _cell
+
+
 @contextmanager
 def claimed(run_dir: Path):
     """Yields whether this process holds ``run_dir``'s lock: several runners can share one runs
@@ -151,7 +204,12 @@ def make_run(cell: Cell, replay: str, seed: int, run_dir: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> None:
-    jobs = [(CELLS[name], r, seed) for name in args.cells for seed in args.seeds for r in CELLS[name].replays]
+    jobs = [
+        (CELLS[name], r, seed)
+        for name in args.cells
+        for seed in args.seeds
+        for r in (args.replays or CELLS[name].replays)
+    ]
 
     with ThreadPoolExecutor(args.jobs) as pool:
         for message in pool.map(lambda job: run_one(*job, args.runs_dir), jobs):
@@ -200,11 +258,25 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
     for metric in (m for m in next(iter(per_run.values()))[0] if m != "reached"):
         scores = {replay: np.array([r[metric] for r in rows]) for replay, rows in per_run.items()}
         out["metrics"][metric] = iqm_with_ci(scores, reps=reps)
-        if "per" in scores and "impper" in scores:
-            sign = -1.0 if metric.endswith("to_threshold") else 1.0  # fewer frames / seconds is better
-            out["metrics"][metric]["p_impper_better_than_per"] = probability_of_improvement(
-                sign * scores["impper"], sign * scores["per"], reps=reps
-            )
+        sign = -1.0 if metric.endswith("to_threshold") else 1.0  # fewer frames / seconds is better
+        for better, worse in PAIRS:
+            if better in scores and worse in scores:
+                out["metrics"][metric][f"p_{better}_better_than_{worse}"] = probability_of_improvement(
+                    sign * scores[better], sign * scores[worse], reps=reps
+                )
+    stale = {replay: staleness_of(group) for replay, group in runs.items()}
+    out["staleness"] = {replay: values for replay, values in stale.items() if values}
+    return out
+
+
+def staleness_of(runs: list[Run]) -> dict[str, float]:
+    """Each staleness metric's mean over a run's sweeps, then the median over runs (the sweeps of
+    Imp-PER's refits and the oracle's refreshes; empty for schemes that never sweep)."""
+    out = {}
+    for metric in STALENESS:
+        means = [float(np.mean(r.curve(metric)[1])) for r in runs if metric in r.scalars]
+        if means:
+            out[metric.removeprefix("sweep/")] = float(np.median(means))
     return out
 
 
@@ -220,7 +292,7 @@ def report(args: argparse.Namespace) -> None:
     for ax, name in zip(axes[0], names, strict=True):
         finished = [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
         groups = {kind: runs for (kind,), runs in group_runs(finished, "replay.name").items()}
-        groups = {kind: groups[kind] for kind in CELLS[name].replays if kind in groups}
+        groups = {kind: groups[kind] for kind in ALL_REPLAYS if kind in groups}
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
         run_seconds = sum(json.loads((r.path / "done.json").read_text())["wall_seconds"] for r in finished)
         results["cells"][name]["run_hours"] = run_seconds / 3600
@@ -245,15 +317,22 @@ def markdown_tables(results: dict) -> str:
             f"**{name}** (threshold {cell['threshold']:g}, budget {cell['budget_frames']:.0f} frames)",
             "",
         ]
-        lines += ["| metric | " + " | ".join(cell["reached"]) + " | P(Imp-PER > PER) |"]
-        lines += ["|---" * (len(cell["reached"]) + 2) + "|"]
+        pairs = [key for key in next(iter(metrics.values())) if key.startswith("p_")]
+        names = [key[2:].replace("_better_than_", " > ") for key in pairs]
+        lines += ["| metric | " + " | ".join([*cell["reached"], *(f"P({n})" for n in names)]) + " |"]
+        lines += ["|---" * (len(cell["reached"]) + len(pairs) + 1) + "|"]
         for metric, row in metrics.items():
             cells = [
                 f"{row[k]['iqm']:.4g} [{row[k]['ci'][0]:.4g}, {row[k]['ci'][1]:.4g}]" for k in cell["reached"]
             ]
-            poi = row.get("p_impper_better_than_per")
-            poi_text = f"{poi['p']:.2f} [{poi['ci'][0]:.2f}, {poi['ci'][1]:.2f}]" if poi else ""
-            lines.append(f"| {metric} | " + " | ".join(cells) + f" | {poi_text} |")
+            cells += [f"{row[p]['p']:.2f} [{row[p]['ci'][0]:.2f}, {row[p]['ci'][1]:.2f}]" for p in pairs]
+            lines.append(f"| {metric} | " + " | ".join(cells) + " |")
+        for replay, stale in cell.get("staleness", {}).items():
+            lines.append("")
+            lines.append(
+                f"Staleness ({replay}, median over runs of the mean over sweeps): "
+                + ", ".join(f"{k} {v:.3g}" for k, v in stale.items())
+            )
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""
@@ -271,6 +350,9 @@ def main() -> None:
         p.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "data_utilization")
     sub.choices["run"].add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
     sub.choices["run"].add_argument("--jobs", type=int, default=1)
+    sub.choices["run"].add_argument(
+        "--replays", nargs="+", choices=ALL_REPLAYS, help="instead of each cell's own list (e.g. the oracle)"
+    )
     sub.choices["report"].add_argument(
         "--out", type=Path, default=ROOT / "docs" / "results" / "data_utilization.json"
     )

@@ -4,7 +4,8 @@ The data path, one module per step::
 
     env -> collector -> TimestampWriter      (replay/writer.py: the clock, per-item timestamps)
         -> storage                            (TorchRL's LazyTensorStorage)
-        -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q)
+        -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q;
+                                               replay/laber.py: LaBER's large-batch draw)
              ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
         -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta;
                                                objectives/adapters.py: what each TorchRL loss weights)
@@ -27,6 +28,8 @@ from torchrl_impper.replay import (
     REPLAY_KINDS,
     ImpPERSampler,
     ImpPERSchedule,
+    LaBERSampler,
+    LaBERSchedule,
     RealPrioritySchedule,
     ReplaySchedule,
     TDSumModel,
@@ -43,6 +46,8 @@ __all__ = [
     "IMPPER_STATE_FIELDS",
     "ImpPERSampler",
     "ImpPERSchedule",
+    "LaBERSampler",
+    "LaBERSchedule",
     "LossAdapter",
     "RealPrioritySchedule",
     "ReplaySchedule",

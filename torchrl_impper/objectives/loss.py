@@ -8,7 +8,8 @@ loss key (the critic's; the actor's with ``weight_actor=True``) as
 .. math::  L = \\frac{1}{B} \\sum_j u_j\\, l_j, \\qquad
     u_j = \\begin{cases}
         w_j v_j & \\text{correction="impper" (eq. 12)} \\\\
-        (p_j / p_{\\min})^{-\\beta} & \\text{correction="per" (TorchRL's PER weight)} \\\\
+        w_j v_j / \\overline{w v} & \\text{correction="impper_sn" (self-normalised, no sum model)} \\\\
+        (p_j / p_{\\min})^{-\\beta} & \\text{correction="per" (TorchRL's PER weight; LaBER's)} \\\\
         1 & \\text{correction="none" (uniform replay)}
     \\end{cases}
 
@@ -33,9 +34,23 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from torchrl_impper.objectives.adapters import loss_adapter
-from torchrl_impper.objectives.weights import effective_sample_size, truncation, weight_terms
+from torchrl_impper.objectives.weights import (
+    effective_sample_size,
+    self_normalised_terms,
+    truncation,
+    weight_terms,
+)
 
-CORRECTIONS = ("impper", "per", "none")
+# correction -> the batch keys it reads (fields of ImpPERLoss._AcceptedKeys), in the order of
+# ImpPERLoss.in_keys; the weights of each are computed in ImpPERLoss._sample_weights
+CORRECTION_KEYS = {
+    "impper": ("stored_probability", "impper_state"),
+    "impper_sn": ("stored_probability", "impper_state"),
+    "per": ("priority_weight",),
+    "none": (),
+}
+CORRECTIONS = tuple(CORRECTION_KEYS)
+IMPPER_DIAGNOSTICS = ("w_mean", "w_max", "v_mean", "v_max", "clip_fraction")
 
 
 class ImpPERLoss(LossModule):
@@ -51,7 +66,13 @@ class ImpPERLoss(LossModule):
             target-network updaters the inner loss: ``HardUpdate(loss.loss_module, ...)``.
 
     Keyword Args:
-        correction: ``"impper"`` (default), ``"per"`` or ``"none"``.
+        correction: ``"impper"`` (default), ``"impper_sn"``, ``"per"`` or ``"none"``. The
+            sampler must match: ``"impper"`` and ``"impper_sn"`` read what
+            :class:`~torchrl_impper.ImpPERSampler` writes (``"impper_sn"`` needs no schedule: it
+            reads neither :math:`\\tilde Z` nor :math:`\\min_q`, see
+            :func:`~torchrl_impper.objectives.weights.self_normalised_terms`); ``"per"`` reads
+            ``priority_weight`` (TorchRL's ``PrioritizedSampler``, or
+            :class:`~torchrl_impper.LaBERSampler`).
         tau_min: lower truncation of :math:`w` (paper: 0).
         tau_max: upper truncation of :math:`w`; ``None`` means :math:`\\sqrt{B}` (paper).
         weight_actor: also weight the actor's loss (``loss_actor``; CQL: and ``loss_actor_bc``).
@@ -62,9 +83,10 @@ class ImpPERLoss(LossModule):
     ``"loss_actor"`` for DDPG; ``"loss_qvalue"``, ``"loss_actor"``, ``"loss_alpha"`` for SAC), the
     batch means of the inner loss's other outputs, and
     diagnostics: ``weight_mean``, ``weight_max``, ``ess`` (Kish's effective sample size of
-    :math:`u`) and, for Imp-PER, ``w_mean``, ``w_max``, ``v_mean``, ``v_max``,
-    ``clip_fraction``. Set ``loss.report_diagnostics = False`` to skip them on steps nobody logs
-    (about ten small reductions; the trainers compute them only on the step before a log).
+    :math:`u`) and, for Imp-PER and its self-normalised variant, ``w_mean``, ``w_max``,
+    ``v_mean``, ``v_max``, ``clip_fraction``. Set ``loss.report_diagnostics = False`` to skip
+    them on steps nobody logs (about ten small reductions; the trainers compute them only on the
+    step before a log).
     """
 
     @dataclass
@@ -144,12 +166,7 @@ class ImpPERLoss(LossModule):
     @property
     def in_keys(self) -> list[NestedKey]:
         """The inner loss's keys plus the ones the correction reads from the batch."""
-        keys = self.tensor_keys
-        extra = {
-            "impper": [keys.stored_probability, keys.impper_state],
-            "per": [keys.priority_weight],
-            "none": [],
-        }[self.correction]
+        extra = [getattr(self.tensor_keys, name) for name in CORRECTION_KEYS[self.correction]]
         return [*self.loss_module.in_keys, *extra]
 
     @property
@@ -157,11 +174,11 @@ class ImpPERLoss(LossModule):
         """The inner loss's outputs, then the diagnostics (when :attr:`report_diagnostics`)."""
         if not self.report_diagnostics:
             return list(self.loss_module.out_keys)
-        impper = ("w_mean", "w_max", "v_mean", "v_max", "clip_fraction")
+        impper = "stored_probability" in CORRECTION_KEYS[self.correction]
         return [
             *self.loss_module.out_keys,
             *("weight_mean", "weight_max", "ess"),
-            *(impper if self.correction == "impper" else ()),
+            *(IMPPER_DIAGNOSTICS if impper else ()),
         ]
 
     def make_value_estimator(self, *args, **kwargs):
@@ -219,13 +236,13 @@ class ImpPERLoss(LossModule):
             if weight is None:
                 raise KeyError(
                     f"ImpPERLoss(correction='per') needs {keys.priority_weight!r} in the batch: "
-                    "sample with torchrl.data.PrioritizedSampler."
+                    "sample with torchrl.data.PrioritizedSampler (or torchrl_impper.LaBERSampler)."
                 )
             return weight.reshape(-1).to(abs_td.dtype), None
         stored = tensordict.get(keys.stored_probability, None)
         if stored is None:
             raise KeyError(
-                f"ImpPERLoss(correction='impper') needs {keys.stored_probability!r} in the "
+                f"ImpPERLoss(correction={self.correction!r}) needs {keys.stored_probability!r} in the "
                 "batch: sample with torchrl_impper.ImpPERSampler (and its TimestampWriter)."
             )
         if stored.ndim != 1:
@@ -233,10 +250,16 @@ class ImpPERLoss(LossModule):
         # the columns of IMPPER_STATE_FIELDS, in order (tests/unit/test_loss.py checks it)
         predicted_sum, min_q, alpha, eps, beta = tensordict.get(keys.impper_state).unbind(-1)
         tau_max = truncation(abs_td, self.tau_max)
-        _, ratio, w, v = weight_terms(
-            abs_td, stored, predicted_sum, min_q, alpha, eps, beta, self.tau_min, tau_max
-        )
-        weight = (w * v).to(abs_td.dtype)
+        if self.correction == "impper":
+            _, ratio, w, v = weight_terms(
+                abs_td, stored, predicted_sum, min_q, alpha, eps, beta, self.tau_min, tau_max
+            )
+            weight = (w * v).to(abs_td.dtype)
+        else:  # impper_sn: Z~ and min_q are not read
+            ratio, w, v, weight = self_normalised_terms(
+                abs_td, stored, alpha, eps, beta, self.tau_min, tau_max
+            )
+            weight = weight.to(abs_td.dtype)
         if not parts:
             return weight, None
         clipped = (ratio < self.tau_min) | (ratio > tau_max)

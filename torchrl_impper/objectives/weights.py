@@ -93,6 +93,44 @@ def weight_terms(
     return q, ratio, ratio.clamp(tau_min, tau_max), (q / min_q) ** (-beta)
 
 
+def self_normalised_terms(
+    abs_td_error: torch.Tensor,
+    stored_probability: torch.Tensor,
+    alpha: torch.Tensor | float,
+    eps: torch.Tensor | float,
+    beta: torch.Tensor | float,
+    tau_min: float,
+    tau_max: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Self-normalised Imp-PER (a variant beyond the paper): :math:`(\\hat r, w, v, u)` with
+
+    .. math::
+
+        P_j = (|\\tilde\\delta_j| + \\epsilon)^\\alpha, \\qquad
+        \\hat Z = \\frac{1}{B} \\sum_k \\frac{P_k}{p_k}, \\qquad
+        \\hat r_j = \\frac{P_j}{\\hat Z\\, p_j}, \\qquad
+        w_j = \\operatorname{clip}(\\hat r_j, \\tau_{\\min}, \\tau_{\\max}),
+
+    .. math::
+
+        v_j = \\left(\\frac{P_j}{\\min_k P_k}\\right)^{-\\beta}, \\qquad
+        u_j = \\frac{w_j v_j}{\\frac{1}{B} \\sum_k w_k v_k} .
+
+    :math:`\\hat Z` is the importance-sampling estimate of :math:`Z = \\sum_i P_i` from the batch
+    itself (unbiased under :math:`p`), so :math:`\\hat r_j` estimates :math:`q_j / p_j` and the
+    truncation acts on it as Imp-PER's does on :math:`q_j / p_j`; :math:`v_j` takes the batch's
+    minimum for :math:`\\min_q`. The predicted :math:`\\tilde Z` and :math:`\\min_q` appear nowhere:
+    any constant factor of :math:`w` or :math:`v` cancels in :math:`u`, whose batch mean is 1.
+    """
+    priority = (abs_td_error + eps) ** alpha
+    ratio = priority / stored_probability
+    ratio = ratio / ratio.mean()
+    w = ratio.clamp(tau_min, tau_max)
+    v = (priority / priority.min()) ** (-beta)
+    u = w * v
+    return ratio, w, v, u / u.mean()
+
+
 def effective_sample_size(weights: torch.Tensor) -> torch.Tensor:
     """Kish's effective sample size :math:`(\\sum u)^2 / \\sum u^2` of a batch's weights."""
     return weights.sum() ** 2 / (weights**2).sum().clamp_min(torch.finfo(weights.dtype).tiny)

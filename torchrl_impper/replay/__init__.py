@@ -7,6 +7,7 @@ from torchrl_impper.replay.baselines import (
     make_schedule,
 )
 from torchrl_impper.replay.estimator import FreshSumEstimator
+from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
@@ -26,6 +27,8 @@ __all__ = [
     "FreshSumEstimator",
     "ImpPERSampler",
     "ImpPERSchedule",
+    "LaBERSampler",
+    "LaBERSchedule",
     "RealPrioritySchedule",
     "ReplaySchedule",
     "SlotTimestamps",

@@ -1,4 +1,4 @@
-"""The four replay schemes the paper compares, for code that builds them without Hydra.
+"""The replay schemes compared, for code that builds them without Hydra.
 
 =========  ==========================  =========================  ==============================
 scheme     sampler                     schedule                   loss correction
@@ -7,6 +7,8 @@ uniform    ``RandomSampler``           none                       ``"none"`` (Va
 per        ``PrioritizedSampler``      none                       ``"per"`` (Org-PER)
 oracle     ``PrioritizedSampler``      refresh all every R steps  ``"per"`` (real-priority PER)
 impper     ``ImpPERSampler``           refit K / predict D        ``"impper"``
+impper_sn  ``ImpPERSampler``           none                       ``"impper_sn"`` (self-normalised)
+laber      ``LaBERSampler``            gives it ``td_error``      ``"per"`` (LaBER-mean weights)
 =========  ==========================  =========================  ==============================
 
 Every scheme writes with :class:`TimestampWriter`, so every stored item carries its timestamp
@@ -36,6 +38,7 @@ from torchrl.data import (
 )
 from torchrl.data.replay_buffers.samplers import Sampler
 
+from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
 from torchrl_impper.replay.sampler import ImpPERSampler
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
@@ -74,6 +77,8 @@ REPLAY_SCHEMES = {
     "per": ReplayScheme(PrioritizedSampler, True, _no_schedule, "per"),
     "oracle": ReplayScheme(PrioritizedSampler, True, RealPrioritySchedule, "per"),
     "impper": ReplayScheme(ImpPERSampler, True, ImpPERSchedule, "impper"),
+    "impper_sn": ReplayScheme(ImpPERSampler, True, _no_schedule, "impper_sn"),
+    "laber": ReplayScheme(LaBERSampler, False, LaBERSchedule, "per"),
 }
 REPLAY_KINDS = tuple(REPLAY_SCHEMES)
 CORRECTIONS = {kind: scheme.correction for kind, scheme in REPLAY_SCHEMES.items()}
@@ -104,8 +109,8 @@ def make_replay_buffer(
     :class:`ImpPERSampler`'s ``num_fragments``).
 
     ``eps=None`` keeps the sampler's own default (TorchRL's ``1e-8``); the trainer passes the
-    config's ``replay.eps`` (``configs/replay/base.yaml``). ``alpha``, ``beta`` and ``eps`` do not
-    apply to uniform replay.
+    config's ``replay.eps`` (``configs/replay/base.yaml``). ``alpha`` and ``beta`` apply to the
+    prioritized schemes only; ``eps`` to those and to ``laber``.
 
     Storage, sampler and writer are handed to ``buffer_class`` as constructors, which TorchRL's
     buffers call; ``buffer_options`` go to ``buffer_class`` too. With
@@ -127,6 +132,8 @@ def make_replay_buffer(
             **eps_option,
             **sampler_options,
         }
+    elif eps is not None:  # LaBER's offset; uniform replay has none and refuses it
+        sampler_options = {"eps": eps, **sampler_options}
     return buffer_class(
         storage=storage if storage is not None else partial(LazyTensorStorage, capacity),
         sampler=partial(scheme.sampler, **sampler_options),

@@ -61,6 +61,19 @@ def check_positive_int(name: str, value: int) -> int:
     return int(value)
 
 
+def sampleable_size(storage: Any, sampler: str) -> int:
+    """The number of items in a 1-D, non-empty ``storage``; else the error that says why
+    ``sampler`` cannot draw from it."""
+    if storage.ndim > 1:
+        raise ValueError(
+            f"{sampler} needs a 1-D storage, got ndim={storage.ndim}: call data.reshape(-1) before extend."
+        )
+    size = len(storage)
+    if size == 0:
+        raise RuntimeError("Cannot sample from an empty storage.")
+    return size
+
+
 @dataclass(frozen=True)
 class Sweep:
     """What one sweep measured: one row per fragment (eq. 9) and the memory's totals.

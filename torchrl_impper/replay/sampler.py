@@ -34,6 +34,7 @@ from torchrl_impper.replay.estimator import (
     check_positive_int,
     full_sweep,
     or_nan,
+    sampleable_size,
     subsampled_sweep,
 )
 from torchrl_impper.replay.staleness import staleness
@@ -372,14 +373,7 @@ class ImpPERSampler(PrioritizedSampler):
     # ----------------------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         """Draws ``batch_size`` slots with probability :math:`p_j` (inverse CDF on the sum-tree)."""
-        if storage.ndim > 1:
-            raise ValueError(
-                f"ImpPERSampler needs a 1-D storage, got ndim={storage.ndim}: call "
-                "data.reshape(-1) before extend."
-            )
-        size = len(storage)
-        if size == 0:
-            raise RuntimeError("Cannot sample from an empty storage.")
+        size = sampleable_size(storage, "ImpPERSampler")
         if self._state is None:
             self.predict()
         tree = self._sum_tree

@@ -1,0 +1,161 @@
+"""Blind Cliffwalk, the positive control of issue #12: updates until Q is learnt, per replay scheme.
+
+Schaul et al. (2016, section 3.1, Fig. 1): a chain of ``n`` states, a memory holding every
+transition of the ``2^n`` action sequences (``2^(n+1) - 2`` items), a linear Q on the one-hot
+state. Uniform replay needs exponentially many updates in ``n``; prioritisation fewer.
+
+Each run is the project's own trainer step (``OffPolicyTrainer.train_step``: schedule -> sample ->
+DQN loss with the scheme's correction -> Adam -> target update -> priority update) on parts built
+by ``trainers.build`` from the Hydra config
+``env=blind_cliffwalk env.n=<n> replay=<scheme> experiment=blind_cliffwalk seed=<s>``, with the
+memory filled once by ``blind_cliffwalk_memory(n, seed=s)`` instead of a collector. Every
+``--check-every`` updates it measures the mean squared error of Q over the ``2n`` state-action
+pairs against ``Q*``; a run ends when that falls below ``--threshold`` x mean(Q*^2) (the
+calibration in issue #12: 0.1%), or at ``--max-updates`` (then it is censored at that count).
+
+The results file keeps every run and is rewritten after each one, so the study resumes where it
+stopped: a (scheme, n, seed) already in it is not run again.
+
+    python scripts/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+
+from torchrl_impper.analysis import environment
+from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
+from torchrl_impper.envs import blind_cliffwalk_memory, blind_cliffwalk_q_star
+from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.trainers.loop import OffPolicyTrainer
+
+ROOT = Path(__file__).resolve().parents[1]
+SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
+
+
+def config(scheme: str, n: int, seed: int, extra: list[str]):
+    overrides = [
+        "env=blind_cliffwalk",
+        f"env.n={n}",
+        f"replay={scheme}",
+        "experiment=blind_cliffwalk",
+        f"seed={seed}",
+        f"algo.gamma={1 - 1 / n}",  # the paper's discount (appendix B.1)
+        f"replay.capacity={2 ** (n + 1) - 2}",
+        *extra,
+    ]
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=overrides), overrides
+
+
+def one_run(scheme: str, n: int, seed: int, args: argparse.Namespace) -> dict:
+    cfg, overrides = config(scheme, n, seed, args.extra)
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = OffPolicyTrainer(cfg, Path(run_dir))
+        try:
+            trainer.replay.extend(blind_cliffwalk_memory(n, seed=seed))
+            q_star = blind_cliffwalk_q_star(n, cfg.algo.gamma)
+            states = TensorDict(observation=torch.eye(n), batch_size=[n])
+            target = args.threshold * float((q_star**2).mean())
+            errors, start, reached = [], time.perf_counter(), None
+            for update in range(1, args.max_updates + 1):
+                trainer.train_step()
+                if update % args.check_every == 0:
+                    with torch.no_grad():
+                        q = trainer.agent.greedy_policy(states.clone())["action_value"]
+                    mse = float(((q - q_star) ** 2).mean())
+                    errors.append(mse)
+                    if mse < target:
+                        reached = update
+                        break
+            seconds = time.perf_counter() - start
+        finally:
+            trainer.close()
+    return {
+        "scheme": scheme,
+        "n": n,
+        "seed": seed,
+        "updates": reached if reached is not None else args.max_updates,
+        "censored": reached is None,
+        "seconds": seconds,
+        "final_mse_over_target": errors[-1] / target,
+        "overrides": overrides,
+    }
+
+
+def summary(runs: list[dict]) -> dict:
+    """Per n: each scheme's median and IQM (95% stratified-bootstrap CI) of log2(updates), and
+    P(scheme needs fewer updates than PER)."""
+    out = {}
+    for n in sorted({r["n"] for r in runs}):
+        cells = {}
+        for scheme in SCHEMES:
+            updates = [r["updates"] for r in runs if r["n"] == n and r["scheme"] == scheme]
+            if updates:
+                cells[scheme] = np.log2(np.asarray(updates, dtype=float))[:, None]
+        stats = iqm_with_ci(cells)
+        row = {}
+        for scheme, logs in cells.items():
+            censored = sum(r["censored"] for r in runs if r["n"] == n and r["scheme"] == scheme)
+            row[scheme] = {
+                "median_updates": float(np.median(2**logs)),
+                "iqm_log2_updates": stats[scheme]["iqm"],
+                "ci_log2_updates": stats[scheme]["ci"],
+                "runs": len(logs),
+                "censored": censored,
+            }
+            if "per" in cells and scheme != "per":  # fewer updates is better: P(-X > -Y)
+                row[scheme]["p_fewer_updates_than_per"] = probability_of_improvement(-logs, -cells["per"])
+        if {"uniform", "per", "oracle"} <= set(cells):
+            row["oracle_per_gap_log2"] = stats["per"]["iqm"] - stats["oracle"]["iqm"]
+        out[str(n)] = row
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, nargs="+", default=[6, 8, 10, 12])
+    parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+    parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=SCHEMES)
+    parser.add_argument("--threshold", type=float, default=1e-3, help="MSE / mean(Q*^2) counted as learnt")
+    parser.add_argument("--check-every", type=int, default=10)
+    parser.add_argument("--max-updates", type=int, default=40_000)
+    parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "cliffwalk_study.json")
+    args = parser.parse_args()
+    results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
+    done = {(r["scheme"], r["n"], r["seed"]) for r in results["runs"]}
+    results["environment"] = environment()
+    results["command"] = " ".join(["python", *sys.argv])
+    for n in args.n:
+        for seed in args.seeds:
+            for scheme in args.schemes:
+                if (scheme, n, seed) in done:
+                    continue
+                run = one_run(scheme, n, seed, args)
+                results["runs"].append(run)
+                results["summary"] = summary(results["runs"])
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps(results, indent=1))
+                print(
+                    f"n={n} seed={seed} {scheme}: {run['updates']} updates"
+                    f"{' (censored)' if run['censored'] else ''}, {run['seconds']:.1f}s",
+                    flush=True,
+                )
+    for n, row in summary(results["runs"]).items():
+        cells = ", ".join(f"{s} {c['median_updates']:.0f}" for s, c in row.items() if isinstance(c, dict))
+        print(f"n={n}: median updates {cells}")
+
+
+if __name__ == "__main__":
+    main()
