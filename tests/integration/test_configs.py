@@ -77,11 +77,13 @@ def test_each_yaml_scheme_agrees_with_the_python_table(scheme):
         assert type(schedule) is type(row.schedule(None, None))
 
 
-def test_one_eps_reaches_every_prioritized_sampler():
+def test_one_eps_reaches_every_sampler_that_takes_one():
+    """The prioritized samplers and LaBER's: none keeps its constructor's own default."""
     for scheme in REPLAY_SCHEMES:
         sampler = compose_config(f"replay={scheme}", "replay.eps=0.001").replay.sampler
         assert sampler.get("eps", "no eps") in (0.001, "no eps"), scheme
-        assert ("eps" in sampler) == ("alpha" in sampler), scheme
+        takes_eps = "eps" in constructor_signature(get_object(sampler._target_)).parameters
+        assert ("eps" in sampler) == takes_eps, scheme
 
 
 def test_replay_base_is_not_a_scheme():
