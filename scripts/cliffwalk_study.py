@@ -14,7 +14,8 @@ pairs against ``Q*``; a run ends when that falls below ``--threshold`` x mean(Q*
 calibration in issue #12: 0.1%), or at ``--max-updates`` (then it is censored at that count).
 
 The results file keeps every run and is rewritten after each one, so the study resumes where it
-stopped: a (scheme, n, seed) already in it is not run again.
+stopped: a (scheme, n, seed) already in it is not run again. The summary (bootstrap CIs) is
+written at the end; ``--seeds`` with no new work only rewrites it.
 
     python scripts/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
 """
@@ -144,7 +145,6 @@ def main() -> None:
                     continue
                 run = one_run(scheme, n, seed, args)
                 results["runs"].append(run)
-                results["summary"] = summary(results["runs"])
                 args.out.parent.mkdir(parents=True, exist_ok=True)
                 args.out.write_text(json.dumps(results, indent=1))
                 print(
@@ -152,7 +152,9 @@ def main() -> None:
                     f"{' (censored)' if run['censored'] else ''}, {run['seconds']:.1f}s",
                     flush=True,
                 )
-    for n, row in summary(results["runs"]).items():
+    results["summary"] = summary(results["runs"])  # bootstraps: once, at the end
+    args.out.write_text(json.dumps(results, indent=1))
+    for n, row in results["summary"].items():
         cells = ", ".join(f"{s} {c['median_updates']:.0f}" for s, c in row.items() if isinstance(c, dict))
         print(f"n={n}: median updates {cells}")
 
