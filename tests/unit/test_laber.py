@@ -116,3 +116,25 @@ def test_refusals_leave_nothing_half_done():
     per = make_replay_buffer("per", 10, batch_size=2)
     with pytest.raises(TypeError, match="LaBERSampler"):
         LaBERSchedule(per, lambda batch: batch["x"])
+
+
+def test_a_restored_buffer_draws_the_same_batches():
+    """The sampler keeps nothing; the buffer's checkpointed generator makes both draws repeat."""
+    data, loss = transitions(200), ImpPERLoss(dqn_loss(0), correction="per")
+
+    def buffer():
+        rb = make_replay_buffer(
+            "laber", 200, batch_size=8, eps=EPS, generator=torch.Generator().manual_seed(0)
+        )
+        make_schedule("laber", rb, loss.td_error)
+        return rb
+
+    rb = buffer()
+    rb.extend(data)
+    rb.sample()
+    state = rb.state_dict()
+    expected = [rb.sample()["index"] for _ in range(3)]
+    restored = buffer()
+    restored.load_state_dict(state)
+    for want in expected:
+        assert torch.equal(restored.sample()["index"], want)
