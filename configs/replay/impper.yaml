@@ -32,7 +32,8 @@ schedule:
   device: ${device}         # the sweep's batches go where the network is
   sweep_fraction: 1.0       # f in (0, 1]: share of each fragment a sweep evaluates; < 1 estimates
                             # each fragment's fresh sum from a uniform random subset (unbiased,
-                            # cost ~ f). 1 until the MAPE/cost tables are measured (benchmarks.md)
+                            # cost ~ f). 1: f = 0.1 meets the cost target on the Pong CNN but its
+                            # accuracy is not shown (docs/benchmarks.md, "Sub-sampled sweeps")
   sweep_seed: ${seed}       # seeds the subset draws (checkpointed with the schedule)
 loss:
   _target_: torchrl_impper.ImpPERLoss
