@@ -113,6 +113,9 @@ def test_refusals_leave_nothing_half_done():
     rb.sampler.priority_fn = lambda index: torch.full((index.numel(),), float("nan"))
     with pytest.raises(ValueError, match="non-finite"):
         rb.sample()
+    rb.sampler.priority_fn = lambda index: torch.full((index.numel(),), -1.0)
+    with pytest.raises(ValueError, match="negative"):
+        rb.sample()
     per = make_replay_buffer("per", 10, batch_size=2)
     with pytest.raises(TypeError, match="LaBERSampler"):
         LaBERSchedule(per, lambda batch: batch["x"])

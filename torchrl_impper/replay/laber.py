@@ -70,11 +70,11 @@ class LaBERSampler(Sampler):
         size = sampleable_size(storage, "LaBERSampler")
         large = torch.randint(size, (self.factor * batch_size,), generator=self._rng)
         priority = self.priority_fn(large).double() + self.eps
-        if priority.shape != large.shape or not torch.isfinite(priority).all():
+        if priority.shape != large.shape or not ((priority > 0) & torch.isfinite(priority)).all():
             raise ValueError(
                 f"LaBERSampler: priority_fn returned {tuple(priority.shape)} values for "
-                f"{large.numel()} slots, or a non-finite |td_error| (nan or inf): "
-                f"{priority.tolist()[:8]}..."
+                f"{large.numel()} slots, or a |td_error| that is negative or non-finite (nan, inf): "
+                f"{(priority - self.eps).tolist()[:8]}..."
             )
         pick = torch.multinomial(priority, batch_size, replacement=True, generator=self._rng)
         weight = priority.mean() / priority[pick]  # LaBER-mean
