@@ -78,7 +78,7 @@ class ImpPERLossConfig(LossConfig):
     """
 
     loss_module: Any = MISSING
-    correction: str = "impper"  # or "per", "none"
+    correction: str = "impper"  # or "impper_sn", "per", "none"
     tau_min: float = 0.0  # lower truncation of w (paper: 0)
     tau_max: float | None = None  # upper truncation of w; None is sqrt(batch size) (paper)
     weight_actor: bool = False  # DDPG: also weight loss_actor
