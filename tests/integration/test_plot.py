@@ -74,7 +74,10 @@ def test_data_utilization_summary_on_the_sweep(sweep, study):
         finals = [study.run_metrics(run, cell)["final_return"] for run in groups[kind]]
         assert min(finals) <= final[kind]["iqm"] <= max(finals)
     assert 0.0 <= final["p_impper_better_than_per"]["p"] <= 1.0
-    assert "| final_return |" in study.markdown_tables({"cells": {"smoke": summary}})
+    assert list(summary["staleness"]) == ["impper"]  # PER never sweeps; Imp-PER logs at its sweeps
+    assert 0.0 <= summary["staleness"]["impper"]["tv_distance"] <= 1.0
+    table = study.markdown_tables({"cells": {"smoke": summary}})
+    assert "| final_return |" in table and "P(impper > per)" in table and "Staleness (impper" in table
 
 
 def test_data_utilization_runner_skips_a_run_another_runner_holds(study, tmp_path):
