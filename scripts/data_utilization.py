@@ -129,9 +129,10 @@ DEFAULT_CELLS = ("cartpole", "inverted_pendulum", "mountaincar", "inverted_doubl
 def samples_per_lifetime_cell(task: str, overrides: tuple[str, ...], threshold: float, spl: int) -> Cell:
     """Issue #12's regime search: ``spl`` samples drawn per item lifetime (batch 32 x updates per
     frame; an item lives ``capacity`` frames whatever the memory size) at a fixed 20k gradient
-    steps, 10 per collector batch: ``frames_per_batch = 320 / spl`` and ``20k x 10 / spl x 32``
-    frames. Exploration decays over the first quarter of the frames and the policy is evaluated
-    ten times, as in the ``cartpole`` cell (which is ``spl = 32``)."""
+    steps, 10 per collector batch of ``frames_per_batch = 320 / spl`` frames, so
+    ``2000 x frames_per_batch`` frames in all (20k, 80k, 320k). Exploration decays over the
+    first quarter of the frames and the policy is evaluated ten times, as in the ``cartpole``
+    cell (which is ``spl = 32``)."""
     frames_per_batch = 320 // spl
     frames = 2_000 * frames_per_batch
     return Cell(
