@@ -14,6 +14,7 @@ runners started later on the same runs directory share the remaining work (a loc
     python scripts/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 --seeds 0 1 2
     python scripts/data_utilization.py report --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
         --out docs/results/regime_search.json                      # issue #12's regime search
+    python scripts/data_utilization.py run --cells minatar_breakout --seeds 0 1 2 --jobs 2
 
 ``report`` writes ``docs/results/data_utilization.json`` and ``docs/results/data_utilization.png``
 from whatever runs have finished.
@@ -69,7 +70,8 @@ STALENESS = (
 class Cell:
     """One task of the study: its training overrides and the score that counts as reached.
 
-    ``threshold`` is gymnasium's ``reward_threshold`` for the task, fixed before any run.
+    ``threshold`` is gymnasium's ``reward_threshold`` for the task where it has one, and was fixed
+    before any run.
     """
 
     name: str
@@ -157,6 +159,16 @@ for _spl in (32, 8, 2):
         samples_per_lifetime_cell("acrobot", ("algo=dqn", "env=acrobot"), -100.0, _spl),
     ):
         CELLS[_cell.name] = _cell
+# Issue #12's MinAtar cell: experiment=minatar_small as configured (1e5 frames, one update per
+# frame, a memory of 1e5 that keeps every item for the whole run, so a stored priority can be as
+# old as the run). MinAtar has no reward_threshold: 10 was fixed before any run; only the
+# frames-to-threshold metric reads it, the pass rules read the area under the curve.
+CELLS["minatar_breakout"] = Cell(
+    "minatar_breakout",
+    ("experiment=minatar_small", "env=minatar_breakout"),
+    ("uniform", "per", "impper"),
+    10.0,
+)
 
 
 @contextmanager
