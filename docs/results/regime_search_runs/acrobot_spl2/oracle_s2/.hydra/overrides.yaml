@@ -1,0 +1,13 @@
+- algo=dqn
+- env=acrobot
+- collector.frames_per_batch=160
+- collector.updates_per_batch=10
+- collector.total_frames=320000
+- algo.eps_frames=80000
+- eval.every_frames=32000
+- eval.episodes=5
+- replay=oracle
+- seed=2
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
