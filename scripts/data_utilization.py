@@ -11,12 +11,18 @@ runners started later on the same runs directory share the remaining work (a loc
     python scripts/data_utilization.py run --jobs 2                  # every cell, 10 seeds
     python scripts/data_utilization.py run --cells cartpole --seeds 0 1
     python scripts/data_utilization.py report                       # tables + figures
-    python scripts/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 --seeds 0 1 2
-    python scripts/data_utilization.py report --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
-        --out docs/results/regime_search.json                      # issue #12's regime search
-    python scripts/data_utilization.py run --cells minatar_breakout --seeds 0 1 2 --jobs 2
 
-``report`` writes ``docs/results/data_utilization.json`` and ``docs/results/data_utilization.png``
+Issue #12's regime search (docs/results.md section 6B) keeps its runs in the repository, so these
+resume it and regenerate its report (``--replays oracle`` for stage B2):
+
+    python scripts/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
+        acrobot_spl32 acrobot_spl8 acrobot_spl2 minatar_breakout --seeds 0 1 2 --jobs 2 \
+        --runs-dir docs/results/regime_search_runs
+    python scripts/data_utilization.py report --runs-dir docs/results/regime_search_runs \
+        --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 acrobot_spl32 acrobot_spl8 \
+        acrobot_spl2 minatar_breakout --out docs/results/regime_search.json
+
+Without ``--out``, ``report`` writes ``docs/results/data_utilization.json`` and its ``.png``
 from whatever runs have finished.
 """
 
