@@ -1,5 +1,5 @@
 """n-step returns (``replay.n_steps``) and several environments (``collector.num_envs``) in the
-trainer: what the memory stores, and that the sweep sees the learner's targets."""
+trainer: what the memory stores (the targets themselves: test_n_step_targets.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import torch
 from torchrl.envs import MultiStepTransform
 
 from tests.integration.helpers import compose_config
-from torchrl_impper import sweep_td_error
 from torchrl_impper.train import run
 from torchrl_impper.trainers.build import build
 
@@ -49,30 +48,6 @@ def test_the_memory_stores_n_step_transitions():
         assert int(stored["steps_to_next_obs"][i]) == k
         assert float(stored["next", "reward"][i]) == pytest.approx(expected, rel=1e-6)
         assert torch.equal(stored["next", "observation"][i], frames["next", "observation"][i + k - 1])
-    parts.close()
-
-
-def test_the_sweep_sees_the_n_step_targets_the_learner_trains_on():
-    _, parts, _ = filled_parts("replay.n_steps=3")
-    loss, replay = parts.agent.loss, parts.replay
-    batch = replay.sample()
-    loss(batch)
-    learner = batch[loss.priority_key].reshape(-1)
-    swept = sweep_td_error(replay, loss.td_error)[batch["index"]]
-    torch.testing.assert_close(learner, swept)
-    # |Q(s, a) - y| with y = R_n + gamma^k (1 - terminated) Q'(s_k, argmax_a Q(s_k, a)) (double DQN)
-    inner = loss.loss_module
-    with torch.no_grad(), inner.value_network_params.to_module(inner.value_network):
-        q = inner.value_network(batch.clone())["action_value"]
-        q_next = inner.value_network(batch["next"].clone())["action_value"]
-    with torch.no_grad(), inner.target_value_network_params.to_module(inner.value_network):
-        q_target = inner.value_network(batch["next"].clone())["action_value"]
-    chosen = (q * batch["action"]).sum(-1)
-    bootstrap = q_target.gather(-1, q_next.argmax(-1, keepdim=True)).squeeze(-1)
-    steps = batch["steps_to_next_obs"].reshape(-1).float()
-    alive = 1.0 - batch["next", "terminated"].reshape(-1).float()
-    target = batch["next", "reward"].reshape(-1) + GAMMA**steps * alive * bootstrap
-    torch.testing.assert_close(learner, (chosen - target).abs(), rtol=1e-5, atol=1e-6)
     parts.close()
 
 

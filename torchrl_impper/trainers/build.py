@@ -171,7 +171,7 @@ def build(cfg: DictConfig) -> Parts:
     eval_env = make_env(cfg.env, seed=cfg.seed + cfg.eval.env_seed_offset, train=False)
     agent = AGENTS[cfg.algo.name](cfg, env, _component(rc, "loss"))
     agent.loss.to(device)
-    replay, shutdown = REPLAY_BUILDERS[rc.backend](cfg)
+    replay, shutdown = REPLAY_BUILDERS[rc.backend](cfg, agent.loss.loss_module.tensor_keys.done)
     made = _component(rc, "schedule")
     schedule = made(replay, agent.loss.td_error) if isinstance(made, _Named) else made
     beta_scheduler = None
@@ -209,26 +209,46 @@ def _component(replay_cfg: DictConfig, name: str) -> Any:
 
 
 # ----------------------------------------------------------------------------- replay builders
-def _buffer_arguments(cfg: DictConfig) -> dict[str, Any]:
+def _buffer_arguments(cfg: DictConfig, done_key: Any) -> dict[str, Any]:
     """Storage, sampler and writer as constructors (the buffer calls them), the batch size, and
-    TorchRL's ``MultiStepTransform`` when ``replay.n_steps > 1``: the memory then stores n-step
-    transitions (discounted reward sum, ``next`` n steps ahead, ``steps_to_next_obs``), which the
-    learner's and the sweep's value estimator read alike."""
+    the n-step transform when ``replay.n_steps > 1`` (:func:`n_step_transform`)."""
     rc = cfg.replay
     arguments = {name: instantiate(rc[name]) for name in BUFFER_COMPONENTS}
     if rc.n_steps > 1:
-        arguments["transform"] = MultiStepTransform(n_steps=rc.n_steps, gamma=cfg.algo.gamma)
+        arguments["transform"] = n_step_transform(rc.n_steps, cfg.algo.gamma, done_key)
     return {**arguments, "batch_size": rc.batch_size}
 
 
-def local_replay(cfg: DictConfig) -> tuple[TensorDictReplayBuffer, list[Callable[[], None]]]:
+def n_step_transform(n_steps: int, gamma: float, done_key: Any) -> MultiStepTransform:
+    """TorchRL's ``MultiStepTransform``, set so that no target bootstraps past an episode's end.
+
+    The memory then stores, for the item at step :math:`t` whose window ends at
+    :math:`t+k-1` (:math:`k \\le n`, cut at the first ``done_key`` in it), the reward sum
+    :math:`R_t = \\sum_{i<k} \\gamma^i r_{t+i}`, ``next`` from step :math:`t+k-1`
+    (:math:`s_{t+k}`) and ``steps_to_next_obs`` :math:`= k`, which the learner's and the sweep's
+    value estimators read alike: :math:`y_t = R_t + \\gamma^k (1 - \\text{terminated}_{t+k-1})
+    \\max_a Q'(s_{t+k}, a)` for DQN, and so on.
+
+    * ``done_keys=[]``: TorchRL's default leaves the done flags at step :math:`t`'s own, so a
+      window that ends at a termination stored ``terminated=False`` and bootstrapped from the
+      terminal observation (TorchRL 0.14.1 and 0.15.0, docs/api.md "Upstream defects"). With no
+      key exempt, every ``next`` entry, the flags included, is taken from step :math:`t+k-1`:
+      a window ending at a termination does not bootstrap, one ending at a truncation does.
+    * ``done_key``: the loss's own done key cuts the window, so a lost life ends the reward sum
+      where the loss ends the bootstrap (``end-of-life`` on Atari, which TorchRL's
+      ``EndOfLifeTransform`` also sets at every episode end).
+    """
+    return MultiStepTransform(n_steps=n_steps, gamma=gamma, done_key=done_key, done_keys=[])
+
+
+def local_replay(cfg: DictConfig, done_key: Any) -> tuple[TensorDictReplayBuffer, list[Callable[[], None]]]:
     generator = torch.Generator().manual_seed(cfg.seed)
-    return TensorDictReplayBuffer(**_buffer_arguments(cfg), generator=generator), []
+    return TensorDictReplayBuffer(**_buffer_arguments(cfg, done_key), generator=generator), []
 
 
-def ray_replay(cfg: DictConfig) -> tuple[RemoteReplayBuffer, list[Callable[[], None]]]:
+def ray_replay(cfg: DictConfig, done_key: Any) -> tuple[RemoteReplayBuffer, list[Callable[[], None]]]:
     """The memory in a TorchRL ``RayReplayBuffer`` actor (:mod:`torchrl_impper.distributed.replay`)."""
-    arguments = _buffer_arguments(cfg)
+    arguments = _buffer_arguments(cfg, done_key)
     service = ReplayService(
         **arguments,
         generator=torch.Generator().manual_seed(cfg.seed),
