@@ -84,6 +84,7 @@ class Cell:
     overrides: tuple[str, ...]
     replays: tuple[str, ...]
     threshold: float
+    paper: dict[str, float] | None = None  # the paper's best score per scheme (Table 8)
 
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
@@ -176,6 +177,22 @@ CELLS["minatar_breakout"] = Cell(
     10.0,
 )
 
+# Issue #20 (docs/results.md section 7): the paper's MuJoCo claim, DDPG at experiment=paper_mujoco
+# as it stands (Table 2, section 4.1), 3e5 environment steps, the oracle refreshing every stored
+# priority every R = 100 steps (a memory of 1e4: one pass over 1e4 items). Each cell's threshold
+# is Org-PER's best score in Table 8 (frames to reach it: the paper's data utilization), and
+# ``paper`` holds Table 8's best scores (Vanilla-ER, Org-PER, Imp-PER), fixed before any run.
+_PAPER_MUJOCO = ("experiment=paper_mujoco", "collector.total_frames=300000", "replay.refresh_every=100")
+MUJOCO_REPLAYS = ("uniform", "per", "impper", "oracle")
+for _task, _env, _table8 in (
+    ("walker2d", "walker2d", {"uniform": 500.0, "per": 800.0, "impper": 1360.0}),
+    ("hopper", "hopper", {"uniform": 650.0, "per": 800.0, "impper": 950.0}),
+    ("inverted_pendulum", "inverted_pendulum", {"uniform": 120.0, "per": 105.0, "impper": 275.0}),
+):
+    CELLS[f"paper_{_task}"] = Cell(
+        f"paper_{_task}", (*_PAPER_MUJOCO, f"env={_env}"), MUJOCO_REPLAYS, _table8["per"], _table8
+    )
+
 
 @contextmanager
 def claimed(run_dir: Path):
@@ -213,11 +230,17 @@ def make_run(cell: Cell, replay: str, seed: int, run_dir: Path) -> str:
         "checkpoint.every_frames=0",
         "progress=false",
     ]
+    commit = environment()["commit"]  # the code the run started on (a study spans commits)
     proc, seconds = train_in_subprocess(overrides, run_dir)
     if proc.returncode:
         (run_dir / "failed.log").write_text(proc.stderr)
         return f"{cell.name}/{run_dir.name}: FAILED ({run_dir / 'failed.log'})"
-    record = {"wall_seconds": seconds, "command": proc.args, "environment": environment()}
+    record = {
+        "wall_seconds": seconds,
+        "command": proc.args,
+        "commit_at_start": commit,
+        "environment": environment(),
+    }
     (run_dir / "done.json").write_text(json.dumps(record, indent=1))
     return f"{cell.name}/{run_dir.name}: {seconds:.0f} s"
 
@@ -236,7 +259,9 @@ def run(args: argparse.Namespace) -> None:
 
 
 def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
-    """One run's summary: greedy return at fixed budgets, normalised AUC, final greedy return, the
+    """One run's summary: greedy return at fixed budgets, normalised AUC, final and best greedy
+    return (the best is the paper's Table 8 metric: a max over evaluations, so biased upward, and
+    more so the more evaluations and the noisier they are; every scheme has the same cadence), the
     online return (mean of the exploring policy's logged episode returns over the whole run), and
     frames and wall-clock seconds (evaluations excluded) to the cell's threshold. A run that never
     reached it is censored at its budget and at its total seconds (lower bounds); ``reached`` says
@@ -252,6 +277,7 @@ def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
     metrics.update(
         auc=normalized_auc(frames, returns),
         final_return=float(returns[-1]),
+        best_return=float(np.max(returns)),
         online_return=float(np.mean(run.curve("train/episode_return")[1])),
         frames_to_threshold=reach if reached else budget,
         seconds_to_threshold=value_at(seconds_frames, seconds, reach) if reached else float(seconds[-1]),
@@ -266,6 +292,7 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
     per_run = {replay: [run_metrics(r, cell) for r in group] for replay, group in runs.items()}
     out = {
         "threshold": cell.threshold,
+        "paper_best_score": cell.paper,
         "budget_frames": float(next(iter(runs.values()))[0].get("collector.total_frames")),
         "reached": {replay: float(np.mean([r["reached"] for r in rows])) for replay, rows in per_run.items()},
         "metrics": {},
@@ -285,6 +312,24 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
                 )
     stale = {replay: staleness_of(group) for replay, group in runs.items()}
     out["staleness"] = {replay: values for replay, values in stale.items() if values}
+    out["verdict"] = verdict(out["metrics"])
+    return out
+
+
+def verdict(metrics: dict, metric: str = "best_return") -> dict[str, str] | None:
+    """Issue #20's rule, fixed before the runs (docs/results.md section 7), on the paper's metric:
+    the claim reproduces if Imp-PER's IQM is above PER's and the CI of P(impper > per) lies above
+    0.5; otherwise it is refuted at this scale. Apart from that: whether the oracle beats PER (the
+    CI of P(oracle > per) above 0.5), or there was nothing for a correction to fix."""
+    row = metrics.get(metric, {})
+    if "p_impper_better_than_per" not in row:
+        return None
+    p = row["p_impper_better_than_per"]
+    claim = row["impper"]["iqm"] > row["per"]["iqm"] and p["ci"][0] > 0.5
+    out = {"metric": metric, "claim": "reproduces" if claim else "refuted at this scale"}
+    if "p_oracle_better_than_per" in row:
+        oracle = row["p_oracle_better_than_per"]["ci"][0] > 0.5
+        out["oracle"] = "beats PER" if oracle else "does not beat PER: nothing was there to correct"
     return out
 
 
@@ -352,6 +397,11 @@ def markdown_tables(results: dict) -> str:
                 f"Staleness ({replay}, median over runs of the mean over sweeps): "
                 + ", ".join(f"{k} {v:.3g}" for k, v in stale.items())
             )
+        if cell.get("paper_best_score"):
+            paper = ", ".join(f"{k} {v:g}" for k, v in cell["paper_best_score"].items())
+            lines += ["", f"The paper's best scores (Table 8): {paper}."]
+        if cell.get("verdict"):
+            lines += ["", "Verdict: " + "; ".join(f"{k}: {v}" for k, v in cell["verdict"].items()) + "."]
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""

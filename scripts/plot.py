@@ -9,6 +9,11 @@ Also writes the plotted numbers next to the figure (``<out>.json``).
     impper-train -m replay=per,impper seed=0,1,2,3,4 hydra.sweep.dir=multirun/cartpole
     python scripts/plot.py multirun/cartpole --out cartpole.png
     python scripts/plot.py runs/ --metric train/episode_return --group replay.name algo.name
+    python scripts/plot.py docs/results/mujoco_study_runs --out docs/results/mujoco_study_curves.png \
+        --reference Hopper-v5:per=800 Hopper-v5:impper=950     # the paper's values, dashed
+
+``--reference TASK:GROUP=VALUE`` draws a dashed line at VALUE in TASK's panel, in GROUP's colour
+(the paper's Table 8 best scores, say); the lines are listed in the JSON.
 """
 
 from __future__ import annotations
@@ -35,8 +40,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--task", default="env.name", help="config key, one panel each")
     parser.add_argument("--out", type=Path, default=Path("curves.png"))
     parser.add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    parser.add_argument("--reference", nargs="+", default=[], metavar="TASK:GROUP=VALUE")
     args = parser.parse_args(argv)
     try:
+        references = [_reference(text) for text in args.reference]
         runs = find_runs(*args.folders)
         tasks = group_runs(runs, args.task)
         panels = {
@@ -46,6 +53,9 @@ def main(argv: list[str] | None = None) -> None:
             }
             for (task,), task_runs in tasks.items()
         }
+        unknown = [f"{t}:{g}" for t, g, _ in references if g not in panels.get(t, {})]
+        if unknown:
+            raise ValueError(f"--reference {', '.join(unknown)}: no such panel and group in the runs")
     except (FileNotFoundError, KeyError, ValueError) as err:
         sys.exit(f"plot.py: error: {err}")
     fig, axes = plt.subplots(1, len(panels), figsize=(4.8 * len(panels), 3.8), squeeze=False)
@@ -57,6 +67,8 @@ def main(argv: list[str] | None = None) -> None:
         ax.set_title(str(task))
         ax.set_xlabel("frames")
         ax.set_ylabel(f"{args.metric} (IQM, 95% CI)")
+        for _, label, value in (r for r in references if r[0] == str(task)):
+            ax.axhline(value, color=colors[label], ls="--", lw=1)
         for label, curve in numbers[str(task)].items():
             last = curve["iqm"][-1], curve["ci_low"][-1], curve["ci_high"][-1]
             print(
@@ -65,8 +77,19 @@ def main(argv: list[str] | None = None) -> None:
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=110)
-    args.out.with_suffix(".json").write_text(json.dumps({"metric": args.metric, "panels": numbers}, indent=1))
+    numbers_file = {"metric": args.metric, "panels": numbers, "references": references}
+    args.out.with_suffix(".json").write_text(json.dumps(numbers_file, indent=1))
     print(f"wrote {args.out} and {args.out.with_suffix('.json')}")
+
+
+def _reference(text: str) -> tuple[str, str, float]:
+    """``TASK:GROUP=VALUE`` -> (task, group, value)."""
+    try:
+        where, value = text.rsplit("=", 1)
+        task, group = where.rsplit(":", 1)
+        return task, group, float(value)
+    except ValueError:
+        raise ValueError(f"--reference {text!r}: expected TASK:GROUP=VALUE, e.g. Hopper-v5:per=800") from None
 
 
 if __name__ == "__main__":

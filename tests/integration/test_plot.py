@@ -44,6 +44,16 @@ def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_pat
         assert all(lo <= mid <= hi for lo, mid, hi in bands)
 
 
+def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path):
+    out = tmp_path / "curves.png"
+    command = [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--out", str(out), "--reps", "20"]
+    proc = subprocess.run([*command, "--reference", "CartPole-v1:per=475"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert json.loads(out.with_suffix(".json").read_text())["references"] == [["CartPole-v1", "per", 475.0]]
+    proc = subprocess.run([*command, "--reference", "CartPole-v1:oracle=1"], capture_output=True, text=True)
+    assert proc.returncode != 0 and "CartPole-v1:oracle" in proc.stderr
+
+
 def test_plot_script_names_a_missing_metric(sweep):
     proc = subprocess.run(
         [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--metric", "eval/nope"],

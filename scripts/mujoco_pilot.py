@@ -1,0 +1,107 @@
+"""Issue #20's pilot: the cost of one training step of each scheme on the paper's MuJoCo cells, to
+size the study (docs/results.md section 7) before it runs.
+
+Each pilot run is the study cell's own command (``scripts/data_utilization.py``, cells
+``paper_*``) cut to ``init_random_frames + steps`` frames, with an evaluation (10 greedy episodes,
+as in the study) every ``steps`` frames. From ``time/train_seconds`` (evaluations excluded):
+
+* ``ms_per_update``: one frame of the learning phase (collect a frame, store it, one update,
+  the scheme's sweeps or refreshes amortised), over the last ``steps`` frames;
+* ``ms_per_random_frame``: one frame of the random-action warm-up.
+
+The projected run is ``init_random_frames`` warm-up frames, the remaining frames at
+``ms_per_update``, and an upper bound on evaluation: every evaluation of 10 episodes at the
+1,000-step limit, each step costed as a warm-up frame (an env step and a small actor forward).
+Runs go ``--jobs`` at a time, as the study will.
+
+    python scripts/mujoco_pilot.py --jobs 2            # docs/results/mujoco_pilot.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from data_utilization import CELLS, MUJOCO_REPLAYS
+
+from torchrl_impper.analysis import environment
+from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
+
+ROOT = Path(__file__).resolve().parents[1]
+INIT, EVAL_EPISODES, EVAL_MAX_STEPS = 10_000, 10, 1_000  # experiment=paper_mujoco
+
+
+def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
+    cell = CELLS[cell_name]
+    run_dir = workdir / cell_name / replay
+    overrides = [
+        *cell.overrides,
+        f"replay={replay}",
+        "seed=0",
+        f"collector.total_frames={INIT + steps}",
+        f"eval.every_frames={steps}",
+        "eval.stop_return=null",
+        "checkpoint.every_frames=0",
+        "progress=false",
+    ]
+    proc, wall = train_in_subprocess(overrides, run_dir)
+    if proc.returncode:
+        raise RuntimeError(f"{cell_name}/{replay} failed:\n{proc.stderr[-3000:]}")
+    frames, seconds = read_scalars(run_dir)["time/train_seconds"]
+    at = dict(zip(frames.tolist(), seconds.tolist(), strict=True))
+    random_ms = 1e3 * at[INIT] / INIT
+    update_ms = 1e3 * (at[INIT + steps] - at[INIT]) / steps
+    budget = int(next(o for o in cell.overrides if o.startswith("collector.total_frames=")).split("=")[1])
+    evals = budget // int(1e4)  # experiment=paper_mujoco evaluates every 1e4 frames
+    projected = (
+        INIT * random_ms + (budget - INIT) * update_ms + evals * EVAL_EPISODES * EVAL_MAX_STEPS * random_ms
+    ) / 1e3
+    return {
+        "cell": cell_name,
+        "replay": replay,
+        "ms_per_update": update_ms,
+        "ms_per_random_frame": random_ms,
+        "pilot_wall_seconds": wall,
+        "projected_run_hours": projected / 3600,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--cells", nargs="+", default=["paper_walker2d", "paper_hopper", "paper_inverted_pendulum"]
+    )
+    parser.add_argument("--replays", nargs="+", default=list(MUJOCO_REPLAYS))
+    parser.add_argument("--steps", type=int, default=5_000, help="learning-phase frames per pilot run")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--seeds", type=int, default=5, help="seeds per scheme in the study")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "mujoco_pilot.json")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
+        jobs = [(cell, replay) for cell in args.cells for replay in args.replays]
+        rows = list(pool.map(lambda job: pilot(*job, args.steps, Path(tmp)), jobs))
+    per_cell = {
+        cell: args.seeds * sum(r["projected_run_hours"] for r in rows if r["cell"] == cell)
+        for cell in args.cells
+    }
+    results = {
+        "environment": environment(),
+        "command": " ".join(["python", *sys.argv]),
+        "runs": rows,
+        "study_run_hours_per_cell": per_cell,
+    }
+    args.out.write_text(json.dumps(results, indent=1))
+    for r in rows:
+        print(
+            f"{r['cell']:>24} {r['replay']:>8}: {r['ms_per_update']:.2f} ms/update, "
+            f"{r['ms_per_random_frame']:.2f} ms/warm-up frame, {r['projected_run_hours']:.2f} h/run"
+        )
+    print({cell: round(hours, 1) for cell, hours in per_cell.items()})
+
+
+if __name__ == "__main__":
+    main()
