@@ -13,6 +13,8 @@ The data path, one module per step::
         -> rb.update_tensordict_priority()    (|td| written back, slots re-stamped)
 """
 
+from importlib.metadata import version as _version
+
 from torchrl_impper.objectives import (
     ImpPERLoss,
     LossAdapter,
@@ -39,6 +41,8 @@ from torchrl_impper.replay import (
     make_schedule,
     sweep_td_error,
 )
+
+__version__ = _version("torchrl-impper")
 
 __all__ = [
     "REPLAY_KINDS",

@@ -28,7 +28,16 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
 
-CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
+
+def _config_dir() -> str:
+    """``configs/`` as installed inside the package (a wheel: ``torchrl_impper/configs``, setup.py),
+    else the repository's top-level ``configs/`` beside the package (a checkout, ``pip install -e``)."""
+    package = Path(__file__).resolve().parent
+    installed = package / "configs"
+    return str(installed if (installed / "config.yaml").is_file() else package.parent / "configs")
+
+
+CONFIG_DIR = _config_dir()
 
 register_configs()
 
