@@ -6,27 +6,36 @@ Examples::
     impper-train replay=per seed=3
     impper-train algo=ddpg env=inverted_pendulum replay=impper
     impper-train -m replay=uniform,per,impper seed=0,1,2 hydra/launcher=impper_joblib
-    impper-train hydra.run.dir=outputs/my_run resume=true
+    impper-train hydra.run.dir=outputs/my_run resume=true   # under the run's own config
 
 Errors: a problem with the command line or the config (a bad value, an unwritable folder, an
-environment that does not fit the algorithm, nothing to resume from) is one line on stderr. An
-error raised while training prints its full traceback, which also goes to
-``<run_dir>/train.log``, and ends with a line naming the frame count and the last good checkpoint.
+environment that does not fit the algorithm, nothing to resume from) is one line on stderr. A
+single run's config is composed and validated before Hydra makes the run folder, so a bad value
+leaves nothing behind; an error found while the run is built (an unknown environment) removes
+what the start wrote. An error raised while training prints its full traceback, which also goes
+to ``<run_dir>/train.log``, and ends with a line naming the frame count and the last good
+checkpoint.
 """
 
 from __future__ import annotations
 
+import shutil
 import sys
 import tempfile
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 
 import hydra
+from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
+from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
+from torchrl_impper.trainers.resume import is_resume, restored_config, resume_arguments
 
 CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "configs")
 
@@ -40,7 +49,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
     probe = run_dir / ".write_test"
     probe.write_text("")
     probe.unlink()
-    (run_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    if not cfg.resume:  # a resumed run keeps the file it started with
+        (run_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     from torchrl_impper.trainers.loop import OffPolicyTrainer  # heavy imports after validation
 
     # building (environments, networks, the replay components) and resuming raise config errors;
@@ -57,12 +67,22 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
 def hydra_app(cfg: DictConfig) -> float:
     from torchrl_impper.trainers.loop import TrainingError
 
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    fresh = not cfg.resume and _fresh_run_folder(run_dir)
+    if cfg.resume:
+        cfg, changed = restored_config(cfg, run_dir, hydra_cfg.overrides.task)
+        print(f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})" + (
+            f", with {', '.join(changed)}" if changed else ""
+        ))
     try:
-        result = run(cfg, Path(HydraConfig.get().runtime.output_dir))
+        result = run(cfg, run_dir)
     except (TrainingError, CollectorWorkerError) as err:  # raised while training: keep the traceback
         traceback.print_exception(err)
         sys.exit(f"impper-train: error: {err}")
     except (ValueError, OSError) as err:  # the command line or the config: one line
+        if fresh:
+            _remove_start(run_dir, named="hydra.run.dir" in " ".join(hydra_cfg.overrides.hydra))
         sys.exit(f"impper-train: error: {err}")
     print(f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
     return result["eval_return"]
@@ -83,10 +103,65 @@ def output_dir_problem(argv: list[str]) -> str | None:
     return None
 
 
+def _fresh_run_folder(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds only what Hydra wrote as this run started (``.hydra/`` and an
+    empty ``train.log``)."""
+    log = run_dir / "train.log"
+    names = sorted(p.name for p in run_dir.iterdir())
+    return names in ([".hydra", "train.log"], [".hydra"]) and (not log.exists() or log.stat().st_size == 0)
+
+
+def _remove_start(run_dir: Path, named: bool) -> None:
+    """Removes what a run that failed before training wrote into its fresh folder, and the folder
+    itself (and an emptied date folder above it) unless the command line named it."""
+    for path in run_dir.iterdir():
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    if not named:
+        run_dir.rmdir()
+        if not any(run_dir.parent.iterdir()):
+            run_dir.parent.rmdir()
+
+
+def compose_job(overrides: Sequence[str]) -> DictConfig:
+    """The job config Hydra composes for ``overrides`` (without the ``hydra`` node)."""
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3", job_name="train"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def checked_arguments(argv: list[str]) -> list[str]:
+    """The command line Hydra runs for one run's ``argv``, checked before Hydra makes the run
+    folder: the composed config is validated, and ``resume=true`` gets the run's own overrides
+    (:func:`~torchrl_impper.trainers.resume.resume_arguments`). Raises ``ValueError`` (one line).
+    A command line that does not compose goes to Hydra as it is, for Hydra's own message."""
+    try:
+        cfg = compose_job(argv)
+    except (HydraException, OmegaConfBaseException):
+        return argv
+    if cfg.resume:
+        return resume_arguments(argv, compose_job)
+    try:
+        validate(cfg)
+    except OmegaConfBaseException as err:  # a value left missing (???) or an interpolation to one
+        raise ValueError(str(err).splitlines()[0]) from None
+    return argv
+
+
 def main() -> None:
-    problem = output_dir_problem(sys.argv[1:])
+    argv = sys.argv[1:]
+    problem = output_dir_problem(argv)
     if problem:
         sys.exit(f"impper-train: error: {problem}")
+    if any(arg.startswith("-") for arg in argv):  # Hydra's flags (-m, --help, --cfg): Hydra's job
+        if any(is_resume(arg) for arg in argv):
+            sys.exit(
+                "impper-train: error: resume=true continues one run, without Hydra's flags "
+                "(-m, --config-name, ...): impper-train hydra.run.dir=<run folder> resume=true"
+            )
+    else:
+        try:
+            sys.argv[1:] = checked_arguments(argv)
+        except ValueError as err:
+            sys.exit(f"impper-train: error: {err}")
     hydra_app()
 
 

@@ -85,7 +85,7 @@ def test_short_pong_run(tmp_path):
         (["algo=ddpg"], "algo=ddpg needs a continuous (bounded) action space"),
         (["hydra.run.dir=/proc/impper"], "output folder '/proc/impper' is not writable"),
         (["hydra.run.dir=/etc/hostname/run"], "output folder '/etc/hostname/run' is not writable"),
-        (["resume=true"], "resume=true but no checkpoint in"),
+        (["resume=true"], "holds no run to continue (no .hydra/config.yaml)"),
     ],
 )
 def test_bad_input_gives_one_clear_line(args, message, tmp_path):

@@ -1,5 +1,7 @@
-"""A run killed with SIGTERM and resumed ends exactly where the uninterrupted run ends; a damaged
-newest checkpoint is skipped for the one before; a save killed halfway is never a checkpoint."""
+"""A run killed with SIGTERM or SIGKILL and resumed with the README's command (only the run folder
+and ``resume=true``) ends exactly where the uninterrupted run ends, under its own config and with
+every metric logged once; an override that would change the run is refused; a damaged newest
+checkpoint is skipped for the one before; a save killed halfway is never a checkpoint."""
 
 from __future__ import annotations
 
@@ -14,15 +16,29 @@ import numpy as np
 import pytest
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
-from tests.integration.helpers import compose_config, scalars
+from tests.integration.helpers import cli, compose_config, scalars
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ARGS = ["debug=smoke", "collector.total_frames=1200", "checkpoint.every_frames=0", "logger.every_frames=50"]
 
 
-def start(run_dir: Path, *extra: str) -> subprocess.Popen:
-    command = [sys.executable, "-m", "torchrl_impper.train", *ARGS, f"hydra.run.dir={run_dir}", *extra]
+def start(run_dir: Path, *extra: str, args: list[str] = ARGS) -> subprocess.Popen:
+    command = [sys.executable, "-m", "torchrl_impper.train", *args, f"hydra.run.dir={run_dir}", *extra]
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def resume_as_the_readme_says(run_dir: Path) -> str:
+    """``impper-train hydra.run.dir=<run folder> resume=true``; returns its stdout."""
+    proc = cli(f"hydra.run.dir={run_dir}", "resume=true")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
+def saved_config_files(run_dir: Path) -> dict[str, bytes]:
+    return {name: (run_dir / name).read_bytes() for name in SAVED_FILES}
+
+
+SAVED_FILES = (".hydra/config.yaml", ".hydra/overrides.yaml", ".hydra/hydra.yaml", "config_resolved.yaml")
 
 
 def final_replay(run_dir: Path):
@@ -53,9 +69,11 @@ def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
     killed_at = int(out.split("checkpoint-")[1].split()[0].rstrip(";"))
     assert killed_at < 1200
 
-    resumed = start(interrupted, "resume=true")
-    _, err = resumed.communicate(timeout=240)
-    assert resumed.returncode == 0, err[-2000:]
+    saved = saved_config_files(interrupted)
+    out = resume_as_the_readme_says(interrupted)
+    assert f"resume: continuing from {interrupted / 'checkpoints'}" in out
+    assert f"checkpoint-{killed_at:012d} ({killed_at} frames)" in out
+    assert saved_config_files(interrupted) == saved  # never overwritten
     _, err = reference.communicate(timeout=240)
     assert reference.returncode == 0, err[-2000:]
 
@@ -71,6 +89,104 @@ def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
     assert state_a["predicted_sum"] == state_b["predicted_sum"]
     assert state_a["min_q"] == state_b["min_q"]
     np.testing.assert_array_equal(a.sampler.stored_priorities(), b.sampler.stored_priorities())
+
+
+# The victim of SIGKILL: the real CLI, which kills itself once it has logged 500 frames' metrics,
+# past its checkpoint at 400 and before the one at 600 (a kill at a frame known in advance).
+KILL_AT = """
+import os, signal
+from torchrl_impper.trainers.loop import OffPolicyTrainer
+iteration = OffPolicyTrainer._iteration
+
+def iteration_then_kill(self, data):
+    logs = iteration(self, data)
+    if self.counters.frames >= {frames}:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return logs
+
+OffPolicyTrainer._iteration = iteration_then_kill
+from torchrl_impper.train import main
+main()
+"""
+KILLED = [*ARGS[:2], "checkpoint.every_frames=200", "logger.every_frames=50"]
+
+
+def assert_each_metric_logged_once(run_dir: Path, reference: Path) -> None:
+    """Every CSV strictly increasing in frames and, row for row, the uninterrupted run's (timings:
+    the same frames)."""
+    metrics, expected = scalars(run_dir), scalars(reference)
+    assert sorted(metrics) == sorted(expected)
+    for name, rows in metrics.items():
+        frames = [frame for frame, _ in rows]
+        assert all(a < b for a, b in zip(frames, frames[1:])), name
+        assert (frames if name.startswith("time/") else rows) == (
+            [frame for frame, _ in expected[name]] if name.startswith("time/") else expected[name]
+        ), name
+
+
+def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once(tmp_path):
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    reference = start(straight, args=KILLED)
+    victim = subprocess.run(
+        [sys.executable, "-c", KILL_AT.format(frames=530), *KILLED, f"hydra.run.dir={killed}"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert victim.returncode == -signal.SIGKILL, victim.stderr[-2000:]
+    left = scalars(killed)
+    assert 500 <= max(frame for rows in left.values() for frame, _ in rows) <= 530  # past the checkpoint
+    assert [p.name for p in CheckpointRotation(killed / "checkpoints", keep_last=2).checkpoints()][-1].endswith(
+        "400"
+    )
+    saved = saved_config_files(killed)
+
+    refused = cli(f"hydra.run.dir={killed}", "resume=true", "seed=1")
+    assert refused.returncode != 0 and "Traceback" not in refused.stderr
+    assert refused.stderr.strip().splitlines()[-1] == (
+        "impper-train: error: resume=true continues the run under its own config, but seed=1 changes seed "
+        "from 0 (this run) to 1 (and 1 more); drop that override, or start a new run in another folder"
+    )
+    assert scalars(killed) == left and saved_config_files(killed) == saved
+
+    out = resume_as_the_readme_says(killed)
+    assert f"resume: continuing from {killed / 'checkpoints' / 'checkpoint-000000000400'} (400 frames)" in out
+    assert "resume: cut " in out and "metric files back to frame 400" in out
+    assert "done: 1200 frames" in out
+    assert saved_config_files(killed) == saved
+    _, err = reference.communicate(timeout=240)
+    assert reference.returncode == 0, err[-2000:]
+    assert_each_metric_logged_once(killed, straight)
+
+
+def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_path):
+    """The repeated-overrides form (what scripts that resume by re-running their command give),
+    with a logging cadence and a progress setting that change nothing the run computes."""
+    run_dir = tmp_path / "run"
+    proc = cli(*SHORT, f"hydra.run.dir={run_dir}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    saved = saved_config_files(run_dir)
+    proc = cli(*SHORT, f"hydra.run.dir={run_dir}", "resume=true", "logger.every_frames=100", "progress=false")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "with logger.every_frames=100" in proc.stdout
+    assert f"resume: continuing from {run_dir / 'checkpoints' / 'checkpoint-000000000600'} (600 frames)" in proc.stdout
+    assert saved_config_files(run_dir) == saved
+
+
+def test_resume_needs_a_run_and_the_folder_stays_as_it_was(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    proc = cli(f"hydra.run.dir={empty}", "resume=true")
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"impper-train: error: resume=true but {empty} holds no run to continue (no .hydra/config.yaml); "
+        "drop resume=true to start a new run there"
+    )
+    assert not any(empty.iterdir())
+    proc = cli(f"hydra.run.dir={tmp_path / 'missing'}", "resume=true")
+    assert proc.returncode != 0 and not (tmp_path / "missing").exists()
+    proc = cli("-m", "resume=true", "seed=0,1")
+    assert proc.returncode != 0 and "resume=true continues one run" in proc.stderr
 
 
 # --------------------------------------------------------------------- damaged checkpoints
@@ -104,10 +220,10 @@ def train_in_process(run_dir: Path, *extra: str, stop_at: int | None = None) -> 
     return trainer
 
 
-def logged_rows(run_dir: Path) -> dict[str, set]:
-    """Every logged (frame, value) per metric; a resumed run logs again what came after the
-    checkpoint it continued from, so rows repeat and only their set is compared."""
-    return {name: set(rows) for name, rows in deterministic(scalars(run_dir)).items()}
+def logged_rows(run_dir: Path) -> dict[str, list]:
+    """Every logged (frame, value) per metric, in order (a resumed run cuts what came after the
+    checkpoint it continued from before logging it again)."""
+    return deterministic(scalars(run_dir))
 
 
 @pytest.fixture(scope="module")

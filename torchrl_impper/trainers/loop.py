@@ -14,8 +14,8 @@ The loop is the same in every mode: with ``collector.backend=ray`` and ``replay.
 parts are TorchRL Ray workers and a replay actor (:mod:`torchrl_impper.distributed`), built by
 :mod:`.build`, and a batch the workers wrote into the actor themselves arrives as ``None``.
 
-Checkpoints: ``resume=true`` restores the newest checkpoint that loads and says which ones it
-skipped and why. An error while training is re-raised as :class:`TrainingError`, whose message
+Checkpoints: ``resume=true`` restores the newest checkpoint that loads, says which ones it
+skipped and why, and cuts the metric CSVs back to that checkpoint's frame. An error while training is re-raised as :class:`TrainingError`, whose message
 names the frame count and the last good checkpoint; its full traceback goes to
 ``<run_dir>/train.log``.
 
@@ -43,7 +43,9 @@ from torchrl.record.loggers import get_logger
 
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
+from torchrl_impper.trainers.resume import cut_metrics
 
+METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 FAILURE_LOG = "train.log"  # in the run folder: the traceback of an error raised while training
 
 
@@ -158,7 +160,9 @@ class OffPolicyTrainer:
         TorchRL's ``PrioritizedSampler.loads`` cannot load twice), so nothing of it remains. TorchRL
         writes each checkpoint into a hidden staging folder and renames it into place when
         complete, so a save killed halfway never becomes a checkpoint; its staging folder is
-        removed here. Raises ``FileNotFoundError`` when no checkpoint loads.
+        removed here. Every metric CSV is then cut back to the loaded checkpoint's frame
+        (:func:`~torchrl_impper.trainers.resume.cut_metrics`). Raises ``FileNotFoundError`` when
+        no checkpoint loads.
         """
         directory, prefix = self.rotation.directory, self.rotation.prefix
         for unfinished in sorted(directory.glob(f".{prefix}-*.stage-*")):
@@ -186,8 +190,11 @@ class OffPolicyTrainer:
                 failures.append(f"{path.name} ({reason})")
                 loaded_into = True
                 continue
-            if failures:
-                print(f"resume: continuing from {path} ({self.counters.frames} frames)")
+            frames = self.counters.frames
+            print(f"resume: continuing from {path} ({frames} frames)")
+            files, rows = cut_metrics(self.run_dir / METRICS, frames)
+            if rows:
+                print(f"resume: cut {files} metric files back to frame {frames} ({rows} rows logged after it)")
             note = self.parts.collection.after_resume(self.counters.frames)
             if note:
                 print(note)

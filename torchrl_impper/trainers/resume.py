@@ -1,0 +1,173 @@
+"""``resume=true``: a stopped run continues under its own config, and its metrics match the
+checkpoint it continues from.
+
+``impper-train hydra.run.dir=<run folder> resume=true`` reads the overrides the run was started
+with (``<run folder>/.hydra/overrides.yaml``, which Hydra wrote then) and runs under the config it
+saved (``.hydra/config.yaml``), never overwriting either. An override given with ``resume=true``
+that would change what the run computes is refused, naming the key, the run's value and the new
+one; one that repeats the run's own value is accepted, as are the keys of
+:data:`ALLOWED_ON_RESUME`, which change how a run reports, not what it computes.
+
+On resume every metric CSV is cut back to the resumed checkpoint's frame (:func:`cut_metrics`),
+so the rows a killed run logged after its last checkpoint are not logged twice.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from hydra.errors import HydraException
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from torchrl_impper.trainers.config import REPLAY_COMPONENTS
+
+# keys an override may change on resume: how the run reports and checkpoints, not what it computes
+ALLOWED_ON_RESUME = (
+    "progress",
+    "logger.backend",
+    "logger.every_frames",
+    "logger.project",
+    "checkpoint.every_frames",
+    "checkpoint.keep_last",
+)
+SAVED_CONFIG = Path(".hydra") / "config.yaml"  # in the run folder, as Hydra wrote it at the start
+SAVED_OVERRIDES = Path(".hydra") / "overrides.yaml"
+
+
+def override_key(override: str) -> str:
+    """``seed`` for ``seed=3``, ``+seed=3`` or ``~seed``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
+def is_resume(override: str) -> bool:
+    """Whether a command-line argument asks to resume (``resume=true``, ``resume=True``, ...)."""
+    key, _, value = override.partition("=")
+    return key.lstrip("+") == "resume" and value.strip().lower() in ("true", "yes", "on", "1", "y")
+
+
+def _hydra_argument(override: str) -> bool:
+    return override.startswith(("hydra.", "hydra/"))
+
+
+def _leaves(cfg: DictConfig) -> dict[str, Any]:
+    """Every resolved value of ``cfg`` by dotted key (lists are values)."""
+    out: dict[str, Any] = {}
+
+    def walk(node: Any, prefix: str) -> None:
+        if isinstance(node, dict):
+            for key, value in node.items():
+                walk(value, f"{prefix}{key}.")
+        else:
+            out[prefix[:-1]] = node
+
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return out
+
+
+def _changes(before: DictConfig, after: DictConfig) -> list[tuple[str, Any, Any]]:
+    """``(key, value before, value after)`` for every key whose resolved value differs."""
+    old, new = _leaves(before), _leaves(after)
+    absent = "<absent>"
+    return [
+        (key, old.get(key, absent), new.get(key, absent))
+        for key in sorted(old.keys() | new.keys())
+        if old.get(key, absent) != new.get(key, absent)
+    ]
+
+
+def own_overrides(run_dir: Path) -> list[str]:
+    """The overrides the run in ``run_dir`` was started with (a ``resume=`` among them dropped:
+    runs resumed before this module kept it there)."""
+    return [o for o in OmegaConf.load(run_dir / SAVED_OVERRIDES) if override_key(o) != "resume"]
+
+
+def _composed(compose: Callable[[Sequence[str]], DictConfig], overrides: Sequence[str]) -> DictConfig:
+    try:
+        return compose(overrides)
+    except (HydraException, OmegaConfBaseException) as err:  # e.g. an override that no longer fits
+        raise ValueError(f"resume=true: {str(err).splitlines()[0]}") from None
+
+
+def resume_arguments(argv: Sequence[str], compose: Callable[[Sequence[str]], DictConfig]) -> list[str]:
+    """The command line Hydra runs for ``argv`` (``resume=true``, one run): the run's own
+    overrides, then the given ones that change nothing it computes, then the Hydra arguments,
+    with ``hydra.output_subdir=null`` so that Hydra leaves the saved ``.hydra/`` alone.
+
+    ``compose`` composes a list of overrides into the job config. Raises ``ValueError`` (one line)
+    when there is no run to resume in the folder, or an override would change what it computes.
+    """
+    run_dirs = [arg.split("=", 1)[1] for arg in argv if arg.startswith("hydra.run.dir=")]
+    if not run_dirs:
+        raise ValueError("resume=true needs the run folder: impper-train hydra.run.dir=<run folder> resume=true")
+    run_dir = Path(run_dirs[-1])
+    if not (run_dir / SAVED_CONFIG).is_file() or not (run_dir / SAVED_OVERRIDES).is_file():
+        raise ValueError(
+            f"resume=true but {run_dir} holds no run to continue (no {SAVED_CONFIG}); "
+            "drop resume=true to start a new run there"
+        )
+    own = own_overrides(run_dir)
+    given = [a for a in argv if not _hydra_argument(a) and override_key(a) != "resume" and a not in own]
+    before = _composed(compose, own)
+    for override in given:
+        changes = _changes(before, _composed(compose, [*own, override]))
+        refused = [change for change in changes if change[0] not in ALLOWED_ON_RESUME]
+        if refused:  # named by the override's own key where it is one of them
+            key, old, new = min(refused, key=lambda change: change[0] != override_key(override))
+            more = f" (and {len(refused) - 1} more)" if len(refused) > 1 else ""
+            raise ValueError(
+                f"resume=true continues the run under its own config, but {override} changes {key} "
+                f"from {old!r} (this run) to {new!r}{more}; drop that override, or start a new run "
+                "in another folder"
+            )
+    hydra = [a for a in argv if _hydra_argument(a) and not a.startswith("hydra.output_subdir=")]
+    return [*own, *given, *hydra, "resume=true", "hydra.output_subdir=null"]
+
+
+def restored_config(cfg: DictConfig, run_dir: Path, task: Sequence[str]) -> tuple[DictConfig, list[str]]:
+    """The run's saved config, typed by today's schema (``cfg``, composed from ``task``: the run's
+    own overrides, then those given with ``resume=true``, as :func:`resume_arguments` puts them),
+    with the values the given ones set for :data:`ALLOWED_ON_RESUME` keys.
+
+    The replay component nodes are taken as saved, whole: a node's arguments are its class's
+    constructor arguments, so none may come from configs edited since. Returns the config and
+    the allowed keys that changed (``key=value``).
+    """
+    given = list(task)[len(own_overrides(run_dir)) :]
+    saved = OmegaConf.load(run_dir / SAVED_CONFIG)
+    restored = OmegaConf.merge(cfg, saved)
+    for name in REPLAY_COMPONENTS:
+        restored.replay[name] = saved.replay[name]
+    changed = []
+    for key in dict.fromkeys(override_key(o) for o in given):
+        if key in ALLOWED_ON_RESUME and OmegaConf.select(cfg, key) != OmegaConf.select(saved, key):
+            OmegaConf.update(restored, key, OmegaConf.select(cfg, key))
+            changed.append(f"{key}={OmegaConf.select(cfg, key)}")
+    restored.resume = True
+    return restored, changed
+
+
+def cut_metrics(scalars: Path, frames: int) -> tuple[int, int]:
+    """Cuts every metric CSV under ``scalars`` (``frame,value`` rows) back to its rows up to
+    ``frames``, the checkpoint a run resumes from: a run logs a frame's metrics before it saves
+    that frame's checkpoint, so what comes after was logged by the run that is being continued
+    and will be logged again. A torn last row (a kill while writing) goes too. Returns the files
+    cut and the rows dropped."""
+    files = rows = 0
+    for path in sorted(scalars.rglob("*.csv")) if scalars.is_dir() else ():
+        lines = path.read_text().splitlines(keepends=True)
+        kept = 0
+        for line in lines:
+            frame, comma, _ = line.partition(",")
+            if not (comma and line.endswith("\n") and frame.isdigit() and int(frame) <= frames):
+                break
+            kept += 1
+        if kept < len(lines):
+            staged = path.with_name(f".{path.name}.cut")
+            staged.write_text("".join(lines[:kept]))
+            os.replace(staged, path)
+            files, rows = files + 1, rows + len(lines) - kept
+    return files, rows
