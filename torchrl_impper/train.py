@@ -113,13 +113,15 @@ def _fresh_run_folder(run_dir: Path) -> bool:
 
 def _remove_start(run_dir: Path, named: bool) -> None:
     """Removes what a run that failed before training wrote into its fresh folder, and the folder
-    itself (and an emptied date folder above it) unless the command line named it."""
+    itself (and the emptied ``outputs/<date>/`` above it) unless the command line named it."""
     for path in run_dir.iterdir():
         shutil.rmtree(path) if path.is_dir() else path.unlink()
     if not named:
         run_dir.rmdir()
-        if not any(run_dir.parent.iterdir()):
-            run_dir.parent.rmdir()
+        for parent in run_dir.parents:  # outputs/<date>/, outputs/, when nothing else is in them
+            if parent == Path.cwd() or Path.cwd() not in parent.parents or any(parent.iterdir()):
+                break
+            parent.rmdir()
 
 
 def compose_job(overrides: Sequence[str]) -> DictConfig:

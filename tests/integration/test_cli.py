@@ -96,6 +96,34 @@ def test_bad_input_gives_one_clear_line(args, message, tmp_path):
     assert message in proc.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["replay.alpha=-1"], "replay.alpha=-1.0 must be >= 0"),
+        (["collector.total_frames=0"], "collector.total_frames=0 must be >= 1"),
+        (["replay.batch_size=200"], "collector.init_random_frames=100 must be >= replay.batch_size=200"),
+        (
+            ["replay.batch_size=400", "collector.init_random_frames=500"],
+            "replay.batch_size=400 must be <= replay.capacity=300 (a batch is drawn from the items the "
+            "memory holds): lower the batch or raise the capacity",
+        ),
+        (["replay=base"], "replay=base is the fields the replay schemes share, not a scheme"),
+        (["env.name=NoSuchEnv-v0"], "is not a registered gymnasium environment"),  # found while building
+    ],
+    ids=["alpha", "total_frames", "batch-above-random-frames", "batch-above-capacity", "replay-base", "env"],
+)
+def test_a_refused_run_leaves_no_run_folder(args, message, tmp_path):
+    """In the default run folder (outputs/<date>/<time>_...) nothing stays; in a folder the command
+    line names, nothing is written (a validation error comes before Hydra makes it)."""
+    proc = cli("debug=smoke", *args, cwd=tmp_path)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr, proc.stderr
+    assert not any(tmp_path.iterdir())
+    if args[0] != "env.name=NoSuchEnv-v0":
+        proc = cli("debug=smoke", *args, f"hydra.run.dir={tmp_path / 'named'}")
+        assert message in proc.stderr and not (tmp_path / "named").exists()
+
+
 def test_type_error_is_hydras_message(tmp_path):
     proc = cli("seed=abc", f"hydra.run.dir={tmp_path}")
     assert proc.returncode != 0

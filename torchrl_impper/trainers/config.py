@@ -257,6 +257,11 @@ def validate(cfg: Any) -> None:
     _check(col.init_random_frames >= 0, f"collector.init_random_frames={col.init_random_frames} must be >= 0")
     _check(cfg.checkpoint.every_frames >= 0, "checkpoint.every_frames must be >= 0")
     _check(
+        replay.batch_size <= replay.capacity,
+        f"replay.batch_size={replay.batch_size} must be <= replay.capacity={replay.capacity} (a batch "
+        "is drawn from the items the memory holds): lower the batch or raise the capacity",
+    )
+    _check(
         col.init_random_frames >= replay.batch_size,
         f"collector.init_random_frames={col.init_random_frames} must be >= replay.batch_size="
         f"{replay.batch_size} (learning starts once a batch can be drawn)",
