@@ -21,8 +21,9 @@ collector:
 eval:
   every_frames: 5_000
   episodes: 5
-  max_steps: 500
-  stop_return: 475         # CartPole-v1's "solved" threshold: stop there (null: train to the end)
+  max_steps: ${env.eval_max_steps}     # the env group's: its time limit (CartPole-v1: 500)
+  stop_return: ${env.solved_return}    # the env group's solved score (CartPole-v1: 475): stop there
+                                       # (null: train to the end)
   env_seed_offset: 1       # the evaluation env is built with seed + 1, apart from the training env's seed
   reseed_stride: 1_000     # evaluation k = 1, 2, ... reseeds it with seed + 1000 k: a score does not
                            # depend on how many evaluations ran before
@@ -37,9 +38,16 @@ checkpoint:
 
 hydra:
   run:
-    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${algo.name}_${env.name}_${replay.name}_s${seed}
+    # env.name's "/" (ALE/Pong-v5, MinAtar/Breakout-v0) becomes "-": one folder per run
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${algo.name}_${impper.path_part:${env.name}}_${replay.name}_s${seed}
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${replay.name}_s${seed}
   job:
     chdir: false
+  help:
+    app_name: impper-train
+    footer: |-
+      replay=base is the fields the replay schemes share, not a scheme. Continue a stopped run with
+      impper-train hydra.run.dir=<run folder> resume=true (docs/training.md). Powered by Hydra
+      (https://hydra.cc); use --hydra-help to view Hydra specific help.

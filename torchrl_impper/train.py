@@ -72,9 +72,10 @@ def hydra_app(cfg: DictConfig) -> float:
     fresh = not cfg.resume and _fresh_run_folder(run_dir)
     if cfg.resume:
         cfg, changed = restored_config(cfg, run_dir, hydra_cfg.overrides.task)
-        print(f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})" + (
-            f", with {', '.join(changed)}" if changed else ""
-        ))
+        print(
+            f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
+            + (f", with {', '.join(changed)}" if changed else "")
+        )
     try:
         result = run(cfg, run_dir)
     except (TrainingError, CollectorWorkerError) as err:  # raised while training: keep the traceback

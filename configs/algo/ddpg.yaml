@@ -1,6 +1,6 @@
 # DDPG (Lillicrap et al.): paper Table 2 values where given.
 defaults:
-  - ddpg_schema            # trainers/config.py:DDPGConfig
+  - /algo_ddpg_schema@_here_         # trainers/config.py:DDPGConfig
   - _self_
 
 name: ddpg

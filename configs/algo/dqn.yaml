@@ -1,6 +1,6 @@
 # Double DQN (van Hasselt et al.), small-task defaults; paper values in experiment/paper_atari.
 defaults:
-  - dqn_schema             # trainers/config.py:DQNConfig
+  - /algo_dqn_schema@_here_          # trainers/config.py:DQNConfig
   - _self_
 
 name: dqn

@@ -5,7 +5,7 @@
 # env step. The memory, batch and random frames live in replay/collector: experiment/mujoco_sac
 # sets them.
 defaults:
-  - sac_schema             # trainers/config.py:SACConfig
+  - /algo_sac_schema@_here_          # trainers/config.py:SACConfig
   - _self_
 
 name: sac

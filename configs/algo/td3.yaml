@@ -5,7 +5,7 @@
 # updates every 2 critic updates, Gaussian exploration noise 0.1, 25k random frames, memory 1e6.
 # The memory, batch and random frames live in replay/collector: experiment/mujoco_td3 sets them.
 defaults:
-  - td3_schema             # trainers/config.py:TD3Config
+  - /algo_td3_schema@_here_          # trainers/config.py:TD3Config
   - _self_
 
 name: td3

@@ -1,5 +1,5 @@
 # @package _global_
-# A few seconds of everything: CI smoke runs (impper-train +debug=smoke ...).
+# A few seconds of everything: CI smoke runs (impper-train debug=smoke ...).
 collector:
   total_frames: 400
   frames_per_batch: 10

@@ -6,3 +6,5 @@
 name: torchrl_impper/BlindCliffwalk-v0
 kind: cliffwalk
 n: 10                     # states in the chain (paper: 2 to 16)
+solved_return: null     # eval.stop_return's default: no solved score
+eval_max_steps: 500     # eval.max_steps's default: episodes end within n steps

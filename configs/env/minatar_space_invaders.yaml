@@ -4,3 +4,5 @@
 # limit. Q-network: trainers/dqn.py:minatar_q_network. DQN settings: experiment=minatar_small.
 name: MinAtar/SpaceInvaders-v0
 kind: minatar
+solved_return: null     # eval.stop_return's default: no solved score
+eval_max_steps: 5_000   # eval.max_steps's default: as experiment=minatar_small

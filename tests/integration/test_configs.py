@@ -8,7 +8,7 @@ import pytest
 from hydra.utils import get_object, instantiate
 from omegaconf import OmegaConf
 
-from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, compose_config
+from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
 from torchrl_impper.replay.baselines import REPLAY_SCHEMES as PYTHON_SCHEMES
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
@@ -17,6 +17,9 @@ GROUPS = {
     for group in CONFIGS.iterdir()
     if group.is_dir()
 }
+
+
+GYMNASIUM = ("classic", "mujoco")  # the env kinds whose tasks gymnasium registers with their limits
 
 
 def algo_for(env: str) -> str:
@@ -144,3 +147,38 @@ def test_type_errors_fail_at_compose():
         compose_config("replay.alhpa=0.5")
     with pytest.raises(ConfigCompositionException):  # DQN's epsilon horizon is not DDPG's
         compose_config("algo=ddpg", "algo.eps_frames=1000")
+
+
+def test_help_lists_only_the_algorithms_among_the_algo_choices():
+    proc = cli("--help")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "algo: ddpg, dqn, sac, td3\n" in proc.stdout
+    assert "schema" not in proc.stdout.split("== Config ==")[0]
+
+
+def test_an_env_name_with_a_slash_names_one_run_folder():
+    from hydra import compose, initialize_config_dir
+
+    from torchrl_impper.train import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["env=minatar_breakout"], return_hydra_config=True)
+    folder = cfg.hydra.run.dir
+    assert folder.endswith("_dqn_MinAtar-Breakout-v0_impper_s0") and folder.count("/") == 2, folder
+
+
+GYMNASIUM_TASKS = [
+    env for env in GROUPS["env"] if OmegaConf.load(CONFIGS / "env" / f"{env}.yaml").kind in GYMNASIUM
+]
+
+
+@pytest.mark.parametrize("env", GYMNASIUM_TASKS)
+def test_each_env_group_carries_its_evaluation_defaults(env):
+    """Without a preset, evaluation stops at the task's solved score and its time limit (DDPG on
+    InvertedPendulum: 950 and 1,000, not CartPole's 475 and 500)."""
+    import gymnasium as gym
+
+    cfg = compose_config(f"env={env}", f"algo={algo_for(env)}")
+    spec = gym.spec(cfg.env.name)
+    assert cfg.eval.stop_return == spec.reward_threshold
+    assert cfg.eval.max_steps == spec.max_episode_steps

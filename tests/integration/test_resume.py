@@ -118,7 +118,7 @@ def assert_each_metric_logged_once(run_dir: Path, reference: Path) -> None:
     assert sorted(metrics) == sorted(expected)
     for name, rows in metrics.items():
         frames = [frame for frame, _ in rows]
-        assert all(a < b for a, b in zip(frames, frames[1:])), name
+        assert all(a < b for a, b in zip(frames, frames[1:], strict=False)), name
         assert (frames if name.startswith("time/") else rows) == (
             [frame for frame, _ in expected[name]] if name.startswith("time/") else expected[name]
         ), name
@@ -136,9 +136,7 @@ def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once
     assert victim.returncode == -signal.SIGKILL, victim.stderr[-2000:]
     left = scalars(killed)
     assert 500 <= max(frame for rows in left.values() for frame, _ in rows) <= 530  # past the checkpoint
-    assert [p.name for p in CheckpointRotation(killed / "checkpoints", keep_last=2).checkpoints()][-1].endswith(
-        "400"
-    )
+    assert CheckpointRotation(killed / "checkpoints", keep_last=2).latest().name.endswith("400")
     saved = saved_config_files(killed)
 
     refused = cli(f"hydra.run.dir={killed}", "resume=true", "seed=1")
@@ -169,7 +167,8 @@ def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_p
     proc = cli(*SHORT, f"hydra.run.dir={run_dir}", "resume=true", "logger.every_frames=100", "progress=false")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "with logger.every_frames=100" in proc.stdout
-    assert f"resume: continuing from {run_dir / 'checkpoints' / 'checkpoint-000000000600'} (600 frames)" in proc.stdout
+    latest = run_dir / "checkpoints" / "checkpoint-000000000600"
+    assert f"resume: continuing from {latest} (600 frames)" in proc.stdout
     assert saved_config_files(run_dir) == saved
 
 

@@ -4,7 +4,7 @@ The YAML files under ``configs/`` fill these dataclasses; Hydra type-checks ever
 compose time (``seed=abc`` fails with Hydra's message) and :func:`validate` checks the values
 before any environment is built (``replay.alpha=-1`` fails with one line naming the field).
 
-Each algorithm has its own schema (``algo/dqn_schema``, ``algo/ddpg_schema``, listed in the
+Each algorithm has its own schema (``algo_dqn_schema``, ``algo_ddpg_schema``, ..., listed in the
 defaults of ``configs/algo/<name>.yaml``), so one algorithm's field set on the other
 (``algo=ddpg algo.eps_frames=...``) fails at compose instead of being ignored. The replay
 components (``replay.storage``, ``sampler``, ``writer``, ``schedule``, ``loss``) are ``_target_``
@@ -97,6 +97,9 @@ class EnvConfig:
     noop_max: int = 30  # atari: up to this many no-ops at reset (train and eval)
     max_episode_steps: int | None = None  # None: the gymnasium default
     n: int = 10  # cliffwalk: states in the chain (Schaul et al. 2016 vary it from 2 to 16)
+    solved_return: float | None = None  # the task's solved score (gymnasium's reward_threshold):
+    # eval.stop_return's default in configs/config.yaml; None: none
+    eval_max_steps: int = 10_000  # eval.max_steps's default: the task's time limit
 
 
 @dataclass
@@ -185,13 +188,20 @@ class TrainConfig:
     progress: bool = True  # tqdm progress bar
 
 
+def _path_part(text: str) -> str:
+    return str(text).replace("/", "-")
+
+
 def register_configs() -> None:
+    """The schemas in Hydra's ConfigStore, and the resolver the run folder's name uses
+    (``${impper.path_part:${env.name}}``: ``ALE/Pong-v5`` -> ``ALE-Pong-v5``)."""
+    OmegaConf.register_new_resolver("impper.path_part", _path_part, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
-    store.store(group="algo", name="dqn_schema", node=DQNConfig)
-    store.store(group="algo", name="ddpg_schema", node=DDPGConfig)
-    store.store(group="algo", name="td3_schema", node=TD3Config)
-    store.store(group="algo", name="sac_schema", node=SACConfig)
+    # outside the algo group (configs/algo/<name>.yaml takes /algo_<name>_schema@_here_), so
+    # that --help lists only the algorithms among the algo choices
+    for name, schema in (("dqn", DQNConfig), ("ddpg", DDPGConfig), ("td3", TD3Config), ("sac", SACConfig)):
+        store.store(name=f"algo_{name}_schema", node=schema)
 
 
 def _check(condition: bool, message: str) -> None:

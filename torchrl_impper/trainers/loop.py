@@ -15,9 +15,9 @@ parts are TorchRL Ray workers and a replay actor (:mod:`torchrl_impper.distribut
 :mod:`.build`, and a batch the workers wrote into the actor themselves arrives as ``None``.
 
 Checkpoints: ``resume=true`` restores the newest checkpoint that loads, says which ones it
-skipped and why, and cuts the metric CSVs back to that checkpoint's frame. An error while training is re-raised as :class:`TrainingError`, whose message
-names the frame count and the last good checkpoint; its full traceback goes to
-``<run_dir>/train.log``.
+skipped and why, and cuts the metric CSVs back to that checkpoint's frame. An error while
+training is re-raised as :class:`TrainingError`, whose message names the frame count and the
+last good checkpoint; its full traceback goes to ``<run_dir>/train.log``.
 
 Timings per part come from TorchRL's ``timeit`` (``time/sample``, ``time/priority_update``,
 ``time/learner``, ``time/sum_model``, ``time/collect``: seconds per call).
@@ -194,7 +194,7 @@ class OffPolicyTrainer:
             print(f"resume: continuing from {path} ({frames} frames)")
             files, rows = cut_metrics(self.run_dir / METRICS, frames)
             if rows:
-                print(f"resume: cut {files} metric files back to frame {frames} ({rows} rows logged after it)")
+                print(f"resume: cut {files} metric files back to frame {frames} ({rows} rows after it)")
             note = self.parts.collection.after_resume(self.counters.frames)
             if note:
                 print(note)

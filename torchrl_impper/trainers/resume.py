@@ -102,7 +102,9 @@ def resume_arguments(argv: Sequence[str], compose: Callable[[Sequence[str]], Dic
     """
     run_dirs = [arg.split("=", 1)[1] for arg in argv if arg.startswith("hydra.run.dir=")]
     if not run_dirs:
-        raise ValueError("resume=true needs the run folder: impper-train hydra.run.dir=<run folder> resume=true")
+        raise ValueError(
+            "resume=true needs the run folder: impper-train hydra.run.dir=<run folder> resume=true"
+        )
     run_dir = Path(run_dirs[-1])
     if not (run_dir / SAVED_CONFIG).is_file() or not (run_dir / SAVED_OVERRIDES).is_file():
         raise ValueError(
