@@ -65,16 +65,17 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
 
 @hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
 def hydra_app(cfg: DictConfig) -> float:
-    from torchrl_impper.trainers.loop import TrainingError
+    from torchrl_impper.trainers.loop import TrainingError, report
 
     hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     fresh = not cfg.resume and _fresh_run_folder(run_dir)
     if cfg.resume:
         cfg, changed = restored_config(cfg, run_dir, hydra_cfg.overrides.task)
-        print(
+        report(
+            run_dir,
             f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
-            + (f", with {', '.join(changed)}" if changed else "")
+            + (f", with {', '.join(changed)}" if changed else ""),
         )
     try:
         result = run(cfg, run_dir)
@@ -85,7 +86,7 @@ def hydra_app(cfg: DictConfig) -> float:
         if fresh:
             _remove_start(run_dir, named="hydra.run.dir" in " ".join(hydra_cfg.overrides.hydra))
         sys.exit(f"impper-train: error: {err}")
-    print(f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
+    report(run_dir, f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
     return result["eval_return"]
 
 

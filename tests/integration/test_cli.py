@@ -48,6 +48,12 @@ def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "done: 400 frames" in proc.stdout
     assert (tmp_path / ".hydra" / "config.yaml").exists()
+    log = (tmp_path / "train.log").read_text().splitlines()  # the run's own lines, as printed
+    assert log[0] == (
+        "budget: 400 frames (collector.total_frames); stops early at a greedy return >= 475.0 "
+        "(eval.stop_return)"
+    )
+    assert log[-1] == proc.stdout.strip().splitlines()[-1] and log[-1].startswith("done: 400 frames")
     assert_finite_metrics(tmp_path)
 
 
@@ -168,7 +174,8 @@ def test_an_error_while_training_keeps_its_traceback(frames, checkpoint, tmp_pat
         assert "no checkpoint holds a good state of this run" in message
     assert isinstance(raised.value.__cause__, OSError)
     log = (tmp_path / "train.log").read_text()
-    assert log.startswith(f"training failed at {frames} frames")
+    assert log.startswith("budget: 400 frames (collector.total_frames)")  # the run's messages first
+    assert f"\ntraining failed at {frames} frames" in log
     assert "Traceback (most recent call last)" in log and "in failing_train_step" in log
 
 

@@ -152,8 +152,9 @@ def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once
     assert "resume: cut " in out and "metric files back to frame 400" in out
     assert "done: 1200 frames" in out
     assert saved_config_files(killed) == saved
-    _, err = reference.communicate(timeout=240)
+    out, err = reference.communicate(timeout=240)
     assert reference.returncode == 0, err[-2000:]
+    assert "estimate: " in out and "for the remaining " in out  # after 50 learning batches
     assert_each_metric_logged_once(killed, straight)
 
 

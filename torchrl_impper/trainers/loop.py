@@ -29,6 +29,7 @@ import math
 import re
 import shutil
 import signal
+import sys
 import time
 import traceback
 from pathlib import Path
@@ -46,7 +47,24 @@ from torchrl_impper.trainers.build import Parts, build
 from torchrl_impper.trainers.resume import cut_metrics
 
 METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
-FAILURE_LOG = "train.log"  # in the run folder: the traceback of an error raised while training
+FAILURE_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
+# raised while training
+ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
+
+
+def report(run_dir: Path, message: str) -> None:
+    """Prints ``message`` and appends it to ``<run_dir>/train.log`` (Hydra's log file of the run)."""
+    print(message, flush=True)
+    with (Path(run_dir) / FAILURE_LOG).open("a") as log:
+        log.write(message + "\n")
+
+
+def duration(seconds: float) -> str:
+    """``42 s``, ``6.5 min``, ``3.2 h``, ``1.4 days``."""
+    for unit, size in (("days", 86_400), ("h", 3_600), ("min", 60)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.1f} {unit}"
+    return f"{seconds:.0f} s"
 
 
 class TrainingError(RuntimeError):
@@ -96,6 +114,9 @@ class OffPolicyTrainer:
         self.beta_scheduler, self.collector = parts.beta_scheduler, parts.collection.collector
         self.counters = Counters()
         self.checkpoint = Checkpoint(**parts.state(), counters=self.counters)
+
+    def say(self, message: str) -> None:
+        report(self.run_dir, message)
 
     def close(self) -> None:
         """Stops the collector and, in Ray mode, the replay actor (and a Ray it started)."""
@@ -166,13 +187,13 @@ class OffPolicyTrainer:
         """
         directory, prefix = self.rotation.directory, self.rotation.prefix
         for unfinished in sorted(directory.glob(f".{prefix}-*.stage-*")):
-            print(f"resume: removing {unfinished.name}, a save that never finished")
+            self.say(f"resume: removing {unfinished.name}, a save that never finished")
             shutil.rmtree(unfinished, ignore_errors=True)
         recognised = self.rotation.checkpoints()
         failures = []
         for path in sorted(directory.iterdir()) if directory.is_dir() else ():
             if re.fullmatch(rf"{re.escape(prefix)}-\d+(\.torchrl)?", path.name) and path not in recognised:
-                print(f"resume: skipped {path} (no readable checkpoint manifest)")
+                self.say(f"resume: skipped {path} (no readable checkpoint manifest)")
                 failures.append(f"{path.name} (no readable checkpoint manifest)")
         if not recognised:
             found = f": {'; '.join(failures)}" if failures else ""
@@ -186,18 +207,18 @@ class OffPolicyTrainer:
                 self.checkpoint.load(path)
             except Exception as err:  # CheckpointError, or a payload that fails to parse
                 reason = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-                print(f"resume: skipped {path} ({reason})")
+                self.say(f"resume: skipped {path} ({reason})")
                 failures.append(f"{path.name} ({reason})")
                 loaded_into = True
                 continue
             frames = self.counters.frames
-            print(f"resume: continuing from {path} ({frames} frames)")
+            self.say(f"resume: continuing from {path} ({frames} frames)")
             files, rows = cut_metrics(self.run_dir / METRICS, frames)
             if rows:
-                print(f"resume: cut {files} metric files back to frame {frames} ({rows} rows after it)")
+                self.say(f"resume: cut {files} metric files back to frame {frames} ({rows} rows after it)")
             note = self.parts.collection.after_resume(self.counters.frames)
             if note:
-                print(note)
+                self.say(note)
             self.last_good_checkpoint = path
             return path
         raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads: {'; '.join(failures)}")
@@ -229,13 +250,17 @@ class OffPolicyTrainer:
         if cfg.resume:
             self.resume()
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        self.say(self._budget())
         bar = tqdm.tqdm(
             total=cfg.collector.total_frames,
             initial=self.counters.frames,
             disable=not cfg.progress,
             unit="frames",
             dynamic_ncols=True,
+            mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
         )
+        self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
+        self._estimated = False
         self._next = {
             name: _next_multiple(self.counters.frames, every)
             for name, every in (
@@ -250,6 +275,7 @@ class OffPolicyTrainer:
             for data in self.parts.collection.batches():
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
+                self._estimate()
                 bar.update(self.counters.frames - bar.n)
                 bar.set_postfix(
                     train_return=self.last_train_return,
@@ -258,7 +284,7 @@ class OffPolicyTrainer:
                 )
                 message = self._stop_message(logs)
                 if message:
-                    print(message)
+                    self.say(message)
                     break
                 timeit.mark_start("collect")
             else:
@@ -310,6 +336,37 @@ class OffPolicyTrainer:
         if cfg.checkpoint.every_frames and self._due("checkpoint", cfg.checkpoint.every_frames):
             self._save()
         return logs
+
+    def _budget(self) -> str:
+        """The frame budget and where the run may stop early, said as the loop starts."""
+        cfg, frames = self.cfg, self.counters.frames
+        start = f", from {frames:,} (resumed)" if frames else ""
+        threshold, stop = cfg.eval.stop_return, ""
+        if threshold is not None:
+            stop = f"; stops early at a greedy return >= {threshold} (eval.stop_return)"
+        return f"budget: {cfg.collector.total_frames:,} frames (collector.total_frames){start}{stop}"
+
+    def _estimate(self) -> None:
+        """Once, after :data:`ESTIMATE_AFTER` learning batches or seconds: the wall time the rest
+        of the budget takes at the rate measured since learning began."""
+        counters, now = self.counters, time.perf_counter()
+        if self._estimated or counters.updates == 0:
+            return
+        if self._rate_from is None:
+            self._rate_from = (counters.updates, counters.frames, now)
+            return
+        updates, frames, since = self._rate_from
+        batches = (counters.updates - updates) // self.cfg.collector.updates_per_batch
+        if batches < ESTIMATE_AFTER[0] and now - since < ESTIMATE_AFTER[1]:
+            return
+        rate = (counters.frames - frames) / (now - since)
+        left = self.cfg.collector.total_frames - counters.frames
+        self.say(
+            f"estimate: {rate:,.0f} frames/s over the first {batches} learning batches, so about "
+            f"{duration(left / rate)} for the remaining {left:,} frames (a rough estimate: evaluations "
+            "ahead and a changing machine load are not in it)"
+        )
+        self._estimated = True
 
     def _due(self, name: str, every: int) -> bool:
         if self.counters.frames < self._next[name]:
