@@ -84,7 +84,8 @@ def hydra_app(cfg: DictConfig) -> float:
         sys.exit(f"impper-train: error: {err}")
     except (ValueError, OSError) as err:  # the command line or the config: one line
         if fresh:
-            _remove_start(run_dir, named="hydra.run.dir" in " ".join(hydra_cfg.overrides.hydra))
+            named = any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra)
+            _remove_start(run_dir, named=named)
         sys.exit(f"impper-train: error: {err}")
     report(run_dir, f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
     return result["eval_return"]
@@ -117,7 +118,10 @@ def _remove_start(run_dir: Path, named: bool) -> None:
     """Removes what a run that failed before training wrote into its fresh folder, and the folder
     itself (and the emptied ``outputs/<date>/`` above it) unless the command line named it."""
     for path in run_dir.iterdir():
-        shutil.rmtree(path) if path.is_dir() else path.unlink()
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
     if not named:
         run_dir.rmdir()
         for parent in run_dir.parents:  # outputs/<date>/, outputs/, when nothing else is in them

@@ -47,7 +47,7 @@ from torchrl_impper.trainers.build import Parts, build
 from torchrl_impper.trainers.resume import cut_metrics
 
 METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
-FAILURE_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
+RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
 # raised while training
 ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
 
@@ -55,7 +55,7 @@ ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate
 def report(run_dir: Path, message: str) -> None:
     """Prints ``message`` and appends it to ``<run_dir>/train.log`` (Hydra's log file of the run)."""
     print(message, flush=True)
-    with (Path(run_dir) / FAILURE_LOG).open("a") as log:
+    with (Path(run_dir) / RUN_LOG).open("a") as log:
         log.write(message + "\n")
 
 
@@ -225,7 +225,7 @@ class OffPolicyTrainer:
 
     def _failure(self, err: BaseException) -> str:
         """Appends ``err``'s traceback to ``train.log``; returns where training stands."""
-        log = self.run_dir / FAILURE_LOG
+        log = self.run_dir / RUN_LOG
         log.parent.mkdir(parents=True, exist_ok=True)
         where = f"at {self.counters.frames} frames ({self.counters.updates} gradient steps)"
         with log.open("a") as file:
@@ -362,7 +362,7 @@ class OffPolicyTrainer:
         rate = (counters.frames - frames) / (now - since)
         left = self.cfg.collector.total_frames - counters.frames
         self.say(
-            f"estimate: {rate:,.0f} frames/s over the first {batches} learning batches, so about "
+            f"estimate: {rate:,.0f} frames/s over {batches} learning batches, so about "
             f"{duration(left / rate)} for the remaining {left:,} frames (a rough estimate: evaluations "
             "ahead and a changing machine load are not in it)"
         )
