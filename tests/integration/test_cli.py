@@ -48,6 +48,12 @@ def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "done: 400 frames" in proc.stdout
     assert (tmp_path / ".hydra" / "config.yaml").exists()
+    log = (tmp_path / "train.log").read_text().splitlines()  # the run's own lines, as printed
+    assert log[0] == (
+        "budget: 400 frames (collector.total_frames); stops early at a greedy return >= 475.0 "
+        "(eval.stop_return)"
+    )
+    assert log[-1] == proc.stdout.strip().splitlines()[-1] and log[-1].startswith("done: 400 frames")
     assert_finite_metrics(tmp_path)
 
 
@@ -85,7 +91,7 @@ def test_short_pong_run(tmp_path):
         (["algo=ddpg"], "algo=ddpg needs a continuous (bounded) action space"),
         (["hydra.run.dir=/proc/impper"], "output folder '/proc/impper' is not writable"),
         (["hydra.run.dir=/etc/hostname/run"], "output folder '/etc/hostname/run' is not writable"),
-        (["resume=true"], "resume=true but no checkpoint in"),
+        (["resume=true"], "holds no run to continue (no .hydra/config.yaml)"),
     ],
 )
 def test_bad_input_gives_one_clear_line(args, message, tmp_path):
@@ -94,6 +100,34 @@ def test_bad_input_gives_one_clear_line(args, message, tmp_path):
     assert proc.returncode != 0
     assert "Traceback" not in proc.stderr
     assert message in proc.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["replay.alpha=-1"], "replay.alpha=-1.0 must be >= 0"),
+        (["collector.total_frames=0"], "collector.total_frames=0 must be >= 1"),
+        (["replay.batch_size=200"], "collector.init_random_frames=100 must be >= replay.batch_size=200"),
+        (
+            ["replay.batch_size=400", "collector.init_random_frames=500"],
+            "replay.batch_size=400 must be <= replay.capacity=300 (a batch is drawn from the items the "
+            "memory holds): lower the batch or raise the capacity",
+        ),
+        (["replay=base"], "replay=base is the fields the replay schemes share, not a scheme"),
+        (["env.name=NoSuchEnv-v0"], "is not a registered gymnasium environment"),  # found while building
+    ],
+    ids=["alpha", "total_frames", "batch-above-random-frames", "batch-above-capacity", "replay-base", "env"],
+)
+def test_a_refused_run_leaves_no_run_folder(args, message, tmp_path):
+    """In the default run folder (outputs/<date>/<time>_...) nothing stays; in a folder the command
+    line names, nothing is written (a validation error comes before Hydra makes it)."""
+    proc = cli("debug=smoke", *args, cwd=tmp_path)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr, proc.stderr
+    assert not any(tmp_path.iterdir())
+    if args[0] != "env.name=NoSuchEnv-v0":
+        proc = cli("debug=smoke", *args, f"hydra.run.dir={tmp_path / 'named'}")
+        assert message in proc.stderr and not (tmp_path / "named").exists()
 
 
 def test_type_error_is_hydras_message(tmp_path):
@@ -140,7 +174,8 @@ def test_an_error_while_training_keeps_its_traceback(frames, checkpoint, tmp_pat
         assert "no checkpoint holds a good state of this run" in message
     assert isinstance(raised.value.__cause__, OSError)
     log = (tmp_path / "train.log").read_text()
-    assert log.startswith(f"training failed at {frames} frames")
+    assert log.startswith("budget: 400 frames (collector.total_frames)")  # the run's messages first
+    assert f"\ntraining failed at {frames} frames" in log
     assert "Traceback (most recent call last)" in log and "in failing_train_step" in log
 
 
