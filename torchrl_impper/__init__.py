@@ -3,7 +3,8 @@
 The data path, one module per step::
 
     env -> collector -> TimestampWriter      (replay/writer.py: the clock, per-item timestamps)
-        -> storage                            (TorchRL's LazyTensorStorage)
+        -> storage                            (TorchRL's LazyTensorStorage; replay/frames.py:
+                                               FrameStorage, image frames once as uint8)
         -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q;
                                                replay/laber.py: LaBER's large-batch draw)
              ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
@@ -25,6 +26,7 @@ from torchrl_impper.objectives import (
 )
 from torchrl_impper.replay import (
     IMPPER_STATE_FIELDS,
+    FrameStorage,
     REPLAY_KINDS,
     ImpPERSampler,
     ImpPERSchedule,
@@ -42,6 +44,7 @@ from torchrl_impper.replay import (
 
 __all__ = [
     "REPLAY_KINDS",
+    "FrameStorage",
     "ImpPERLoss",
     "IMPPER_STATE_FIELDS",
     "ImpPERSampler",

@@ -25,7 +25,11 @@ n_steps: 1                # n-step returns: TorchRL's MultiStepTransform on the 
                           # The memory stores n-step transitions, so sweeps and the learner see
                           # the same targets (gamma^n bootstraps from steps_to_next_obs)
 
-storage:
+memory: frames            # frames | float. frames: image envs (env.kind=atari, minatar) keep each
+                          # frame once as uint8 (torchrl_impper.FrameStorage, built by the trainer
+                          # from the env kind; ~7.2 KB per Atari transition); float: the storage
+                          # below for them too (float32 stacks, 226 KB per Atari transition)
+storage:                  # every non-image env, and image envs with memory=float
   _target_: torchrl.data.LazyTensorStorage
   _partial_: true         # storage, sampler and writer are built by the buffer (here or in the Ray actor)
   max_size: ${..capacity}

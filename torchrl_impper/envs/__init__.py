@@ -2,6 +2,7 @@
 as TorchRL envs with their transforms (:mod:`.make`: one :class:`EnvKind` per ``env.kind``).
 
 * :func:`make_env`, :func:`observation_key`: what the trainer calls.
+* :mod:`.quantize`: :class:`QuantizeFrames`, Atari frames rounded to the levels of one ``uint8``.
 * :mod:`.minatar_games`: the five MinAtar games (Young & Tian 2019) through MinAtar's gymnasium ids.
 * :mod:`.cliffwalk`: the Blind Cliffwalk (Schaul et al. 2016), registered with gymnasium as
   :data:`BLIND_CLIFFWALK_ID` when this package is imported, and the paper's memory of every
@@ -18,6 +19,7 @@ from torchrl_impper.envs.cliffwalk import (
 )
 from torchrl_impper.envs.make import ENV_MAKERS, EnvKind, env_kind, make_env, observation_key
 from torchrl_impper.envs.minatar_games import MINATAR_GAMES, register_minatar
+from torchrl_impper.envs.quantize import QuantizeFrames
 
 register_blind_cliffwalk()
 
@@ -27,6 +29,7 @@ __all__ = [
     "MINATAR_GAMES",
     "BlindCliffwalkEnv",
     "EnvKind",
+    "QuantizeFrames",
     "blind_cliffwalk_memory",
     "blind_cliffwalk_q_star",
     "env_kind",

@@ -9,13 +9,17 @@ and ``StepCounter``.
 * ``atari`` (ale-py; ROMs ship with it): the standard DQN preprocessing from TorchRL transforms, on
   ``frameskip=1, repeat_action_probability=0`` ALE environments: ``NoopResetEnv(noop_max)``,
   action repeat ``frame_skip`` (``GymEnv(frame_skip=...)``, rewards summed), ``ToTensorImage``,
-  ``GrayScale``, ``Resize(84, 84)``, ``CatFrames(4)``; for training also ``EndOfLifeTransform``
+  ``GrayScale``, ``Resize(84, 84)``, :class:`~.quantize.QuantizeFrames` (the 256 levels a
+  ``uint8`` holds), ``CatFrames(4)``; for training also ``EndOfLifeTransform``
   (life loss ends the value bootstrap) and ``SignTransform`` on the reward. Evaluation envs keep
   the raw reward and full episodes.
 * ``minatar`` (:mod:`.minatar_games`): MinAtar's own gymnasium ids; the ``[10, 10, C]`` boolean
   grid becomes a ``[C, 10, 10]`` float image (``ToTensorImage(from_int=False)``).
 * ``cliffwalk`` (:mod:`.cliffwalk`): the Blind Cliffwalk of ``env.n`` states; its one-hot
   observation is already float.
+
+The image kinds say how the replay memory can keep their frames once, as ``uint8``
+(``EnvKind.stored_frames``: the arguments of :class:`~torchrl_impper.replay.FrameStorage`).
 """
 
 from __future__ import annotations
@@ -47,10 +51,12 @@ from torchrl.envs import (
 
 from torchrl_impper.envs.cliffwalk import register_blind_cliffwalk
 from torchrl_impper.envs.minatar_games import register_minatar
+from torchrl_impper.envs.quantize import QuantizeFrames
 from torchrl_impper.trainers.config import EnvConfig
 
 PIXELS_KEY = "pixels"
 OBSERVATION_KEY = "observation"
+ATARI_STACK = 4  # frames per observation (CatFrames)
 
 
 @dataclass(frozen=True)
@@ -64,11 +70,14 @@ class EnvKind:
         transforms: called with the env config and ``train``; the kind's transforms, applied before
             the shared ``InitTracker``, ``RewardSum`` and ``StepCounter``.
         observation_key: the key the networks read.
+        stored_frames: for image observations, the ``FrameStorage`` arguments that keep each
+            frame once as ``uint8`` (``key``, ``frames_per_stack``, ``scale``); ``None``: not images.
     """
 
     gym_kwargs: Callable[[EnvConfig], dict[str, Any]]
     transforms: Callable[[EnvConfig, bool], list[Transform]]
     observation_key: str = OBSERVATION_KEY
+    stored_frames: dict[str, Any] | None = None
 
 
 def _no_kwargs(cfg: EnvConfig) -> dict[str, Any]:
@@ -94,7 +103,8 @@ def _atari_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
         ToTensorImage(in_keys=[PIXELS_KEY]),
         GrayScale(in_keys=[PIXELS_KEY]),
         Resize(84, 84, in_keys=[PIXELS_KEY]),
-        CatFrames(N=4, dim=-3, in_keys=[PIXELS_KEY]),
+        QuantizeFrames(in_keys=[PIXELS_KEY]),
+        CatFrames(N=ATARI_STACK, dim=-3, in_keys=[PIXELS_KEY]),
     ]
 
 
@@ -120,8 +130,17 @@ def _no_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
 ENV_MAKERS: dict[str, EnvKind] = {
     "classic": EnvKind(_no_kwargs, _to_float),
     "mujoco": EnvKind(_no_kwargs, _to_float),
-    "atari": EnvKind(_atari_kwargs, _atari_transforms, observation_key=PIXELS_KEY),
-    "minatar": EnvKind(_minatar_kwargs, _minatar_transforms),
+    "atari": EnvKind(
+        _atari_kwargs,
+        _atari_transforms,
+        observation_key=PIXELS_KEY,
+        stored_frames={"key": PIXELS_KEY, "frames_per_stack": ATARI_STACK, "scale": 255.0},
+    ),
+    "minatar": EnvKind(  # 0/1 grids: one frame, no scale
+        _minatar_kwargs,
+        _minatar_transforms,
+        stored_frames={"key": OBSERVATION_KEY, "frames_per_stack": 1, "scale": 1.0},
+    ),
     "cliffwalk": EnvKind(_cliffwalk_kwargs, _no_transforms),
 }
 

@@ -1,4 +1,4 @@
-"""Replay: writer (clock, timestamps) -> storage -> sampler (PER; owns the estimator of Z~) -> schedule."""
+"""Replay: writer (clock, timestamps) -> storage (FrameStorage: image frames once, uint8) -> sampler (PER; owns the estimator of Z~) -> schedule."""
 
 from torchrl_impper.replay.baselines import (
     CORRECTIONS,
@@ -7,6 +7,7 @@ from torchrl_impper.replay.baselines import (
     make_schedule,
 )
 from torchrl_impper.replay.estimator import FreshSumEstimator
+from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
@@ -24,6 +25,7 @@ __all__ = [
     "REPLAY_KINDS",
     "TIMESTAMP_KEY",
     "IMPPER_STATE_FIELDS",
+    "FrameStorage",
     "FreshSumEstimator",
     "ImpPERSampler",
     "ImpPERSchedule",

@@ -5,7 +5,8 @@
     cfg.env                              -> training and evaluation environments (envs.py)
     cfg.algo, cfg.replay.loss            -> Agent (dqn.py / ddpg.py): networks, exploration, the
                                             TorchRL loss wrapped in the scheme's correction
-    cfg.replay.storage/sampler/writer    -> TensorDictReplayBuffer, here or in a Ray actor
+    cfg.replay.storage/sampler/writer    -> TensorDictReplayBuffer, here or in a Ray actor; image
+                                            envs' frames go to a FrameStorage (replay.memory)
     cfg.replay.schedule                  -> the per-step schedule, given the buffer and loss.td_error
     cfg.replay.beta_end                  -> TorchRL's LinearScheduler on the sampler's beta (if any)
     cfg.collector                        -> TorchRL Collector, here or on Ray workers
@@ -37,7 +38,8 @@ from torchrl.envs import EnvBase, MultiStepTransform
 from torchrl_impper.distributed.collector import collect, make_ray_collector
 from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
-from torchrl_impper.envs import make_env
+from torchrl_impper.envs import env_kind, make_env
+from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.schedule import ReplaySchedule
 from torchrl_impper.trainers.agent import Agent
 from torchrl_impper.trainers.config import BUFFER_COMPONENTS
@@ -213,9 +215,19 @@ def _buffer_arguments(cfg: DictConfig) -> dict[str, Any]:
     """Storage, sampler and writer as constructors (the buffer calls them), the batch size, and
     TorchRL's ``MultiStepTransform`` when ``replay.n_steps > 1``: the memory then stores n-step
     transitions (discounted reward sum, ``next`` n steps ahead, ``steps_to_next_obs``), which the
-    learner's and the sweep's value estimator read alike."""
+    learner's and the sweep's value estimator read alike.
+
+    With ``replay.memory=frames`` (the default) an env kind with image observations
+    (``EnvKind.stored_frames``) gets a :class:`~torchrl_impper.replay.FrameStorage` of
+    ``replay.capacity`` slots in place of ``replay.storage``: each frame once, as ``uint8``,
+    the stacks rebuilt on every read."""
     rc = cfg.replay
     arguments = {name: instantiate(rc[name]) for name in BUFFER_COMPONENTS}
+    frames = env_kind(cfg.env).stored_frames
+    if rc.memory == "frames" and frames is not None:
+        arguments["storage"] = partial(
+            FrameStorage, rc.capacity, num_envs=cfg.collector.num_envs, n_steps=rc.n_steps, **frames
+        )
     if rc.n_steps > 1:
         arguments["transform"] = MultiStepTransform(n_steps=rc.n_steps, gamma=cfg.algo.gamma)
     return {**arguments, "batch_size": rc.batch_size}

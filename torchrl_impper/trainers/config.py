@@ -31,6 +31,7 @@ ALGOS = ("dqn", "ddpg", "td3", "sac")
 ENV_KINDS = ("classic", "atari", "mujoco", "minatar", "cliffwalk")  # envs/make.py:ENV_MAKERS
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 BACKENDS = ("local", "ray")
+MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
 # the replay nodes the trainer instantiates; the first three are built by the buffer itself
 REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
 BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
@@ -117,6 +118,7 @@ class ReplayConfig:
     refresh_every: int = MISSING  # R: training steps between full refreshes (oracle)
     sweep_batch_size: int = MISSING
     n_steps: int = MISSING  # n-step returns (MultiStepTransform on the buffer); 1: one-step
+    memory: str = MISSING  # frames | float: image envs' frames kept once as uint8, or float stacks
     storage: Any = MISSING  # _target_ nodes (see REPLAY_COMPONENTS)
     sampler: Any = MISSING
     writer: Any = MISSING
@@ -212,6 +214,7 @@ def validate(cfg: Any) -> None:
     _choice("algo.loss_function", algo.loss_function, ("l2", "smooth_l1", "l1"))
     _choice("collector.backend", col.backend, BACKENDS)
     _choice("replay.backend", replay.backend, BACKENDS)
+    _choice("replay.memory", replay.memory, MEMORIES)
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     if "target_tau" in algo:
         _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")

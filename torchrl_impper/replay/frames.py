@@ -1,0 +1,385 @@
+"""``FrameStorage``: a replay storage that keeps each image frame once, as ``uint8``.
+
+Today's image pipelines (``ToTensorImage`` + ``CatFrames(N)`` in the env) hand the buffer two
+float32 stacks per transition, ``obs`` and ``("next", obs)``: ``2 N`` frames, ``4 x 4`` bytes a
+pixel for Atari. This storage keeps **one** ``uint8`` frame per slot and rebuilds both stacks in
+:meth:`~FrameStorage.get`, so ``rb.sample()``, a sweep's ``storage.get(slice)`` and any sampler
+read exactly the float stacks the env produced (the rebuild is checked at write time, see below).
+
+Layout. Write ``w = 0, 1, ...`` goes to slot ``w mod C``. An env's consecutive steps are ``E``
+writes apart (``num_envs``: the writer stores ``[E, T]`` batches time-major). Let ``f_x`` be frame
+``x`` of an episode (``f_0`` the reset frame), ``t`` the item's step in its episode
+(``step_count``), ``n`` the n-step horizon and ``k`` the item's ``steps_to_next_obs`` (``k = n``
+except where a done flag cuts the window; 1 without ``MultiStepTransform``). With ``CatFrames``'
+``"same"`` padding (:math:`\\bar x = \\max(x, 0)`) the two stacks are
+
+.. math::
+
+    obs_t = (f_{\\overline{t-N+1}}, \\dots, f_t), \\qquad
+    next_t = (f_{\\overline{t+k-N+1}}, \\dots, f_{t+k}).
+
+Slot ``w`` keeps :math:`g_w = f_{t+k}`, the newest frame of its own ``next`` stack. Since
+:math:`g` of step ``s`` is :math:`f_{\\min(s+n, T+1)}` (``T`` the last step), frame
+:math:`f_x` with :math:`x \\ge n` is :math:`g` of step ``x - n``, ``j = t + n - x`` steps back
+(``w - jE``). Only an episode's first ``n`` frames are nobody's ``g``: a slot with ``t < n`` also
+keeps its own :math:`f_t` ("side frame" 0). Each slot stores, for its ``2N`` stack entries, a
+reference ``(hops, which)``: ``which = -1`` reads ``g``, ``which = m >= 0`` reads side frame
+``m`` of the slot ``hops`` steps back.
+
+Checked at write time: every reference is resolved and compared with the incoming stacks, and a
+frame that does not match (a broken link: interleaved Ray workers, a missing ``step_count``
+increment, an ``n_steps`` that does not match the transform) is kept as an extra side frame of
+its own slot. So ``get`` returns the written stacks bit for bit in every case; a mismatch only
+costs memory.
+
+No slot is ever unsampleable: when slot ``w mod C`` is overwritten, frames that newer slots still
+reference (at most ``H = n + N - 1`` steps back, so ``H E`` writes) are kept aside until the
+references fall out of the memory. The sampler, the sweep and the sums of Imp-PER's estimator
+therefore see only rebuildable slots, under every sampler, with no change to any of them.
+
+Input: the stacks must be float values :math:`u / s` with integer :math:`u \\in [0, 255]`
+(``scale`` :math:`s`: 255 for ``ToTensorImage`` frames quantized by
+:class:`~torchrl_impper.envs.QuantizeFrames`, 1 for MinAtar's 0/1 grids); anything else is
+refused before the buffer changes. ``get`` returns ``u.div(s)``, the same float32 division.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
+from torchrl.data import LazyTensorStorage
+
+META_KEY = "_frames"  # nested key of the per-slot layout fields inside the scalar storage
+STACK_DIM = -3  # CatFrames(dim=-3): stacks are [N * c, H, W]
+_LAYOUT_FILE = "frame_storage.json"
+
+
+class FrameStorage(LazyTensorStorage):
+    """A :class:`~torchrl.data.LazyTensorStorage` of the scalars plus one ``uint8`` frame a slot.
+
+    Args:
+        max_size: slots (transitions) kept.
+
+    Keyword Args:
+        key: the observation key; ``key`` and ``("next", key)`` are rebuilt on ``get``.
+        frames_per_stack: ``N`` of ``CatFrames(N)`` (1: no stacking, e.g. MinAtar).
+        scale: stacks hold ``u / scale`` (255 for ``ToTensorImage`` frames, 1 for 0/1 grids).
+        num_envs: ``E``, environments written time-major (``collector.num_envs``).
+        n_steps: ``n`` of the buffer's ``MultiStepTransform`` (1: none).
+        step_count_key: each item's step in its episode (TorchRL's ``StepCounter``).
+        steps_to_next_obs_key: written by ``MultiStepTransform``; 1 when absent.
+        **kwargs: passed to :class:`~torchrl.data.LazyTensorStorage` (``device`` must stay CPU).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import TensorDictReplayBuffer
+        >>> frames = torch.randint(0, 256, (7, 1, 2, 2), dtype=torch.uint8)  # f_0 .. f_6
+        >>> stack = lambda ts: torch.cat([frames[max(t, 0)] for t in ts]).div(255)
+        >>> steps = TensorDict(
+        ...     pixels=torch.stack([stack(range(t - 3, t + 1)) for t in range(6)]),
+        ...     next=TensorDict(pixels=torch.stack([stack(range(t - 2, t + 2)) for t in range(6)])),
+        ...     step_count=torch.arange(6),
+        ...     batch_size=[6],
+        ... )
+        >>> rb = TensorDictReplayBuffer(storage=FrameStorage(4), batch_size=2)
+        >>> _ = rb.extend(steps[:3]), rb.extend(steps[3:])  # 6 steps into 4 slots: 0 and 1 overwritten
+        >>> torch.equal(rb.storage.get(torch.arange(4))["pixels"], steps["pixels"][[4, 5, 2, 3]])
+        True
+        >>> rb.storage.frame_bytes()  # 4-byte frames: 4 slots, f_0 (side), 2 overwritten yet referenced
+        28
+    """
+
+    def __init__(
+        self,
+        max_size: int,
+        *,
+        key: str = "pixels",
+        frames_per_stack: int = 4,
+        scale: float = 255.0,
+        num_envs: int = 1,
+        n_steps: int = 1,
+        step_count_key: str = "step_count",
+        steps_to_next_obs_key: str = "steps_to_next_obs",
+        **kwargs: Any,
+    ) -> None:
+        for name, value in (
+            ("max_size", max_size),
+            ("frames_per_stack", frames_per_stack),
+            ("num_envs", num_envs),
+            ("n_steps", n_steps),
+        ):
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"FrameStorage: {name}={value!r} must be an integer >= 1")
+        if not scale > 0:
+            raise ValueError(f"FrameStorage: scale={scale!r} must be > 0 (255 for image frames)")
+        super().__init__(max_size, **kwargs)
+        if self.device.type != "cpu":
+            raise ValueError(f"FrameStorage: device={self.device} must be cpu (the frames stay on the CPU)")
+        self.key, self.frames_per_stack, self.scale = key, int(frames_per_stack), float(scale)
+        self.num_envs, self.n_steps = int(num_envs), int(n_steps)
+        self.step_count_key, self.steps_to_next_obs_key = step_count_key, steps_to_next_obs_key
+        self.horizon = self.n_steps + self.frames_per_stack - 1  # H: the furthest reference, in steps
+        self._reset_frames()
+
+    def _reset_frames(self) -> None:
+        self._frame_table: torch.Tensor | None = None  # [max_size, *frame] uint8: g per slot
+        self._stack_dtype = torch.get_default_dtype()
+        self._side: dict[int, torch.Tensor] = {}  # write position -> [m, *frame] side frames
+        self._kept: dict[int, torch.Tensor] = {}  # overwritten position -> its g, still referenced
+        self._written = 0  # writes so far (the next write's position)
+
+    # ----------------------------------------------------------------------------- write
+    def set(self, cursor: Any, data: Any, *, set_cursor: bool = True) -> None:
+        if not set_cursor:
+            raise NotImplementedError(
+                "FrameStorage writes in round-robin order only (rb.extend / rb.add); item "
+                "assignment (storage[index] = ...) would break the frame references."
+            )
+        data, positions, obs, nxt, steps, ahead = self._checked(cursor, data)
+        n, capacity, count = self.n_steps, self.max_size, len(positions)
+        self._keep_overwritten(count)
+        self._written += count
+        slots = positions % capacity
+        # predicted references of the 2N stack entries (module docstring)
+        offsets = torch.arange(self.frames_per_stack) - (self.frames_per_stack - 1)
+        frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(min=0)
+        from_g = frame_index >= n
+        hops = torch.where(from_g, steps[:, None] + n - frame_index, steps[:, None] - frame_index)
+        which = torch.where(from_g, -1, 0)
+        for b in torch.nonzero(steps < n).reshape(-1).tolist():  # an episode's first n frames
+            self._side[int(positions[b])] = obs[b, -1:].clone()
+        if self._frame_table is None:
+            self._frame_table = torch.empty((capacity, *obs.shape[2:]), dtype=torch.uint8)
+            self._stack_dtype = data[self.key].dtype
+        self._frame_table[slots] = nxt[:, -1]
+        actual = torch.cat([obs, nxt], 1)
+        fetched, found = self._fetch(positions[:, None] - hops * self.num_envs, which)
+        matches = found & (fetched == actual).flatten(2).all(-1)
+        for b, r in torch.nonzero(~matches).tolist():  # a broken link: keep the frame itself
+            hops[b, r], which[b, r] = 0, self._own_side_frame(int(positions[b]), actual[b, r])
+        scalars = data.exclude(self.key, ("next", self.key))
+        scalars.set(
+            META_KEY,
+            TensorDict(
+                position=positions, hops=hops.to(torch.int16), which=which.to(torch.int16), batch_size=[count]
+            ),
+        )
+        super().set(slots, scalars)
+
+    def _checked(self, cursor: Any, data: Any) -> tuple:
+        """Everything ``set`` reads, validated before anything changes."""
+        if not is_tensor_collection(data) or data.batch_dims != 1:
+            raise ValueError(
+                "FrameStorage stores a 1-D TensorDict of transitions, got "
+                f"{type(data).__name__} of batch size {getattr(data, 'batch_size', None)}: use "
+                "rb.extend(td) with a TensorDictReplayBuffer (its writer flattens [envs, T])."
+            )
+        count = data.shape[0]
+        if count > self.max_size:
+            raise ValueError(
+                f"FrameStorage: one write of {count} items exceeds max_size={self.max_size}: "
+                "extend in smaller batches."
+            )
+        positions = self._written + torch.arange(count)
+        slots = torch.as_tensor(cursor).reshape(-1).long()
+        if slots.numel() != count or not torch.equal(slots, positions % self.max_size):
+            raise ValueError(
+                f"FrameStorage: the writer wrote to slots {slots[:4].tolist()}..., not the round-robin "
+                f"slots {(positions % self.max_size)[:4].tolist()}...: use a RoundRobinWriter "
+                "(TimestampWriter) and no consuming sampler."
+            )
+        for name in (self.key, ("next", self.key), self.step_count_key):
+            if name not in data.keys(include_nested=True):
+                hint = "add TorchRL's StepCounter to the env" if name == self.step_count_key else ""
+                raise KeyError(f"FrameStorage(key={self.key!r}) needs {name!r} in every item. {hint}")
+        obs, nxt = self._quantized(data, self.key), self._quantized(data, ("next", self.key))
+        steps = data[self.step_count_key].reshape(count, -1)[:, 0].long()
+        ahead = data.get(self.steps_to_next_obs_key, None)
+        ahead = torch.ones_like(steps) if ahead is None else ahead.reshape(count, -1)[:, 0].long()
+        if (steps < 0).any() or (ahead < 1).any() or (ahead > self.n_steps).any():
+            raise ValueError(
+                f"FrameStorage: {self.step_count_key!r} must be >= 0 and {self.steps_to_next_obs_key!r} "
+                f"in [1, n_steps={self.n_steps}]; got step counts {steps[:4].tolist()}... and "
+                f"{ahead[:4].tolist()}...: set n_steps to the MultiStepTransform's n."
+            )
+        return data, positions, obs, nxt, steps, ahead
+
+    def _quantized(self, data: TensorDictBase, name: Any) -> torch.Tensor:
+        """``data[name]`` (``[B, N * c, H, W]``, values ``u / scale``) as ``uint8 [B, N, c, H, W]``."""
+        stack = data[name]
+        n = self.frames_per_stack
+        if stack.dim() < 4 or stack.shape[STACK_DIM] % n:
+            raise ValueError(
+                f"FrameStorage: {name!r} of shape {tuple(stack.shape)} is not a stack of "
+                f"frames_per_stack={n} frames along dim {STACK_DIM} ([B, N * c, H, W])."
+            )
+        units = stack.mul(self.scale).round()
+        if not stack.is_floating_point() or not (
+            torch.equal(units.div(self.scale), stack) and bool(((units >= 0) & (units <= 255)).all())
+        ):
+            raise ValueError(
+                f"FrameStorage: {name!r} ({stack.dtype}) holds values that are not u / {self.scale:g} "
+                "for integers u in [0, 255], so one uint8 frame cannot hold them: quantize the "
+                "frames in the env (torchrl_impper.envs.QuantizeFrames after Resize) or keep the "
+                "float storage (replay.memory=float)."
+            )
+        return units.to(torch.uint8).unflatten(STACK_DIM, (n, -1))
+
+    def _keep_overwritten(self, count: int) -> None:
+        """Before ``count`` writes: set aside ``g`` of the positions they overwrite that newer
+        slots may still reference; forget what nothing can reference any more."""
+        written, capacity = self._written, self.max_size
+        oldest_needed = written + count - capacity - self.horizon * self.num_envs
+        for position in range(max(0, written - capacity, oldest_needed), max(0, written + count - capacity)):
+            self._kept[position] = self._frame_table[position % capacity].clone()
+        for store in (self._kept, self._side):  # both are filled in position order
+            while store and next(iter(store)) < oldest_needed:
+                del store[next(iter(store))]
+
+    def _own_side_frame(self, position: int, frame: torch.Tensor) -> int:
+        """The index of ``frame`` among the side frames of ``position``, added if new."""
+        side = self._side.get(position)
+        if side is not None:
+            same = torch.nonzero((side == frame).flatten(1).all(-1)).reshape(-1)
+            if len(same):
+                return int(same[0])
+            self._side[position] = torch.cat([side, frame[None]])
+            return len(side)
+        self._side[position] = frame[None].clone()
+        return 0
+
+    def _fetch(self, positions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The frames ``(positions, which)`` reference, and whether each one exists."""
+        out = self._frame_table[positions % self.max_size]  # a gather; the rare others fixed below
+        found = (positions >= 0) & (positions < self._written)
+        in_table = found & (which < 0) & (positions >= self._written - self.max_size)
+        for b, r in torch.nonzero(~in_table).tolist():  # side frames, set-aside frames
+            position, m = int(positions[b, r]), int(which[b, r])
+            frames = self._kept.get(position) if m < 0 else self._side.get(position)
+            if not found[b, r] or frames is None or (m >= 0 and m >= len(frames)):
+                found[b, r] = False
+            else:
+                out[b, r] = frames if m < 0 else frames[m]
+        return out, found
+
+    # ----------------------------------------------------------------------------- read
+    def get(self, index: Any) -> TensorDictBase:
+        """The items at ``index`` with ``key`` and ``("next", key)`` rebuilt as float stacks."""
+        data = super().get(index)
+        single = data.batch_dims == 0
+        if single:
+            data = data.unsqueeze(0)
+        meta = data.get(META_KEY)
+        data = data.exclude(META_KEY)
+        positions = meta["position"][:, None] - meta["hops"].long() * self.num_envs
+        frames, found = self._fetch(positions, meta["which"].long())
+        if not bool(found.all()):
+            raise RuntimeError("FrameStorage: a frame reference no longer resolves (a bug: please report it)")
+        n = self.frames_per_stack
+        # [B, 2N, c, H, W]: u / scale in float32, ToTensorImage's division, then its dtype
+        stacks = frames.to(torch.float32).div_(self.scale).to(self._stack_dtype)
+        data.set(self.key, stacks[:, :n].flatten(1, 2))
+        data.set(("next", self.key), stacks[:, n:].flatten(1, 2))
+        return data[0] if single else data
+
+    # ----------------------------------------------------------------------------- size
+    def frame_bytes(self) -> int:
+        """Bytes of frames held: the per-slot table (filled part) plus side and set-aside frames."""
+        if self._frame_table is None:
+            return 0
+        per_frame = self._frame_table[0].numel()
+        extra = sum(len(v) for v in self._side.values()) + len(self._kept)
+        return per_frame * (len(self) + extra)
+
+    # ----------------------------------------------------------------------------- state
+    def _layout(self) -> dict[str, Any]:
+        return {
+            "max_size": self.max_size,
+            "key": self.key,
+            "frames_per_stack": self.frames_per_stack,
+            "scale": self.scale,
+            "num_envs": self.num_envs,
+            "n_steps": self.n_steps,
+        }
+
+    def _check_layout(self, saved: dict[str, Any]) -> None:
+        mine = self._layout()
+        different = {name: (saved.get(name), value) for name, value in mine.items() if saved.get(name) != value}
+        if different:
+            raise ValueError(
+                f"FrameStorage: the saved memory was built with other settings (saved, here): {different}; "
+                "build the buffer with the checkpoint's settings."
+            )
+
+    def _aside(self) -> dict[str, Any]:
+        return {
+            "written": self._written,
+            "dtype": str(self._stack_dtype).removeprefix("torch."),
+            "side": self._side,
+            "kept": self._kept,
+        }
+
+    def _restore(self, layout: dict, aside: dict, items: TensorDictBase | None, frames: Any) -> None:
+        """Loads a saved state into this (identically built) storage."""
+        self._check_layout(layout)
+        self._empty()
+        count = 0 if items is None else items.shape[0]
+        if count:
+            if not self.initialized:
+                self._init(items[0])
+            self._storage[:count] = items
+            self._frame_table = torch.empty((self.max_size, *frames.shape[1:]), dtype=torch.uint8)
+            for start in range(0, count, 65_536):  # copied in chunks: a mmap'd file is never read whole
+                stop = min(count, start + 65_536)
+                self._frame_table[start:stop] = torch.from_numpy(np.array(frames[start:stop]))
+        self._len = count
+        self._written = int(aside["written"])
+        self._stack_dtype = getattr(torch, aside["dtype"])
+        self._side, self._kept = dict(aside["side"]), dict(aside["kept"])
+
+    def state_dict(self) -> dict[str, Any]:
+        count = len(self)
+        return {
+            "layout": self._layout(),
+            "aside": self._aside(),
+            "items": None if not count else self._storage[:count].clone(),
+            "frames": None if not count else self._frame_table[:count].clone(),
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        frames = state_dict["frames"]
+        self._restore(state_dict["layout"], state_dict["aside"], state_dict["items"], frames)
+
+    def dumps(self, path: str | Path) -> None:
+        """Writes the filled part only: ``items`` (scalars and references, memory-mapped),
+        ``frames.npy`` (written straight from the table, no second copy in RAM), the side and
+        set-aside frames, and the layout."""
+        path = Path(path)
+        path.mkdir(parents=True, exist_ok=True)
+        count = len(self)
+        if count:
+            self._storage[:count].memmap(path / "items")
+            np.save(path / "frames.npy", self._frame_table[:count].numpy())
+        torch.save(self._aside(), path / "aside.pt")
+        (path / _LAYOUT_FILE).write_text(json.dumps({**self._layout(), "len": count}))
+
+    def loads(self, path: str | Path) -> None:
+        path = Path(path)
+        layout = json.loads((path / _LAYOUT_FILE).read_text())
+        count = layout.pop("len")
+        items = TensorDict.load_memmap(path / "items") if count else None
+        frames = np.load(path / "frames.npy", mmap_mode="r") if count else None
+        self._restore(layout, torch.load(path / "aside.pt"), items, frames)
+        self._bump_mutation_revision()
+
+    def _empty(self) -> None:
+        super()._empty()
+        table = self._frame_table
+        self._reset_frames()
+        self._frame_table = table
