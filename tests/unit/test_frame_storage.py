@@ -21,7 +21,7 @@ from torchrl.envs import MultiStepTransform
 
 from tests.integration.helpers import CONFIGS
 from torchrl_impper.envs import make_env
-from torchrl_impper.replay import FrameStorage, ImpPERSampler, TimestampWriter
+from torchrl_impper.replay import FrameStorage, ImpPERSampler, TimestampWriter, sweep_td_error
 from torchrl_impper.trainers.config import EnvConfig
 
 STEPS = 400  # agent steps per Breakout env (about 2 s each)
@@ -165,6 +165,18 @@ def test_samples_carry_the_rebuilt_stacks_under_each_sampler(breakout, sampler):
     want, got = reference.sample(), memory.sample()
     assert torch.equal(want["index"], got["index"])
     assert torch.equal(want["pixels"], got["pixels"]) and torch.equal(want["next", "pixels"], got["next", "pixels"])
+
+
+def test_sweeps_read_the_same_stacks(breakout):
+    """A sweep (whole memory, or the slots of a sub-sampled one) sees what the float memory holds."""
+    reference, memory = replay(breakout["full"], capacity=64, n_steps=1)
+
+    def td_error(batch):  # any function of both stacks
+        return batch["pixels"].mean((1, 2, 3)) - 0.99 * batch["next", "pixels"].amax((1, 2, 3))
+
+    for index in (None, torch.tensor([0, 5, 6, 31, 32, 63])):
+        want = sweep_td_error(reference, td_error, batch_size=16, index=index)
+        assert torch.equal(sweep_td_error(memory, td_error, batch_size=16, index=index), want)
 
 
 def test_the_memory_keeps_one_frame_a_slot(breakout):

@@ -1,5 +1,5 @@
 """Reading run folders and aggregating results: the tools behind ``scripts/`` studies and plots."""
 
-from torchrl_impper.analysis.machine import environment
+from torchrl_impper.analysis.machine import environment, rss_bytes
 
-__all__ = ["environment"]
+__all__ = ["environment", "rss_bytes"]

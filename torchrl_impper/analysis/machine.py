@@ -40,3 +40,16 @@ def _cpu_name() -> str:
     except OSError:
         pass
     return platform.processor()
+
+
+def rss_bytes() -> dict[str, int]:
+    """This process's resident memory now and its peak (``VmRSS``, ``VmHWM`` of
+    ``/proc/self/status``), in bytes; empty where there is no ``/proc`` (not Linux)."""
+    try:
+        lines = Path("/proc/self/status").read_text().splitlines()
+    except OSError:
+        return {}
+    names = {"VmRSS": "rss_bytes", "VmHWM": "peak_rss_bytes"}
+    fields = (line.split(":", 1) for line in lines)
+    return {names[name]: int(value.split()[0]) * 1024 for name, value in fields if name in names}
+

@@ -157,7 +157,7 @@ class FrameStorage(LazyTensorStorage):
         if self._frame_table is None:
             self._frame_table = torch.empty((capacity, *obs.shape[2:]), dtype=torch.uint8)
             self._stack_dtype = data[self.key].dtype
-        self._frame_table[slots] = nxt[:, -1]
+        self._frame_table.index_copy_(0, slots, nxt[:, -1].contiguous())
         actual = torch.cat([obs, nxt], 1)
         fetched, found = self._fetch(positions[:, None] - hops * self.num_envs, which)
         matches = found & (fetched == actual).flatten(2).all(-1)
@@ -219,9 +219,9 @@ class FrameStorage(LazyTensorStorage):
                 f"FrameStorage: {name!r} of shape {tuple(stack.shape)} is not a stack of "
                 f"frames_per_stack={n} frames along dim {STACK_DIM} ([B, N * c, H, W])."
             )
-        units = stack.mul(self.scale).round()
+        units = stack.mul(self.scale).round_()
         if not stack.is_floating_point() or not (
-            torch.equal(units.div(self.scale), stack) and bool(((units >= 0) & (units <= 255)).all())
+            torch.equal(units.div(self.scale), stack) and 0 <= units.min() and units.max() <= 255
         ):
             raise ValueError(
                 f"FrameStorage: {name!r} ({stack.dtype}) holds values that are not u / {self.scale:g} "
@@ -256,10 +256,11 @@ class FrameStorage(LazyTensorStorage):
 
     def _fetch(self, positions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The frames ``(positions, which)`` reference, and whether each one exists."""
-        out = self._frame_table[positions % self.max_size]  # a gather; the rare others fixed below
+        table = self._frame_table  # index_select: a 1-D gather, several times faster than table[positions]
+        out = table.index_select(0, (positions % self.max_size).reshape(-1)).view(*positions.shape, *table.shape[1:])
         found = (positions >= 0) & (positions < self._written)
         in_table = found & (which < 0) & (positions >= self._written - self.max_size)
-        for b, r in torch.nonzero(~in_table).tolist():  # side frames, set-aside frames
+        for b, r in torch.nonzero(~in_table).tolist():  # side frames, set-aside frames: rare
             position, m = int(positions[b, r]), int(which[b, r])
             frames = self._kept.get(position) if m < 0 else self._side.get(position)
             if not found[b, r] or frames is None or (m >= 0 and m >= len(frames)):
@@ -282,10 +283,10 @@ class FrameStorage(LazyTensorStorage):
         if not bool(found.all()):
             raise RuntimeError("FrameStorage: a frame reference no longer resolves (a bug: please report it)")
         n = self.frames_per_stack
-        # [B, 2N, c, H, W]: u / scale in float32, ToTensorImage's division, then its dtype
-        stacks = frames.to(torch.float32).div_(self.scale).to(self._stack_dtype)
-        data.set(self.key, stacks[:, :n].flatten(1, 2))
-        data.set(("next", self.key), stacks[:, n:].flatten(1, 2))
+        for name, part in ((self.key, frames[:, :n]), (("next", self.key), frames[:, n:])):
+            # [B, N, c, H, W] -> [B, N * c, H, W]: u / scale in float32 (ToTensorImage's division)
+            stack = part.to(torch.float32, memory_format=torch.contiguous_format).div_(self.scale)
+            data.set(name, stack.flatten(1, 2).to(self._stack_dtype))
         return data[0] if single else data
 
     # ----------------------------------------------------------------------------- size

@@ -41,6 +41,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
+from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
 
@@ -328,6 +329,7 @@ class OffPolicyTrainer:
     def _periodic_metrics(self) -> dict[str, float]:
         metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}
         timeit.erase()
+        metrics.update({f"memory/{key}": float(value) for key, value in rss_bytes().items()})
         out = getattr(self, "_last_out", None)
         if out is not None:
             metrics.update(

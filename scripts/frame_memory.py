@@ -1,0 +1,282 @@
+"""What the frame memory (``replay.memory=frames``) costs against the float memory (issue #21).
+
+Three parts, each writing ``docs/results/frame_memory_<part>.json`` (machine, versions, commit,
+load average included; see docs/benchmarks.md, "The frame memory"):
+
+* ``sizes``: bytes per transition of the storage and of its checkpoint on disk, Pong
+  (``experiment=paper_atari``) and MinAtar Breakout, float and frames, with the memory the trainer
+  builds, filled by its own collector (random play). Load-independent.
+* ``timing``: ``rb.sample(32)``, a sweep (Nature CNN, Imp-PER's ``td_error``) and a 4-item write
+  on a float and a frame memory holding the same synthetic Pong-shaped frames, one after the other
+  in one process, medians of ``--repeats``.
+* ``peak``: peak RSS growth per transition over a run, final checkpoint included, as a new user
+  measures it: two ``impper-train experiment=paper_atari env=pong`` runs of 6,000 random-play
+  frames under ``/usr/bin/time -v`` that differ only in ``replay.capacity`` (1,000 and 6,000);
+  the difference of their maximum RSS over the 5,000 extra items. For both memories.
+* ``full``: a 1e6-slot Pong memory (the paper's) filled with synthetic ``uint8`` frames of the real
+  shape through ``rb.extend`` (:func:`fast_fill`); RSS, ``rb.sample(32)`` and one sub-sampled sweep
+  (``sweep_fraction=0.01``).
+
+::
+
+    python scripts/frame_memory.py sizes --frames 1000
+    python scripts/frame_memory.py timing --capacity 20000 --repeats 5
+    python scripts/frame_memory.py peak --frames 6000
+    python scripts/frame_memory.py full --capacity 1000000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_impper.analysis.machine import environment, rss_bytes
+from torchrl_impper.replay import FrameStorage
+from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.config import validate
+
+RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+WRITES = 100  # timing: 4-transition writes timed (the fill's last chunk)
+PONG = ["experiment=paper_atari", "env=pong", "replay=impper", "progress=false"]
+MINATAR = ["experiment=minatar_small", "env=minatar_breakout", "replay=impper", "progress=false"]
+
+
+def compose_config_from(overrides: list[str]):
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        cfg = compose(config_name="config", overrides=overrides)
+    validate(cfg)
+    return cfg
+
+
+def storage_bytes(storage) -> int:
+    """Bytes the storage holds: its tensors, plus a frame memory's frames."""
+    held = sum(t.numel() * t.element_size() for t in storage._storage.values(True, True))
+    return held + (storage.frame_bytes() if isinstance(storage, FrameStorage) else 0)
+
+
+def folder_bytes(folder: Path) -> int:
+    return sum(path.stat().st_size for path in folder.rglob("*") if path.is_file())
+
+
+def filled_parts(overrides: list[str], frames: int):
+    """The trainer's parts, their memory filled by the trainer's collector (random play)."""
+    cfg = compose_config_from(
+        [*overrides, f"replay.capacity={frames}", f"collector.init_random_frames={frames}",
+         f"collector.total_frames={frames}"]
+    )
+    parts = build(cfg)
+    for batch in parts.collection.batches():
+        parts.replay.extend(batch)
+    return parts
+
+
+def sizes(args) -> dict:
+    out = {}
+    for env_name, overrides in (("pong", PONG), ("minatar_breakout", MINATAR)):
+        for memory in ("float", "frames"):
+            parts = filled_parts([*overrides, f"replay.memory={memory}"], args.frames)
+            replay, n = parts.replay, len(parts.replay)
+            with tempfile.TemporaryDirectory() as tmp:
+                replay.dumps(tmp)
+                on_disk, storage_on_disk = folder_bytes(Path(tmp)), folder_bytes(Path(tmp) / "storage")
+            out[f"{env_name}/{memory}"] = {
+                "transitions": n,
+                "storage_bytes_per_transition": storage_bytes(replay.storage) / n,
+                "checkpoint_storage_bytes_per_transition": storage_on_disk / n,
+                "checkpoint_replay_bytes_per_transition": on_disk / n,
+                "episode_starts": int((replay.storage.get(torch.arange(n))["step_count"] == 0).sum()),
+            }
+            parts.close()
+            print(env_name, memory, out[f"{env_name}/{memory}"], flush=True)
+    for env_name in ("pong", "minatar_breakout"):
+        ratio = out[f"{env_name}/float"]["storage_bytes_per_transition"] / out[f"{env_name}/frames"]["storage_bytes_per_transition"]
+        out[f"{env_name}/float_over_frames"] = ratio
+    return out
+
+
+def median_us(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times) * 1e6
+
+
+def sweep_seconds(parts, fraction: float) -> tuple[float, int]:
+    schedule = parts.schedule
+    schedule.sweep_fraction = fraction
+    start = time.perf_counter()
+    index = schedule.draw_subset() if fraction < 1 else None
+    fresh = schedule.sweep(index)
+    return time.perf_counter() - start, int(fresh.numel())
+
+
+def timing(args) -> dict:
+    """Both memories built by the trainer (Pong, ``experiment=paper_atari``) and filled with the
+    same synthetic frames through ``rb.extend``; then ``rb.sample()`` (32), one sweep over
+    ``--sweep-fraction`` of the memory (Nature CNN), and one write of 4 transitions (the
+    trainer's ``frames_per_batch``), each a median."""
+    if args.capacity % args.chunk:
+        raise ValueError(f"--capacity={args.capacity} must be a multiple of --chunk={args.chunk}")
+    template = real_item()
+    out = {"capacity": args.capacity, "repeats": args.repeats, "sweep_fraction": args.sweep_fraction}
+    for memory in ("float", "frames"):
+        parts = build(compose_config_from([*PONG, f"replay.memory={memory}", f"replay.capacity={args.capacity}"]))
+        filled, tail = 0, []  # the stream goes on past the fill: WRITES writes of 4 transitions
+        for batch in synthetic_batches(template, args.capacity + WRITES * 4, args.chunk):
+            if filled < args.capacity:
+                parts.replay.extend(batch)
+                filled += len(batch)
+            else:
+                tail.append(batch)
+        fours = iter(torch.cat(tail).split(4))
+        sample = median_us(parts.replay.sample, args.repeats * 20)
+        write = median_us(lambda: parts.replay.extend(next(fours)), WRITES - 1)
+        sweeps = [sweep_seconds(parts, args.sweep_fraction) for _ in range(args.repeats)]
+        seconds = statistics.median(s for s, _ in sweeps)
+        out[memory] = {"sample_us": sample, "write_4_us": write, "sweep_seconds": seconds,
+                       "sweep_items": sweeps[0][1], "sweep_items_per_s": sweeps[0][1] / seconds}
+        parts.close()
+        del parts
+        print(memory, out[memory], flush=True)
+    out["sample_frames_over_float"] = out["frames"]["sample_us"] / out["float"]["sample_us"]
+    out["sweep_frames_over_float"] = out["frames"]["sweep_seconds"] / out["float"]["sweep_seconds"]
+    return out
+
+
+def real_item():
+    """One transition of the trainer's Pong memory (its keys, shapes and dtypes)."""
+    parts = filled_parts([*PONG, "replay.memory=frames"], 32)
+    item = parts.replay.storage.get(0).exclude("index", "timestamp")
+    parts.close()
+    return item
+
+
+def synthetic_batches(template, count: int, chunk: int):
+    """``count`` items shaped like ``template`` (one real Pong item): one endless episode of
+    random ``uint8`` frames, stacked as ``CatFrames(4)`` stacks them, ``chunk`` at a time."""
+    generator = torch.Generator().manual_seed(0)
+    previous = torch.randint(0, 256, (4, 84, 84), dtype=torch.uint8, generator=generator)
+    for start in range(0, count, chunk):
+        size = min(chunk, count - start)
+        stream = torch.cat([previous, torch.randint(0, 256, (size, 84, 84), dtype=torch.uint8, generator=generator)])
+        windows = stream.unfold(0, 4, 1).permute(0, 3, 1, 2)  # [size + 1, 4, 84, 84]
+        batch = template.expand(size).clone()
+        batch["pixels"] = windows[:size].div(255)
+        batch["next", "pixels"] = windows[1 : size + 1].div(255)
+        steps = torch.arange(3 + start, 3 + start + size)
+        batch["step_count"] = steps.reshape(batch["step_count"].shape)
+        previous = stream[-4:]
+        yield batch
+
+
+def fast_fill(replay, template, count: int, chunk: int) -> None:
+    """Fills ``replay`` through ``rb.extend`` (writer, sampler and storage at work) with one
+    synthetic chunk of frames written again and again under new step counts. The storage's
+    float-to-uint8 conversion and its quantization check are handed the chunk's uint8 frames
+    (computed once): checking 1e6 float stacks takes over an hour on this shared 2-core machine,
+    and the cost per write is measured by ``timing`` instead."""
+    batch = next(synthetic_batches(template, chunk, chunk))
+    storage = replay.storage
+    units = {key: storage._quantized(batch, key) for key in ("pixels", ("next", "pixels"))}
+    storage._quantized = lambda data, name: units[name][: data.shape[0]]
+    for start in range(0, count, chunk):
+        size = min(chunk, count - start)
+        part = batch[:size].clone()
+        part["step_count"] = torch.arange(3 + start, 3 + start + size).reshape(part["step_count"].shape)
+        replay.extend(part)
+    del storage._quantized
+
+
+def full(args) -> dict:
+    baseline = rss_bytes()
+    template = real_item()
+    cfg = compose_config_from([*PONG, f"replay.capacity={args.capacity}", "replay.schedule.sweep_fraction=0.01"])
+    parts = build(cfg)
+    built = rss_bytes()
+    start = time.perf_counter()
+    fast_fill(parts.replay, template, args.capacity, args.chunk)
+    filled = rss_bytes()
+    out = {
+        "capacity": args.capacity,
+        "fill_seconds": time.perf_counter() - start,
+        "rss_before_build": baseline,
+        "rss_built": built,
+        "rss_filled": filled,
+        "rss_growth_per_transition": (filled["rss_bytes"] - built["rss_bytes"]) / args.capacity,
+        "storage_bytes_per_transition": storage_bytes(parts.replay.storage) / args.capacity,
+        "sample_us": median_us(parts.replay.sample, args.repeats * 20),
+    }
+    seconds, items = sweep_seconds(parts, 0.01)
+    out |= {"sweep_fraction": 0.01, "sweep_seconds": seconds, "sweep_items": items, "sweep_items_per_s": items / seconds}
+    out["rss_end"] = rss_bytes()
+    out["ru_maxrss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    parts.close()
+    return out
+
+
+def peak_rss_of_run(memory: str, capacity: int, frames: int, run_dir: Path) -> tuple[int, int]:
+    """Maximum RSS (bytes) of one training run under ``/usr/bin/time -v``, and its checkpoint's
+    replay storage size on disk."""
+    command = [
+        "/usr/bin/time", "-v", sys.executable, "-m", "torchrl_impper.train", *PONG,
+        f"replay.memory={memory}", f"replay.capacity={capacity}", f"collector.total_frames={frames}",
+        f"collector.init_random_frames={frames}", f"hydra.run.dir={run_dir}",
+    ]
+    done = subprocess.run(command, capture_output=True, text=True, check=True)
+    kbytes = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", done.stderr).group(1))
+    checkpoint = max((run_dir / "checkpoints").iterdir())
+    return kbytes * 1024, folder_bytes(next((checkpoint / "components").glob("*-replay")) / "storage")
+
+
+def peak(args) -> dict:
+    out = {"frames": args.frames, "capacities": [1000, args.frames]}
+    with tempfile.TemporaryDirectory() as tmp:
+        for memory in args.memories:
+            runs = [peak_rss_of_run(memory, c, args.frames, Path(tmp) / f"{memory}_{c}") for c in out["capacities"]]
+            extra = args.frames - 1000
+            out[memory] = {
+                "peak_rss_bytes": [r for r, _ in runs],
+                "checkpoint_storage_bytes": [c for _, c in runs],
+                "peak_rss_growth_per_transition": (runs[1][0] - runs[0][0]) / extra,
+                "checkpoint_growth_per_transition": (runs[1][1] - runs[0][1]) / extra,
+            }
+            print(memory, out[memory], flush=True)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("part", choices=("sizes", "timing", "peak", "full"))
+    parser.add_argument("--frames", type=int, default=3000, help="sizes, peak: frames collected per memory")
+    parser.add_argument("--capacity", type=int, default=20_000, help="timing / full: memory slots")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sweep-fraction", type=float, default=0.1, help="timing: the sweeps' fraction")
+    parser.add_argument("--chunk", type=int, default=1000, help="full: items per rb.extend")
+    parser.add_argument("--memories", nargs="+", default=["frames", "float"], help="peak: which memories")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    result = {"part": args.part, "machine": environment(), **{"sizes": sizes, "timing": timing, "peak": peak, "full": full}[args.part](args)}
+    result["machine_after"] = {"load_average": environment()["load_average"]}
+    out = args.out or RESULTS / f"frame_memory_{args.part}.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
