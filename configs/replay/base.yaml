@@ -27,7 +27,7 @@ n_steps: 1                # n-step returns: TorchRL's MultiStepTransform on the 
 
 memory: frames            # frames | float. frames: image envs (env.kind=atari, minatar) keep each
                           # frame once as uint8 (torchrl_impper.FrameStorage, built by the trainer
-                          # from the env kind; ~7.2 KB per Atari transition); float: the storage
+                          # from the env kind; ~7.3 KB per Atari transition); float: the storage
                           # below for them too (float32 stacks, 226 KB per Atari transition)
 storage:                  # every non-image env, and image envs with memory=float
   _target_: torchrl.data.LazyTensorStorage
