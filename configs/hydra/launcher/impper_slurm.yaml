@@ -10,8 +10,8 @@ defaults:
 timeout_min: 4320         # 3 days per run
 cpus_per_task: 4          # env stepping + learner; device=cuda needs gpus_per_node=1 as well
 gpus_per_node: null
-mem_gb: 16                # a 1e6-transition Atari frame memory: RSS_SLURM measured (docs/distributed.md),
-                          # plus headroom; replay.memory=float would need ~230 GB
+mem_gb: 16                # a 1e6-transition Atari frame memory: 8.4 GB RSS full, 10.4 GB at a sweep's peak
+                          # (measured, docs/distributed.md), plus headroom; replay.memory=float needs ~230 GB
 tasks_per_node: 1
 nodes: 1
 array_parallelism: 50     # runs in flight at once
