@@ -244,7 +244,7 @@ def peak_rss_of_run(memory: str, capacity: int, frames: int, run_dir: Path) -> t
 
 
 def peak(args) -> dict:
-    out = {"frames": args.frames, "capacities": [1000, args.frames]}
+    out = {"frames_per_run": args.frames, "capacities": [1000, args.frames]}
     with tempfile.TemporaryDirectory() as tmp:
         for memory in args.memories:
             runs = [peak_rss_of_run(memory, c, args.frames, Path(tmp) / f"{memory}_{c}") for c in out["capacities"]]
