@@ -73,8 +73,12 @@ def folder_bytes(folder: Path) -> int:
 def filled_parts(overrides: list[str], frames: int):
     """The trainer's parts, their memory filled by the trainer's collector (random play)."""
     cfg = compose_config_from(
-        [*overrides, f"replay.capacity={frames}", f"collector.init_random_frames={frames}",
-         f"collector.total_frames={frames}"]
+        [
+            *overrides,
+            f"replay.capacity={frames}",
+            f"collector.init_random_frames={frames}",
+            f"collector.total_frames={frames}",
+        ]
     )
     parts = build(cfg)
     for batch in parts.collection.batches():
@@ -101,7 +105,10 @@ def sizes(args) -> dict:
             parts.close()
             print(env_name, memory, out[f"{env_name}/{memory}"], flush=True)
     for env_name in ("pong", "minatar_breakout"):
-        ratio = out[f"{env_name}/float"]["storage_bytes_per_transition"] / out[f"{env_name}/frames"]["storage_bytes_per_transition"]
+        ratio = (
+            out[f"{env_name}/float"]["storage_bytes_per_transition"]
+            / out[f"{env_name}/frames"]["storage_bytes_per_transition"]
+        )
         out[f"{env_name}/float_over_frames"] = ratio
     return out
 
@@ -135,7 +142,9 @@ def timing(args) -> dict:
     template = real_item()
     out = {"capacity": args.capacity, "repeats": args.repeats, "sweep_fraction": args.sweep_fraction}
     for memory in ("float", "frames"):
-        parts = build(compose_config_from([*PONG, f"replay.memory={memory}", f"replay.capacity={args.capacity}"]))
+        parts = build(
+            compose_config_from([*PONG, f"replay.memory={memory}", f"replay.capacity={args.capacity}"])
+        )
         filled, tail = 0, []  # the stream goes on past the fill: WRITES writes of 4 transitions
         for batch in synthetic_batches(template, args.capacity + WRITES * 4, args.chunk):
             if filled < args.capacity:
@@ -145,11 +154,16 @@ def timing(args) -> dict:
                 tail.append(batch)
         fours = iter(torch.cat(tail).split(4))
         sample = median_us(parts.replay.sample, args.repeats * 20)
-        write = median_us(lambda: parts.replay.extend(next(fours)), WRITES - 1)
+        write = median_us(lambda rb=parts.replay, fours=fours: rb.extend(next(fours)), WRITES - 1)
         sweeps = [sweep_seconds(parts, args.sweep_fraction) for _ in range(args.repeats)]
         seconds = statistics.median(s for s, _ in sweeps)
-        out[memory] = {"sample_us": sample, "write_4_us": write, "sweep_seconds": seconds,
-                       "sweep_items": sweeps[0][1], "sweep_items_per_s": sweeps[0][1] / seconds}
+        out[memory] = {
+            "sample_us": sample,
+            "write_4_us": write,
+            "sweep_seconds": seconds,
+            "sweep_items": sweeps[0][1],
+            "sweep_items_per_s": sweeps[0][1] / seconds,
+        }
         parts.close()
         del parts
         print(memory, out[memory], flush=True)
@@ -173,7 +187,9 @@ def synthetic_batches(template, count: int, chunk: int):
     previous = torch.randint(0, 256, (4, 84, 84), dtype=torch.uint8, generator=generator)
     for start in range(0, count, chunk):
         size = min(chunk, count - start)
-        stream = torch.cat([previous, torch.randint(0, 256, (size, 84, 84), dtype=torch.uint8, generator=generator)])
+        stream = torch.cat(
+            [previous, torch.randint(0, 256, (size, 84, 84), dtype=torch.uint8, generator=generator)]
+        )
         windows = stream.unfold(0, 4, 1).permute(0, 3, 1, 2)  # [size + 1, 4, 84, 84]
         batch = template.expand(size).clone()
         batch["pixels"] = windows[:size].div(255)
@@ -205,7 +221,9 @@ def fast_fill(replay, template, count: int, chunk: int) -> None:
 def full(args) -> dict:
     baseline = rss_bytes()
     template = real_item()
-    cfg = compose_config_from([*PONG, f"replay.capacity={args.capacity}", "replay.schedule.sweep_fraction=0.01"])
+    cfg = compose_config_from(
+        [*PONG, f"replay.capacity={args.capacity}", "replay.schedule.sweep_fraction=0.01"]
+    )
     parts = build(cfg)
     built = rss_bytes()
     start = time.perf_counter()
@@ -222,7 +240,12 @@ def full(args) -> dict:
         "sample_us": median_us(parts.replay.sample, args.repeats * 20),
     }
     seconds, items = sweep_seconds(parts, 0.01)
-    out |= {"sweep_fraction": 0.01, "sweep_seconds": seconds, "sweep_items": items, "sweep_items_per_s": items / seconds}
+    out |= {
+        "sweep_fraction": 0.01,
+        "sweep_seconds": seconds,
+        "sweep_items": items,
+        "sweep_items_per_s": items / seconds,
+    }
     out["rss_end"] = rss_bytes()
     out["ru_maxrss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     parts.close()
@@ -233,9 +256,17 @@ def peak_rss_of_run(memory: str, capacity: int, frames: int, run_dir: Path) -> t
     """Maximum RSS (bytes) of one training run under ``/usr/bin/time -v``, and its checkpoint's
     replay storage size on disk."""
     command = [
-        "/usr/bin/time", "-v", sys.executable, "-m", "torchrl_impper.train", *PONG,
-        f"replay.memory={memory}", f"replay.capacity={capacity}", f"collector.total_frames={frames}",
-        f"collector.init_random_frames={frames}", f"hydra.run.dir={run_dir}",
+        "/usr/bin/time",
+        "-v",
+        sys.executable,
+        "-m",
+        "torchrl_impper.train",
+        *PONG,
+        f"replay.memory={memory}",
+        f"replay.capacity={capacity}",
+        f"collector.total_frames={frames}",
+        f"collector.init_random_frames={frames}",
+        f"hydra.run.dir={run_dir}",
     ]
     done = subprocess.run(command, capture_output=True, text=True, check=True)
     kbytes = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", done.stderr).group(1))
@@ -247,7 +278,10 @@ def peak(args) -> dict:
     out = {"frames_per_run": args.frames, "capacities": [1000, args.frames]}
     with tempfile.TemporaryDirectory() as tmp:
         for memory in args.memories:
-            runs = [peak_rss_of_run(memory, c, args.frames, Path(tmp) / f"{memory}_{c}") for c in out["capacities"]]
+            runs = [
+                peak_rss_of_run(memory, c, args.frames, Path(tmp) / f"{memory}_{c}")
+                for c in out["capacities"]
+            ]
             extra = args.frames - 1000
             out[memory] = {
                 "peak_rss_bytes": [r for r, _ in runs],
@@ -271,7 +305,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    result = {"part": args.part, "machine": environment(), **{"sizes": sizes, "timing": timing, "peak": peak, "full": full}[args.part](args)}
+    result = {
+        "part": args.part,
+        "machine": environment(),
+        **{"sizes": sizes, "timing": timing, "peak": peak, "full": full}[args.part](args),
+    }
     result["machine_after"] = {"load_average": environment()["load_average"]}
     out = args.out or RESULTS / f"frame_memory_{args.part}.json"
     out.write_text(json.dumps(result, indent=2) + "\n")

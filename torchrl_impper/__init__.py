@@ -28,8 +28,8 @@ from torchrl_impper.objectives import (
 )
 from torchrl_impper.replay import (
     IMPPER_STATE_FIELDS,
-    FrameStorage,
     REPLAY_KINDS,
+    FrameStorage,
     ImpPERSampler,
     ImpPERSchedule,
     LaBERSampler,

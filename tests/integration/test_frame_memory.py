@@ -72,7 +72,9 @@ def test_the_float_path_stays_selectable_and_its_checkpoint_is_larger(tmp_path):
         assert torch.equal(want[key], got[key])  # the same run, the same stacks
 
     def storage_bytes(trainer):
-        return sum(path.stat().st_size for path in storage_folder(trainer.run_dir).rglob("*") if path.is_file())
+        return sum(
+            path.stat().st_size for path in storage_folder(trainer.run_dir).rglob("*") if path.is_file()
+        )
 
     assert storage_bytes(floats) > 3 * storage_bytes(frames)
 

@@ -37,7 +37,10 @@ def collect(cfg, *, seed: int, num_envs: int = 1, steps: int = STEPS) -> list[Te
     torch.manual_seed(seed)  # the collector's random actions
     env = make_env(cfg, seed=seed, num_envs=num_envs)
     collector = Collector(
-        env, None, frames_per_batch=BATCH * num_envs, total_frames=steps * num_envs,
+        env,
+        None,
+        frames_per_batch=BATCH * num_envs,
+        total_frames=steps * num_envs,
         auto_register_policy_transforms=False,
     )
     batches = [batch.clone() for batch in collector]
@@ -65,7 +68,9 @@ def minatar():
 def buffers(capacity: int, n_steps: int, **frames):
     def buffer(storage):
         transform = MultiStepTransform(n_steps=n_steps, gamma=0.99) if n_steps > 1 else None
-        return TensorDictReplayBuffer(storage=storage, writer=TimestampWriter(), transform=transform, batch_size=8)
+        return TensorDictReplayBuffer(
+            storage=storage, writer=TimestampWriter(), transform=transform, batch_size=8
+        )
 
     return buffer(LazyTensorStorage(capacity)), buffer(FrameStorage(capacity, n_steps=n_steps, **frames))
 
@@ -133,7 +138,9 @@ def test_two_envs_written_time_major(breakout, n_steps):
 @pytest.mark.parametrize("n_steps", [1, 2])
 def test_minatar_grids_of_two_envs(minatar, n_steps):
     assert cases(minatar)["terminal"] >= 2
-    _, memory = replay(minatar, capacity=100, n_steps=n_steps, key="observation", frames_per_stack=1, scale=1.0, num_envs=2)
+    _, memory = replay(
+        minatar, capacity=100, n_steps=n_steps, key="observation", frames_per_stack=1, scale=1.0, num_envs=2
+    )
     assert memory.storage.get(0)["observation"].shape == (4, 10, 10)
 
 
@@ -154,7 +161,10 @@ def test_samples_carry_the_rebuilt_stacks_under_each_sampler(breakout, sampler):
             "impper": ImpPERSampler(64, alpha=0.6, beta=0.4),
         }
         return TensorDictReplayBuffer(
-            storage=storage, sampler=samplers[sampler], writer=TimestampWriter(), batch_size=16,
+            storage=storage,
+            sampler=samplers[sampler],
+            writer=TimestampWriter(),
+            batch_size=16,
             generator=torch.Generator().manual_seed(0),
         )
 
@@ -164,7 +174,9 @@ def test_samples_carry_the_rebuilt_stacks_under_each_sampler(breakout, sampler):
         memory.extend(batch.clone())
     want, got = reference.sample(), memory.sample()
     assert torch.equal(want["index"], got["index"])
-    assert torch.equal(want["pixels"], got["pixels"]) and torch.equal(want["next", "pixels"], got["next", "pixels"])
+    assert torch.equal(want["pixels"], got["pixels"]) and torch.equal(
+        want["next", "pixels"], got["next", "pixels"]
+    )
 
 
 def test_sweeps_read_the_same_stacks(breakout):
@@ -202,7 +214,9 @@ def test_a_checkpoint_holds_the_filled_part_and_resumes_exactly(breakout, tmp_pa
     assert frames_file.stat().st_size < 81 * 84 * 84 + 1024  # the 80 filled slots only (n=3 holds 3 back)
     resumed = buffers(256, 3)[1]
     resumed.loads(tmp_path / "early")
-    resumed.transform[0]._buffer = stopped.transform[0]._buffer  # the pending n-step frames (trainer: PendingFrames)
+    resumed.transform[0]._buffer = stopped.transform[
+        0
+    ]._buffer  # the pending n-step frames (trainer: PendingFrames)
     for batch in batches[4:]:
         resumed.extend(batch.clone())
     assert_same_memory(straight, resumed, "pixels")
@@ -231,12 +245,22 @@ def snapshot(memory):
 @pytest.mark.parametrize(
     ("spoil", "error", "message"),
     [
-        (lambda b: b.set("pixels", b["pixels"] + 1e-3), ValueError, r"'pixels'.*not u / 255.*QuantizeFrames.*memory=float"),
+        (
+            lambda b: b.set("pixels", b["pixels"] + 1e-3),
+            ValueError,
+            r"'pixels'.*not u / 255.*QuantizeFrames.*memory=float",
+        ),
         (lambda b: b.exclude("step_count"), KeyError, r"needs 'step_count'.*StepCounter"),
-        (lambda b: b.set("pixels", b["pixels"][:, :3]), ValueError, r"shape \(20, 3, 84, 84\).*frames_per_stack=4"),
+        (
+            lambda b: b.set("pixels", b["pixels"][:, :3]),
+            ValueError,
+            r"shape \(20, 3, 84, 84\).*frames_per_stack=4",
+        ),
     ],
 )
-def test_bad_input_names_the_value_and_the_fix_and_leaves_the_buffer_unchanged(breakout, spoil, error, message):
+def test_bad_input_names_the_value_and_the_fix_and_leaves_the_buffer_unchanged(
+    breakout, spoil, error, message
+):
     memory = buffers(64, 1)[1]
     memory.extend(breakout["full"][0].clone())
     before = snapshot(memory)

@@ -52,4 +52,3 @@ def rss_bytes() -> dict[str, int]:
     names = {"VmRSS": "rss_bytes", "VmHWM": "peak_rss_bytes"}
     fields = (line.split(":", 1) for line in lines)
     return {names[name]: int(value.split()[0]) * 1024 for name, value in fields if name in names}
-

@@ -1,4 +1,5 @@
-"""Replay: writer (clock, timestamps) -> storage (FrameStorage: image frames once, uint8) -> sampler (PER; owns the estimator of Z~) -> schedule."""
+"""Replay: writer (clock, timestamps) -> storage (FrameStorage: image frames once, uint8) ->
+sampler (PER; owns the estimator of Z~) -> schedule."""
 
 from torchrl_impper.replay.baselines import (
     CORRECTIONS,

@@ -148,7 +148,9 @@ class FrameStorage(LazyTensorStorage):
         slots = positions % capacity
         # predicted references of the 2N stack entries (module docstring)
         offsets = torch.arange(self.frames_per_stack) - (self.frames_per_stack - 1)
-        frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(min=0)
+        frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(
+            min=0
+        )
         from_g = frame_index >= n
         hops = torch.where(from_g, steps[:, None] + n - frame_index, steps[:, None] - frame_index)
         which = torch.where(from_g, -1, 0)
@@ -257,7 +259,9 @@ class FrameStorage(LazyTensorStorage):
     def _fetch(self, positions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The frames ``(positions, which)`` reference, and whether each one exists."""
         table = self._frame_table  # index_select: a 1-D gather, several times faster than table[positions]
-        out = table.index_select(0, (positions % self.max_size).reshape(-1)).view(*positions.shape, *table.shape[1:])
+        out = table.index_select(0, (positions % self.max_size).reshape(-1)).view(
+            *positions.shape, *table.shape[1:]
+        )
         found = (positions >= 0) & (positions < self._written)
         in_table = found & (which < 0) & (positions >= self._written - self.max_size)
         for b, r in torch.nonzero(~in_table).tolist():  # side frames, set-aside frames: rare
@@ -311,7 +315,9 @@ class FrameStorage(LazyTensorStorage):
 
     def _check_layout(self, saved: dict[str, Any]) -> None:
         mine = self._layout()
-        different = {name: (saved.get(name), value) for name, value in mine.items() if saved.get(name) != value}
+        different = {
+            name: (saved.get(name), value) for name, value in mine.items() if saved.get(name) != value
+        }
         if different:
             raise ValueError(
                 f"FrameStorage: the saved memory was built with other settings (saved, here): {different}; "
