@@ -13,6 +13,9 @@ from torchrl_impper.train import CONFIG_DIR
 
 CONFIGS = Path(CONFIG_DIR)
 # every replay scheme the trainer can run: one YAML each (base.yaml holds their shared fields)
+# metric prefixes that measure the machine (seconds, bytes of RSS), not what a run computes: a
+# resumed run logs them at the same frames, with other values
+MEASURED = ("time/", "memory/")
 REPLAY_SCHEMES = sorted(p.stem for p in (CONFIGS / "replay").glob("*.yaml") if p.stem != "base")
 
 

@@ -12,7 +12,7 @@ import ray
 import torch
 from torchrl.data import LazyTensorStorage
 
-from tests.integration.helpers import REPLAY_SCHEMES, compose_config, scalars
+from tests.integration.helpers import MEASURED, REPLAY_SCHEMES, compose_config, scalars
 from tests.integration.test_resume import train_in_process
 from torchrl_impper.train import run
 from torchrl_impper.trainers.loop import OffPolicyTrainer
@@ -54,7 +54,7 @@ def test_a_stopped_minatar_run_resumes_exactly(tmp_path):
     assert resumed.counters.frames == 600
 
     def rows(run_dir):
-        return {k: set(v) for k, v in scalars(run_dir).items() if not k.startswith("time/")}
+        return {k: set(v) for k, v in scalars(run_dir).items() if not k.startswith(MEASURED)}
 
     assert rows(tmp_path / "interrupted") == rows(tmp_path / "straight")
     index = torch.arange(len(straight.replay))

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
-from tests.integration.helpers import cli, compose_config, scalars
+from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ARGS = ["debug=smoke", "collector.total_frames=1200", "checkpoint.every_frames=0", "logger.every_frames=50"]
@@ -51,7 +51,7 @@ def final_replay(run_dir: Path):
 
 
 def deterministic(metrics: dict) -> dict:
-    return {k: v for k, v in metrics.items() if not k.startswith("time/")}
+    return {k: v for k, v in metrics.items() if not k.startswith(MEASURED)}
 
 
 def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
@@ -112,15 +112,16 @@ KILLED = [*ARGS[:2], "checkpoint.every_frames=200", "logger.every_frames=50"]
 
 
 def assert_each_metric_logged_once(run_dir: Path, reference: Path) -> None:
-    """Every CSV strictly increasing in frames and, row for row, the uninterrupted run's (timings:
-    the same frames)."""
+    """Every CSV strictly increasing in frames and, row for row, the uninterrupted run's (timings
+    and RSS: the same frames)."""
     metrics, expected = scalars(run_dir), scalars(reference)
     assert sorted(metrics) == sorted(expected)
     for name, rows in metrics.items():
         frames = [frame for frame, _ in rows]
         assert all(a < b for a, b in zip(frames, frames[1:], strict=False)), name
-        assert (frames if name.startswith("time/") else rows) == (
-            [frame for frame, _ in expected[name]] if name.startswith("time/") else expected[name]
+        measured = name.startswith(MEASURED)
+        assert (frames if measured else rows) == (
+            [frame for frame, _ in expected[name]] if measured else expected[name]
         ), name
 
 
