@@ -350,9 +350,10 @@ class OffPolicyTrainer:
     def _estimate(self) -> None:
         """Once, after :data:`ESTIMATE_AFTER` learning batches or seconds: the wall time the rest
         of the budget takes at the rate measured since learning began."""
-        counters, now = self.counters, time.perf_counter()
+        counters = self.counters
         if self._estimated or counters.updates == 0:
             return
+        now = time.perf_counter()
         if self._rate_from is None:
             self._rate_from = (counters.updates, counters.frames, now)
             return
