@@ -1,5 +1,5 @@
-# The fields every replay scheme shares, set once. Each scheme (uniform.yaml, per.yaml, oracle.yaml,
-# impper.yaml) lists `base` first in its defaults and declares its components as `_target_` nodes
+# The fields every replay scheme shares, set once. Each scheme (every other file in this folder)
+# lists `base` first in its defaults and declares its components as `_target_` nodes
 # that interpolate these fields (`${..alpha}`), so `replay.alpha=0.7` reaches every component that
 # takes alpha. The schema is trainers/config.py:ReplayConfig; the trainer builds the nodes with
 # hydra.utils.instantiate (trainers/build.py). Not a scheme itself: replay=base is refused.

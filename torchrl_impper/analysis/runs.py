@@ -26,7 +26,7 @@ class Run:
     scalars: dict[str, tuple[np.ndarray, np.ndarray]]  # name -> (frames, values)
 
     def get(self, key: str) -> object:
-        """A config value by dotted key, e.g. ``run.get("replay.kind")``."""
+        """A config value by dotted key, e.g. ``run.get("replay.name")``."""
         return OmegaConf.select(self.config, key, throw_on_missing=True)
 
     def curve(self, metric: str) -> tuple[np.ndarray, np.ndarray]:
@@ -63,7 +63,7 @@ def find_runs(*roots: Path) -> list[Run]:
 
 
 def group_runs(runs: list[Run], *keys: str) -> dict[tuple, list[Run]]:
-    """Runs grouped by the values of config ``keys`` (e.g. ``"env.name", "replay.kind"``)."""
+    """Runs grouped by the values of config ``keys`` (e.g. ``"env.name", "replay.name"``)."""
     groups: dict[tuple, list[Run]] = {}
     for run in runs:
         groups.setdefault(tuple(run.get(key) for key in keys), []).append(run)

@@ -28,8 +28,7 @@ from tensordict import TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
 
 from torchrl_impper.replay import ImpPERSchedule
-from torchrl_impper.replay.estimator import check_positive_int
-from torchrl_impper.replay.schedule import check_sweep_fraction
+from torchrl_impper.replay.checks import check_positive_int, check_sweep_fraction
 
 LOG_PREFIX = "impper/"
 

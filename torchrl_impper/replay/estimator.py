@@ -45,33 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from torchrl_impper.replay.checks import check_fraction, check_positive_int, or_nan
 from torchrl_impper.replay.sum_model import TDSumModel
-
-
-def _check_fraction(name: str, value: float) -> float:
-    if not 0.0 <= value < 1.0:  # also refuses NaN
-        raise ValueError(f"{name} must be in [0, 1), got {name}={value}.")
-    return float(value)
-
-
-def check_positive_int(name: str, value: int) -> int:
-    """``value`` as an ``int`` >= 1, else a ``ValueError`` naming it."""
-    if isinstance(value, bool) or int(value) != value or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {name}={value!r}.")
-    return int(value)
-
-
-def sampleable_size(storage: Any, sampler: str) -> int:
-    """The number of items in a 1-D, non-empty ``storage``; else the error that says why
-    ``sampler`` cannot draw from it."""
-    if storage.ndim > 1:
-        raise ValueError(
-            f"{sampler} needs a 1-D storage, got ndim={storage.ndim}: call data.reshape(-1) before extend."
-        )
-    size = len(storage)
-    if size == 0:
-        raise RuntimeError("Cannot sample from an empty storage.")
-    return size
 
 
 @dataclass(frozen=True)
@@ -213,8 +188,8 @@ class FreshSumEstimator:
     def __init__(self, *, num_fragments: int, history: int, rho_sum: float, rho_min: float) -> None:
         self.num_fragments = check_positive_int("num_fragments", num_fragments)
         self.history = check_positive_int("history", history)
-        self.rho_sum = _check_fraction("rho_sum", rho_sum)
-        self.rho_min = _check_fraction("rho_min", rho_min)
+        self.rho_sum = check_fraction("rho_sum", rho_sum)
+        self.rho_min = check_fraction("rho_min", rho_min)
         self.reset()
 
     def reset(self) -> None:
@@ -245,13 +220,7 @@ class FreshSumEstimator:
         """
         z_hat = self.model.predict(x1, x2, n)
         if z_hat is None:
-            self.fallback = (
-                "model not fitted"
-                if len(self.model.rows) == 0
-                else "rank-deficient fit"
-                if self.model.rank < 3
-                else "degenerate fit"
-            )
+            self.fallback = self.model.unusable() or "degenerate fit"  # fitted, Z^ <= 0 or not finite
             z_hat = measured_sum() if callable(measured_sum) else measured_sum
         else:
             self.fallback = None
@@ -309,7 +278,7 @@ class FreshSumEstimator:
         self.item_mean = fresh_sum / sweep.size
         self.min_ratio = fresh_min / sweep.stored_min
         self.predicted_sum, self.min_q = fresh_sum, min_q
-        self.fallback = None if fitted else "rank-deficient fit" if self.model.rank < 3 else "degenerate fit"
+        self.fallback = self.model.unusable()
         return diagnostics
 
     _STATE_KEYS = ("predicted_sum", "min_q", "item_mean", "min_ratio", "fallback")
@@ -326,10 +295,6 @@ class FreshSumEstimator:
 def _smooth(state: float | None, value: float, rho: float) -> float:
     """Exponential smoothing of eq. 10, started at the first value."""
     return value if state is None else rho * state + (1 - rho) * value
-
-
-def or_nan(value: float | None) -> float:
-    return float("nan") if value is None else float(value)
 
 
 def _ape(estimate: float | None, exact: float) -> float:

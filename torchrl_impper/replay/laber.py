@@ -30,7 +30,7 @@ from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.estimator import check_positive_int, sampleable_size
+from torchrl_impper.replay.checks import check_positive_int, sampleable_size
 from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn, sweep_td_error
 
 PriorityFn = Callable[[torch.Tensor], torch.Tensor]  # slots -> fresh |td_error| of those slots

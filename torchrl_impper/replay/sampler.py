@@ -29,14 +29,8 @@ import torch
 from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.estimator import (
-    FreshSumEstimator,
-    check_positive_int,
-    full_sweep,
-    or_nan,
-    sampleable_size,
-    subsampled_sweep,
-)
+from torchrl_impper.replay.checks import check_positive_int, or_nan, sampleable_size
+from torchrl_impper.replay.estimator import FreshSumEstimator, full_sweep, subsampled_sweep
 from torchrl_impper.replay.staleness import staleness
 from torchrl_impper.replay.timestamps import SlotTimestamps
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -28,7 +27,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 
-from torchrl_impper.replay.estimator import check_positive_int
+from torchrl_impper.replay.checks import check_positive_int, check_sweep_fraction
 from torchrl_impper.replay.sampler import ImpPERSampler
 from torchrl_impper.replay.staleness import staleness
 
@@ -63,16 +62,6 @@ def sweep_td_error(
             data = data.to(device)
         chunks.append(td_error_fn(data).reshape(-1).cpu())
     return torch.cat(chunks)
-
-
-def check_sweep_fraction(value: float) -> float:
-    """``value`` as a ``float`` in (0, 1], else a ``ValueError`` that repeats it."""
-    if isinstance(value, bool) or not isinstance(value, Real) or not 0.0 < value <= 1.0:  # NaN too
-        raise ValueError(
-            f"sweep_fraction must be a number in (0, 1], got sweep_fraction={value!r}: 1 sweeps "
-            "every item, 0.1 a tenth of each fragment."
-        )
-    return float(value)
 
 
 class ReplaySchedule:

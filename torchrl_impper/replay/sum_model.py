@@ -47,17 +47,15 @@ class TDSumModel:
         1510.0
     """
 
+    COEFFICIENTS = 3  # W1, W2, W3: the fit needs this rank
+
     def __init__(self, max_rows: int) -> None:
         if int(max_rows) < 1:
             raise ValueError(f"max_rows must be >= 1, got max_rows={max_rows}.")
         self.max_rows = int(max_rows)
         self.rows = np.zeros((0, 4))  # columns: x1, x2, z, n
         self.coef: np.ndarray | None = None  # W1, W2, W3 (per item)
-        self.rank = 0  # numerical rank of the last fit's scaled design (3: the model is identifiable)
-
-    @property
-    def fitted(self) -> bool:
-        return self.coef is not None
+        self.rank = 0  # numerical rank of the last fit's scaled design (COEFFICIENTS: identifiable)
 
     def add_rows(self, x1: np.ndarray, x2: np.ndarray, z: np.ndarray, n: np.ndarray) -> None:
         new = np.stack([x1, x2, z, n], axis=1).astype(np.float64)
@@ -85,12 +83,22 @@ class TDSumModel:
         scale = np.linalg.norm(design, axis=0)
         scale[scale == 0] = 1.0
         self.rank = int(np.linalg.matrix_rank(design / scale))
-        if self.rank < design.shape[1]:
+        if self.rank < self.COEFFICIENTS:
             return False
         solution, *_ = np.linalg.lstsq(design / scale, target, rcond=None)
         coef = solution / scale
         self.coef = coef if np.all(np.isfinite(coef)) else None
         return self.coef is not None
+
+    def unusable(self) -> str | None:
+        """Why :meth:`predict` gives no estimate from the last fit (``None``: it can): ``"model
+        not fitted"`` (no rows yet), ``"rank-deficient fit"`` or ``"degenerate fit"`` (a
+        non-finite solution; a non-positive prediction also reads as degenerate)."""
+        if len(self.rows) == 0:
+            return "model not fitted"
+        if self.rank < self.COEFFICIENTS:
+            return "rank-deficient fit"
+        return None if self.coef is not None else "degenerate fit"
 
     def predict(self, x1: float, x2: float, n: float) -> float | None:
         """:math:`\\hat Z = W_1 x_1 + W_2 x_2 + W_3 n`, or ``None`` when unfitted or unusable."""
@@ -106,4 +114,4 @@ class TDSumModel:
         """Restores rows and coefficients; this model's ``max_rows`` stays as configured."""
         self.rows = np.asarray(state["rows"], dtype=np.float64).reshape(-1, 4)[-self.max_rows :]
         self.coef = None if state["coef"] is None else np.asarray(state["coef"], np.float64)
-        self.rank = int(state.get("rank", 0 if self.coef is None else 3))
+        self.rank = int(state.get("rank", 0 if self.coef is None else self.COEFFICIENTS))

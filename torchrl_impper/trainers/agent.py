@@ -19,7 +19,7 @@ class Agent:
     """The algorithm-specific parts; everything else is built by :mod:`.build` and run by :mod:`.loop`.
 
     Attributes:
-        loss: the wrapped loss (its ``loss_module`` is TorchRL's DQN/DDPG loss).
+        loss: the wrapped loss (its ``loss_module`` is TorchRL's DQN, DDPG, TD3 or SAC loss).
         policy: the exploration policy the collector runs.
         greedy_policy: the deterministic policy used for evaluation.
         exploration_step: advances the exploration schedule by a number of frames.

@@ -25,7 +25,7 @@ from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from torchrl_impper.distributed.runtime import ray_missing
-from torchrl_impper.replay.schedule import check_sweep_fraction
+from torchrl_impper.replay.checks import check_sweep_fraction
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 ENV_KINDS = ("classic", "atari", "mujoco", "minatar", "cliffwalk")  # envs/make.py:ENV_MAKERS

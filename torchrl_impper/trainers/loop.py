@@ -1,4 +1,4 @@
-"""The off-policy loop shared by DQN and DDPG; :mod:`.build` makes the parts it runs.
+"""The off-policy loop shared by DQN, DDPG, TD3 and SAC; :mod:`.build` makes the parts it runs.
 
 One iteration, in the data path's order::
 
