@@ -8,15 +8,22 @@ defaults:
   - optional experiment: null
   - optional debug: null
 
+# Every run-level default lives here (trainers/config.py's schemas hold the types, no values).
 seed: 0
-device: cpu
-num_threads: 1
+device: cpu              # networks and learner batches; the sum-trees stay on the CPU
+num_threads: 1           # torch threads (two made small-network runs slower here)
+resume: false            # continue from the newest checkpoint in the run folder (docs/training.md)
+progress: true           # tqdm progress bar
 
 collector:
   total_frames: 60_000     # env steps
   frames_per_batch: 10     # env steps per collector batch
   init_random_frames: 1_000
   updates_per_batch: 10    # gradient steps per batch: one per env step
+  backend: local           # local | ray: TorchRL's RayCollector over num_workers actors
+  num_workers: 1           # ray: collector actors; frames_per_batch is split evenly among them
+  num_envs: 1              # local: environments stepped together (gymnasium's vector env); batches
+                           # are [num_envs, frames_per_batch / num_envs], stored time-major
 
 eval:
   every_frames: 5_000
@@ -31,10 +38,18 @@ eval:
 logger:
   backend: csv             # csv | tensorboard | wandb | mlflow (a field: TorchRL's ConfigStore owns logger/csv)
   every_frames: 1_000
+  project: torchrl-impper   # wandb / mlflow project
 
 checkpoint:
   every_frames: 20_000
   keep_last: 2
+
+ray:                       # collector.backend=ray / replay.backend=ray (docs/distributed.md)
+  address: null            # null: a private Ray on this machine (loopback); auto | ray://host:port
+  num_cpus: null           # the private instance's CPUs (null: all cores)
+  worker_cpus: 1.0         # CPUs Ray reserves per collector worker
+  buffer_cpus: 0.0         # CPUs Ray reserves for the replay actor
+  log_to_driver: true      # print the workers' output in the learner's
 
 hydra:
   run:

@@ -1,5 +1,4 @@
-"""The MinAtar env group: specs of the five games, a rollout, seeding, and the paper's Q-network;
-the env-kind tables agree with the config schema."""
+"""The MinAtar env group: specs of the five games, a rollout, seeding, and the paper's Q-network."""
 
 from __future__ import annotations
 
@@ -10,19 +9,15 @@ from torch import nn
 from torchrl.envs.utils import check_env_specs
 
 from tests.integration.helpers import CONFIGS
-from torchrl_impper.envs import ENV_MAKERS, MINATAR_GAMES, make_env
-from torchrl_impper.trainers.config import ENV_KINDS, EnvConfig
-from torchrl_impper.trainers.dqn import Q_NETWORKS, q_network
+from torchrl_impper.envs import MINATAR_GAMES, make_env
+from torchrl_impper.trainers.config import EnvConfig
+from torchrl_impper.trainers.dqn import q_network
 
 CHANNELS = {"asterix": 4, "breakout": 4, "freeway": 7, "seaquest": 10, "space_invaders": 6}
 
 
 def env_config(name: str):
     return OmegaConf.merge(OmegaConf.structured(EnvConfig), OmegaConf.load(CONFIGS / "env" / f"{name}.yaml"))
-
-
-def test_every_env_kind_has_a_maker_and_a_q_network():
-    assert set(ENV_KINDS) == set(ENV_MAKERS) == set(Q_NETWORKS)
 
 
 def test_the_configs_cover_the_five_games():

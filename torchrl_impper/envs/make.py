@@ -30,6 +30,8 @@ from typing import Any
 
 import gymnasium as gym
 import torch
+from omegaconf import DictConfig
+from torch import nn
 from torchrl.envs import (
     CatFrames,
     Compose,
@@ -51,8 +53,8 @@ from torchrl.envs import (
 
 from torchrl_impper.envs.cliffwalk import register_blind_cliffwalk
 from torchrl_impper.envs.minatar_games import register_minatar
+from torchrl_impper.envs.networks import linear_q_network, minatar_q_network, mlp_q_network, nature_q_network
 from torchrl_impper.envs.quantize import QuantizeFrames
-from torchrl_impper.trainers.config import EnvConfig
 
 PIXELS_KEY = "pixels"
 OBSERVATION_KEY = "observation"
@@ -61,7 +63,8 @@ ATARI_STACK = 4  # frames per observation (CatFrames)
 
 @dataclass(frozen=True)
 class EnvKind:
-    """How the environments of one ``env.kind`` are built.
+    """Everything that depends on ``env.kind``: how its environments are built, what the networks
+    read, how the memory keeps it. The trainers ask this record; nothing else branches on a kind.
 
     Attributes:
         gym_kwargs: called with the env config before ``GymEnv`` is built; registers the gymnasium
@@ -69,33 +72,39 @@ class EnvKind:
             ``gymnasium.make``) takes.
         transforms: called with the env config and ``train``; the kind's transforms, applied before
             the shared ``InitTracker``, ``RewardSum`` and ``StepCounter``.
+        q_network: DQN's Q-network, ``q_network(env, observation_key, num_actions, hidden)``
+            (:mod:`.networks`).
         observation_key: the key the networks read.
+        done_key: the key that ends a value bootstrap where it is not the env's own ``done``
+            (Atari's ``end-of-life``: a lost life); ``None``: the env's.
         stored_frames: for image observations, the ``FrameStorage`` arguments that keep each
             frame once as ``uint8`` (``key``, ``frames_per_stack``, ``scale``); ``None``: not images.
     """
 
-    gym_kwargs: Callable[[EnvConfig], dict[str, Any]]
-    transforms: Callable[[EnvConfig, bool], list[Transform]]
+    gym_kwargs: Callable[[DictConfig], dict[str, Any]]
+    transforms: Callable[[DictConfig, bool], list[Transform]]
+    q_network: Callable[[EnvBase, str, int, list[int]], nn.Module]
     observation_key: str = OBSERVATION_KEY
+    done_key: str | None = None
     stored_frames: dict[str, Any] | None = None
 
 
-def _no_kwargs(cfg: EnvConfig) -> dict[str, Any]:
+def _no_kwargs(cfg: DictConfig) -> dict[str, Any]:
     return {}
 
 
-def _to_float(cfg: EnvConfig, train: bool) -> list[Transform]:
+def _to_float(cfg: DictConfig, train: bool) -> list[Transform]:
     return [DoubleToFloat()]
 
 
-def _atari_kwargs(cfg: EnvConfig) -> dict[str, Any]:
+def _atari_kwargs(cfg: DictConfig) -> dict[str, Any]:
     import ale_py
 
     gym.register_envs(ale_py)
     return {"frameskip": 1, "repeat_action_probability": 0.0, "frame_skip": cfg.frame_skip}
 
 
-def _atari_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
+def _atari_transforms(cfg: DictConfig, train: bool) -> list[Transform]:
     transforms = [NoopResetEnv(noops=cfg.noop_max, random=True)]
     if train:
         transforms += [EndOfLifeTransform(), SignTransform(in_keys=["reward"])]
@@ -108,44 +117,47 @@ def _atari_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
     ]
 
 
-def _minatar_kwargs(cfg: EnvConfig) -> dict[str, Any]:
+def _minatar_kwargs(cfg: DictConfig) -> dict[str, Any]:
     register_minatar()
     return {}
 
 
-def _minatar_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
+def _minatar_transforms(cfg: DictConfig, train: bool) -> list[Transform]:
     # [10, 10, C] bool -> [C, 10, 10] float32 (0/1, not divided by 255): what ConvNet reads
     return [ToTensorImage(in_keys=[OBSERVATION_KEY], from_int=False)]
 
 
-def _cliffwalk_kwargs(cfg: EnvConfig) -> dict[str, Any]:
+def _cliffwalk_kwargs(cfg: DictConfig) -> dict[str, Any]:
     register_blind_cliffwalk()
     return {"n": cfg.n}
 
 
-def _no_transforms(cfg: EnvConfig, train: bool) -> list[Transform]:
+def _no_transforms(cfg: DictConfig, train: bool) -> list[Transform]:
     return []
 
 
 ENV_MAKERS: dict[str, EnvKind] = {
-    "classic": EnvKind(_no_kwargs, _to_float),
-    "mujoco": EnvKind(_no_kwargs, _to_float),
+    "classic": EnvKind(_no_kwargs, _to_float, mlp_q_network),
+    "mujoco": EnvKind(_no_kwargs, _to_float, mlp_q_network),
     "atari": EnvKind(
         _atari_kwargs,
         _atari_transforms,
+        nature_q_network,
         observation_key=PIXELS_KEY,
+        done_key="end-of-life",  # EndOfLifeTransform's key
         stored_frames={"key": PIXELS_KEY, "frames_per_stack": ATARI_STACK, "scale": 255.0},
     ),
     "minatar": EnvKind(  # 0/1 grids: one frame, no scale
         _minatar_kwargs,
         _minatar_transforms,
+        minatar_q_network,
         stored_frames={"key": OBSERVATION_KEY, "frames_per_stack": 1, "scale": 1.0},
     ),
-    "cliffwalk": EnvKind(_cliffwalk_kwargs, _no_transforms),
+    "cliffwalk": EnvKind(_cliffwalk_kwargs, _no_transforms, linear_q_network),
 }
 
 
-def env_kind(cfg: EnvConfig) -> EnvKind:
+def env_kind(cfg: DictConfig) -> EnvKind:
     """The :class:`EnvKind` of ``cfg.kind``."""
     try:
         return ENV_MAKERS[cfg.kind]
@@ -153,7 +165,7 @@ def env_kind(cfg: EnvConfig) -> EnvKind:
         raise ValueError(f"env.kind={cfg.kind!r} is not one of {tuple(ENV_MAKERS)}") from None
 
 
-def _gym_env(cfg: EnvConfig, device: torch.device | str, **kwargs) -> GymEnv:
+def _gym_env(cfg: DictConfig, device: torch.device | str, **kwargs) -> GymEnv:
     kwargs.update(env_kind(cfg).gym_kwargs(cfg))
     if cfg.max_episode_steps is not None:
         kwargs["max_episode_steps"] = cfg.max_episode_steps
@@ -164,7 +176,7 @@ def _gym_env(cfg: EnvConfig, device: torch.device | str, **kwargs) -> GymEnv:
 
 
 def make_env(
-    cfg: EnvConfig, *, seed: int, train: bool = True, device: torch.device | str = "cpu", num_envs: int = 1
+    cfg: DictConfig, *, seed: int, train: bool = True, device: torch.device | str = "cpu", num_envs: int = 1
 ) -> EnvBase:
     """Builds the training (``train=True``) or evaluation environment for ``cfg``, seeded;
     ``num_envs > 1`` steps that many copies as one gymnasium vector env (batch ``[num_envs]``)."""
@@ -174,7 +186,3 @@ def make_env(
     env.set_seed(seed)
     return env
 
-
-def observation_key(cfg: EnvConfig) -> str:
-    """The key of the observation the networks read (``pixels`` for Atari)."""
-    return env_kind(cfg).observation_key

@@ -3,8 +3,9 @@
 ::
 
     cfg.env                              -> training and evaluation environments (envs.py)
-    cfg.algo, cfg.replay.loss            -> Agent (dqn.py, ddpg.py, td3.py, sac.py): networks, exploration, the
-                                            TorchRL loss wrapped in the scheme's correction
+    cfg.algo, cfg.replay.loss            -> Agent (dqn.py, ddpg.py, td3.py, sac.py): networks,
+                                            exploration, the TorchRL loss wrapped in the
+                                            scheme's correction
     cfg.replay.storage/sampler/writer    -> TensorDictReplayBuffer, here or in a Ray actor; image
                                             envs' frames go to a FrameStorage (replay.memory)
     cfg.replay.schedule                  -> the per-step schedule, given the buffer and loss.td_error

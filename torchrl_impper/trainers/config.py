@@ -10,6 +10,13 @@ defaults of ``configs/algo/<name>.yaml``), so one algorithm's field set on the o
 components (``replay.storage``, ``sampler``, ``writer``, ``schedule``, ``loss``) are ``_target_``
 nodes typed ``Any``: their keys are their classes' constructor arguments, which :func:`validate`
 checks against the classes themselves.
+
+The schemas hold types, not values: every default is set once, in the YAML that owns it
+(``configs/config.yaml`` for the run, ``configs/algo/<name>.yaml``, ``configs/replay/base.yaml``
+and the scheme's file, ``configs/env/<name>.yaml``), and a field no YAML sets is ``MISSING``, so a
+preset that forgets one fails at compose. The one exception is :class:`EnvConfig`'s kind-specific
+options (``frame_skip``, ``noop_max``, ``max_episode_steps``, ``n``), which most env groups leave
+out: their defaults live here and nowhere else.
 """
 
 from __future__ import annotations
@@ -25,10 +32,10 @@ from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from torchrl_impper.distributed.runtime import ray_missing
+from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.replay.checks import check_sweep_fraction
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
-ENV_KINDS = ("classic", "atari", "mujoco", "minatar", "cliffwalk")  # envs/make.py:ENV_MAKERS
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 BACKENDS = ("local", "ray")
 MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
@@ -42,65 +49,66 @@ class AlgoConfig:
     """The fields every algorithm has."""
 
     name: str = MISSING  # dqn | ddpg | td3 | sac
-    gamma: float = 0.99
-    lr: float = 1e-4  # critic / Q-network learning rate
-    adam_eps: float = 1e-4
-    grad_clip: float = 10.0  # max gradient norm
-    hidden: list[int] = field(default_factory=lambda: [64, 64])  # MLP layers (non-image envs)
-    loss_function: str = "l2"  # l2 (paper eq. 12) | smooth_l1 | l1
+    gamma: float = MISSING
+    lr: float = MISSING  # critic / Q-network learning rate
+    adam_eps: float = MISSING
+    grad_clip: float = MISSING  # max gradient norm
+    hidden: list[int] = MISSING  # MLP layers (non-image envs)
+    loss_function: str = MISSING  # l2 (paper eq. 12) | smooth_l1 | l1
 
 
 @dataclass
 class DQNConfig(AlgoConfig):
-    double_dqn: bool = True
-    target_update_every: int = 40_000  # gradient steps between hard target copies
-    eps_start: float = 1.0
-    eps_end: float = 0.01
-    eps_frames: int = 1_000_000  # env steps over which epsilon decays linearly
+    double_dqn: bool = MISSING
+    target_update_every: int = MISSING  # gradient steps between hard target copies
+    eps_start: float = MISSING
+    eps_end: float = MISSING
+    eps_frames: int = MISSING  # env steps over which epsilon decays linearly
 
 
 @dataclass
 class ActorCriticConfig(AlgoConfig):
     """The fields DDPG, TD3 and SAC share."""
 
-    actor_lr: float = 1e-4
-    target_tau: float = 0.01  # soft target update rate (paper: 0.01)
-    weight_actor: bool = False  # also apply the replay weights to the actor loss
+    actor_lr: float = MISSING
+    target_tau: float = MISSING  # soft target update rate (paper: 0.01)
+    weight_actor: bool = MISSING  # also apply the replay weights to the actor loss
 
 
 @dataclass
 class DDPGConfig(ActorCriticConfig):
-    ou_sigma: float = 0.2
-    ou_theta: float = 0.15
-    noise_frames: int = 1_000_000  # env steps over which the OU noise scale anneals
+    ou_sigma: float = MISSING
+    ou_theta: float = MISSING
+    noise_frames: int = MISSING  # env steps over which the OU noise scale anneals
 
 
 @dataclass
 class TD3Config(ActorCriticConfig):
-    num_critics: int = 2  # Q-networks; the target takes their minimum
-    policy_noise: float = 0.2  # target policy smoothing noise (action units)
-    noise_clip: float = 0.5
-    policy_delay: int = 2  # critic updates per actor and target update
-    exploration_noise: float = 0.1  # sigma of the Gaussian exploration noise
+    num_critics: int = MISSING  # Q-networks; the target takes their minimum
+    policy_noise: float = MISSING  # target policy smoothing noise (action units)
+    noise_clip: float = MISSING
+    policy_delay: int = MISSING  # critic updates per actor and target update
+    exploration_noise: float = MISSING  # sigma of the Gaussian exploration noise
 
 
 @dataclass
 class SACConfig(ActorCriticConfig):
-    num_critics: int = 2
-    alpha_init: float = 1.0  # initial entropy temperature (tuned towards entropy -|A|)
+    num_critics: int = MISSING
+    alpha_init: float = MISSING  # initial entropy temperature (tuned towards entropy -|A|)
 
 
 @dataclass
 class EnvConfig:
     name: str = MISSING  # a gymnasium id, e.g. CartPole-v1, ALE/Pong-v5, Hopper-v5, MinAtar/Breakout-v0
-    kind: str = "classic"  # classic | atari | mujoco | minatar | cliffwalk: transforms and Q-network
+    kind: str = MISSING  # a key of envs/make.py:ENV_MAKERS (classic, atari, mujoco, minatar, cliffwalk)
+    # The kind-specific options: the one place their defaults live (most env groups leave them out)
     frame_skip: int = 4  # atari: frames per action
     noop_max: int = 30  # atari: up to this many no-ops at reset (train and eval)
     max_episode_steps: int | None = None  # None: the gymnasium default
     n: int = 10  # cliffwalk: states in the chain (Schaul et al. 2016 vary it from 2 to 16)
-    solved_return: float | None = None  # the task's solved score (gymnasium's reward_threshold):
+    solved_return: float | None = MISSING  # the task's solved score (gymnasium's reward_threshold):
     # eval.stop_return's default in configs/config.yaml; None: none
-    eval_max_steps: int = 10_000  # eval.max_steps's default: the task's time limit
+    eval_max_steps: int = MISSING  # eval.max_steps's default: the task's time limit
 
 
 @dataclass
@@ -131,46 +139,46 @@ class ReplayConfig:
 
 @dataclass
 class CollectorConfig:
-    total_frames: int = 100_000
-    frames_per_batch: int = 10
-    init_random_frames: int = 1_000  # uniform-random actions before learning starts
-    updates_per_batch: int = 10  # gradient steps per collected batch
-    backend: str = "local"  # local | ray: TorchRL's RayCollector over num_workers actors
-    num_workers: int = 1  # ray: collector actors; frames_per_batch is split evenly among them
-    num_envs: int = 1  # local: environments stepped together (gymnasium's vector env); batches
+    total_frames: int = MISSING
+    frames_per_batch: int = MISSING
+    init_random_frames: int = MISSING  # uniform-random actions before learning starts
+    updates_per_batch: int = MISSING  # gradient steps per collected batch
+    backend: str = MISSING  # local | ray: TorchRL's RayCollector over num_workers actors
+    num_workers: int = MISSING  # ray: collector actors; frames_per_batch is split evenly among them
+    num_envs: int = MISSING  # local: environments stepped together (gymnasium's vector env); batches
     # are [num_envs, frames_per_batch / num_envs] and go into the memory time-major
 
 
 @dataclass
 class RayConfig:
-    address: str | None = None  # null: a private Ray on this machine (loopback); auto | ray://host:port
-    num_cpus: int | None = None  # the private instance's CPUs (null: all cores)
-    worker_cpus: float = 1.0  # CPUs Ray reserves per collector worker
-    buffer_cpus: float = 0.0  # CPUs Ray reserves for the replay actor
-    log_to_driver: bool = True  # print the workers' output in the learner's
+    address: str | None = MISSING  # null: a private Ray on this machine (loopback); auto | ray://host:port
+    num_cpus: int | None = MISSING  # the private instance's CPUs (null: all cores)
+    worker_cpus: float = MISSING  # CPUs Ray reserves per collector worker
+    buffer_cpus: float = MISSING  # CPUs Ray reserves for the replay actor
+    log_to_driver: bool = MISSING  # print the workers' output in the learner's
 
 
 @dataclass
 class EvalConfig:
-    every_frames: int = 10_000
-    episodes: int = 5
-    max_steps: int = 10_000
-    stop_return: float | None = None  # stop once the greedy return reaches this (None: never)
-    env_seed_offset: int = 1  # the evaluation env is built with seed + env_seed_offset
-    reseed_stride: int = 1_000  # evaluation k (1, 2, ...) reseeds it with seed + reseed_stride * k
+    every_frames: int = MISSING
+    episodes: int = MISSING
+    max_steps: int = MISSING
+    stop_return: float | None = MISSING  # stop once the greedy return reaches this (None: never)
+    env_seed_offset: int = MISSING  # the evaluation env is built with seed + env_seed_offset
+    reseed_stride: int = MISSING  # evaluation k (1, 2, ...) reseeds it with seed + reseed_stride * k
 
 
 @dataclass
 class LoggerConfig:
-    backend: str = "csv"  # csv | tensorboard | wandb | mlflow
-    every_frames: int = 1_000
-    project: str = "torchrl-impper"
+    backend: str = MISSING  # csv | tensorboard | wandb | mlflow
+    every_frames: int = MISSING
+    project: str = MISSING
 
 
 @dataclass
 class CheckpointConfig:
-    every_frames: int = 50_000  # 0: only at the end and on SIGINT/SIGTERM
-    keep_last: int = 2
+    every_frames: int = MISSING  # 0: only at the end and on SIGINT/SIGTERM
+    keep_last: int = MISSING
 
 
 @dataclass
@@ -183,11 +191,11 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     ray: RayConfig = field(default_factory=RayConfig)
-    seed: int = 0
-    device: str = "cpu"  # networks and learner batches; the sum-trees stay on the CPU
-    num_threads: int = 1  # torch threads (two made small-network runs slower here)
-    resume: bool = False  # continue from the newest checkpoint in the run folder
-    progress: bool = True  # tqdm progress bar
+    seed: int = MISSING
+    device: str = MISSING  # networks and learner batches; the sum-trees stay on the CPU
+    num_threads: int = MISSING  # torch threads (two made small-network runs slower here)
+    resume: bool = MISSING  # continue from the newest checkpoint in the run folder
+    progress: bool = MISSING  # tqdm progress bar
 
 
 def _path_part(text: str) -> str:
@@ -219,7 +227,7 @@ def validate(cfg: Any) -> None:
     """Value checks Hydra's types cannot express; raises ``ValueError`` naming the field."""
     algo, env, replay, col = cfg.algo, cfg.env, cfg.replay, cfg.collector
     _choice("algo.name", algo.name, ALGOS)
-    _choice("env.kind", env.kind, ENV_KINDS)
+    _choice("env.kind", env.kind, tuple(ENV_MAKERS))
     _choice("logger.backend", cfg.logger.backend, LOGGERS)
     _choice("algo.loss_function", algo.loss_function, ("l2", "smooth_l1", "l1"))
     _choice("collector.backend", col.backend, BACKENDS)

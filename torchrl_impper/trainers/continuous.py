@@ -20,19 +20,19 @@ def bounded_action_spec(cfg, env: EnvBase) -> Bounded:
     return spec
 
 
-def q_critic(hidden: list[int]) -> ValueOperator:
-    """``Q(s, a)``: an MLP over the concatenated observation and action."""
+def q_critic(hidden: list[int], key: str) -> ValueOperator:
+    """``Q(s, a)``: an MLP over the concatenated observation (under ``key``) and action."""
     return ValueOperator(
-        MLP(out_features=1, num_cells=hidden, activation_class=nn.ReLU), in_keys=["observation", "action"]
+        MLP(out_features=1, num_cells=hidden, activation_class=nn.ReLU), in_keys=[key, "action"]
     )
 
 
-def deterministic_actor(spec: Bounded, hidden: list[int]) -> TensorDictSequential:
-    """``a = squash(MLP(s))`` into the action bounds (DDPG, TD3)."""
+def deterministic_actor(spec: Bounded, hidden: list[int], key: str) -> TensorDictSequential:
+    """``a = squash(MLP(s))`` into the action bounds (DDPG, TD3); ``s`` under ``key``."""
     return TensorDictSequential(
         TensorDictModule(
             MLP(out_features=spec.shape[-1], num_cells=hidden, activation_class=nn.ReLU),
-            in_keys=["observation"],
+            in_keys=[key],
             out_keys=["param"],
         ),
         TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),

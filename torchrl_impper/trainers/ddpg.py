@@ -9,6 +9,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import OrnsteinUhlenbeckProcessModule
 from torchrl.objectives import DDPGLoss, SoftUpdate, group_optimizers
 
+from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
 
@@ -17,7 +18,8 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     """``wrap_loss``: the replay scheme's loss correction (``cfg.replay.loss`` instantiated), called
     with TorchRL's ``DDPGLoss`` and ``weight_actor``."""
     algo, spec = cfg.algo, bounded_action_spec(cfg, env)
-    actor, critic = deterministic_actor(spec, list(algo.hidden)), q_critic(list(algo.hidden))
+    hidden, key = list(algo.hidden), env_kind(cfg.env).observation_key
+    actor, critic = deterministic_actor(spec, hidden, key), q_critic(hidden, key)
     critic(actor(env.fake_tensordict()))  # materialise lazy layers
     noise = OrnsteinUhlenbeckProcessModule(
         spec, sigma=algo.ou_sigma, theta=algo.ou_theta, annealing_num_steps=algo.noise_frames

@@ -1,14 +1,8 @@
 """Double DQN: Q-network, epsilon-greedy exploration, TorchRL's DQNLoss and HardUpdate.
 
-The Q-network is chosen by the environment's kind (:data:`Q_NETWORKS`):
-
-* ``classic`` (and ``mujoco``): an MLP of ``algo.hidden`` layers;
-* ``atari``: the Nature-DQN network (TorchRL ``ConvNet`` with 32/64/64 filters, kernels 8/4/3,
-  strides 4/2/1, then a 512-unit ``MLP``);
-* ``minatar``: Young & Tian's (2019) network: one 3x3 convolution with 16 filters, stride 1, no
-  padding, ReLU, flattened (16 x 8 x 8 = 1024), a 128-unit ReLU layer, a linear layer to the actions;
-* ``cliffwalk``: Schaul et al.'s (2016, appendix B.1) linear Q on the one-hot state, one weight
-  vector and bias per action, parameters drawn from N(0, 0.1^2).
+The environment's kind (:class:`~torchrl_impper.envs.EnvKind`) gives the Q-network
+(:mod:`torchrl_impper.envs.networks`: an MLP, the Nature CNN, MinAtar's network, Schaul et al.'s
+linear Q), the key it reads and, for Atari, the key that ends the bootstrap (``end-of-life``).
 """
 
 from __future__ import annotations
@@ -18,55 +12,17 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical, OneHot
 from torchrl.envs import EnvBase
-from torchrl.modules import MLP, ConvNet, EGreedyModule, QValueActor
+from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate
 
-from torchrl_impper.envs import observation_key
+from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper
 
 
-def _conv_q_network(cnn: ConvNet, image_shape: torch.Size, hidden: int, num_actions: int) -> nn.Module:
-    """``cnn`` (flattened), then one ReLU layer of ``hidden`` units and a linear layer to the actions."""
-    with torch.no_grad():
-        features = cnn(torch.zeros(1, *image_shape)).shape[-1]
-    head = MLP(in_features=features, out_features=num_actions, num_cells=[hidden], activation_class=nn.ReLU)
-    return nn.Sequential(cnn, head)
-
-
-def mlp_q_network(cfg, env: EnvBase, num_actions: int) -> nn.Module:
-    return MLP(out_features=num_actions, num_cells=list(cfg.algo.hidden), activation_class=nn.ReLU)
-
-
-def nature_q_network(cfg, env: EnvBase, num_actions: int) -> nn.Module:
-    cnn = ConvNet(activation_class=nn.ReLU, num_cells=[32, 64, 64], kernel_sizes=[8, 4, 3], strides=[4, 2, 1])
-    return _conv_q_network(cnn, torch.Size([4, 84, 84]), 512, num_actions)
-
-
-def minatar_q_network(cfg, env: EnvBase, num_actions: int) -> nn.Module:
-    cnn = ConvNet(activation_class=nn.ReLU, num_cells=[16], kernel_sizes=[3], strides=[1])
-    image_shape = env.observation_spec[observation_key(cfg.env)].shape[-3:]  # [C, 10, 10]
-    return _conv_q_network(cnn, image_shape, 128, num_actions)
-
-
-def linear_q_network(cfg, env: EnvBase, num_actions: int) -> nn.Module:
-    layer = nn.Linear(env.observation_spec[observation_key(cfg.env)].shape[-1], num_actions)
-    for parameter in layer.parameters():
-        nn.init.normal_(parameter, mean=0.0, std=0.1)
-    return layer
-
-
-# env.kind -> the Q-network builder (cfg, env, number of actions)
-Q_NETWORKS = {
-    "classic": mlp_q_network,
-    "mujoco": mlp_q_network,
-    "atari": nature_q_network,
-    "minatar": minatar_q_network,
-    "cliffwalk": linear_q_network,
-}
-
-
 def q_network(cfg, env: EnvBase) -> nn.Module:
-    return Q_NETWORKS[cfg.env.kind](cfg, env, env.action_spec.space.n)
+    """The Q-network of ``cfg.env``'s kind (:attr:`EnvKind.q_network <torchrl_impper.envs.EnvKind>`)."""
+    kind = env_kind(cfg.env)
+    return kind.q_network(env, kind.observation_key, env.action_spec.space.n, cfg.algo.hidden)
 
 
 def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
@@ -77,8 +33,8 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
             f"algo=dqn needs a discrete action space, but {cfg.env.name} has "
             f"{type(env.action_spec).__name__} actions: use algo=ddpg."
         )
-    algo = cfg.algo
-    actor = QValueActor(q_network(cfg, env), in_keys=[observation_key(cfg.env)], spec=env.action_spec)
+    algo, kind = cfg.algo, env_kind(cfg.env)
+    actor = QValueActor(q_network(cfg, env), in_keys=[kind.observation_key], spec=env.action_spec)
     actor(env.fake_tensordict())  # materialise lazy layers
     greedy = EGreedyModule(
         env.action_spec, eps_init=algo.eps_start, eps_end=algo.eps_end, annealing_num_steps=algo.eps_frames
@@ -90,8 +46,8 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         double_dqn=algo.double_dqn,
         action_space=env.action_spec,
     )
-    if cfg.env.kind == "atari":  # a lost life ends the bootstrap, not the episode
-        inner.set_keys(done="end-of-life", terminated="end-of-life")
+    if kind.done_key is not None:  # Atari: a lost life ends the bootstrap, not the episode
+        inner.set_keys(done=kind.done_key, terminated=kind.done_key)
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner)
     return Agent(

@@ -14,26 +14,27 @@ from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
 from torchrl.objectives import SACLoss, SoftUpdate, group_optimizers
 
+from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper
 from torchrl_impper.trainers.continuous import bounded_action_spec, q_critic
 
 
 def make_sac_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     algo, spec = cfg.algo, bounded_action_spec(cfg, env)
-    hidden = list(algo.hidden)
+    hidden, key = list(algo.hidden), env_kind(cfg.env).observation_key
     net = nn.Sequential(
         MLP(out_features=2 * spec.shape[-1], num_cells=hidden, activation_class=nn.ReLU),
         NormalParamExtractor(),
     )
     actor = ProbabilisticActor(
-        TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
+        TensorDictModule(net, in_keys=[key], out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"],
         spec=spec,
         distribution_class=TanhNormal,
         distribution_kwargs={"low": spec.space.low, "high": spec.space.high, "tanh_loc": False},
         default_interaction_type=InteractionType.RANDOM,
     )
-    critic = q_critic(hidden)
+    critic = q_critic(hidden, key)
     critic(actor(env.fake_tensordict()))  # materialise lazy layers
     inner = SACLoss(
         actor,

@@ -17,6 +17,7 @@ from torchrl.envs import EnvBase
 from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
+from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
 
@@ -84,7 +85,8 @@ class _OnPolicySteps:
 
 def make_td3_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     algo, spec = cfg.algo, bounded_action_spec(cfg, env)
-    actor, critic = deterministic_actor(spec, list(algo.hidden)), q_critic(list(algo.hidden))
+    hidden, key = list(algo.hidden), env_kind(cfg.env).observation_key
+    actor, critic = deterministic_actor(spec, hidden, key), q_critic(hidden, key)
     critic(actor(env.fake_tensordict()))  # materialise lazy layers
     noise = AdditiveGaussianModule(  # constant sigma (the TD3 paper's N(0, 0.1) on a [-1, 1] action)
         spec, sigma_init=algo.exploration_noise, sigma_end=algo.exploration_noise, annealing_num_steps=1
