@@ -13,9 +13,6 @@ with Hydra's compose API, applies the override set that docs/api.md gives, insta
 
 from __future__ import annotations
 
-import dataclasses
-import inspect
-
 import pytest
 import torch
 from hydra import compose, initialize
@@ -26,14 +23,7 @@ from omegaconf.errors import MissingMandatoryValue
 
 from torchrl_impper import ImpPERSampler, TimestampWriter, impper_state
 from torchrl_impper.integrations import ImpPERScheduleHook
-from torchrl_impper.integrations.configs import (
-    ImpPERLossConfig,
-    ImpPERSamplerConfig,
-    ImpPERScheduleHookConfig,
-    TimestampWriterConfig,
-    make_impper_loss,
-    register_impper_configs,
-)
+from torchrl_impper.integrations.configs import register_impper_configs
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::FutureWarning")
 
@@ -332,25 +322,6 @@ def test_the_user_configs_train_without_impper(one_thread):
     trainer = instantiate(cfg.trainer)
     trainer.train()
     assert trainer._log_dict["loss"] and "w_mean" not in trainer._log_dict
-
-
-@pytest.mark.parametrize(
-    ("config", "constructor", "not_in_config"),
-    [
-        (ImpPERSamplerConfig, ImpPERSampler.__init__, {"dtype"}),  # a torch.dtype: no YAML value
-        (TimestampWriterConfig, TimestampWriter.__init__, {"kwargs"}),
-        (ImpPERLossConfig, make_impper_loss, {"networks"}),  # given by the trainer
-        # the buffer and the TD-error function are the trainer's, taken at registration
-        (ImpPERScheduleHookConfig, ImpPERScheduleHook.__init__, {"replay_buffer", "td_error_fn"}),
-    ],
-    ids=lambda value: getattr(value, "__name__", None),
-)
-def test_configs_mirror_their_constructors(config, constructor, not_in_config):
-    fields = {f.name for f in dataclasses.fields(config)} - {"_target_", "_partial_"}
-    parameters = set(inspect.signature(constructor).parameters) - {"self"}
-    if config is TimestampWriterConfig:  # **kwargs go to RoundRobinWriter
-        parameters |= set(inspect.signature(TimestampWriter.__mro__[1].__init__).parameters) - {"self"}
-    assert fields == parameters - not_in_config
 
 
 def test_missing_schedule_periods_fail_with_their_names():

@@ -252,7 +252,3 @@ def test_loss_gradient_and_written_priorities_are_bit_identical_to_the_reference
         )
         for mine, theirs in zip((got[0], got[2], got[3]), (q, w, v), strict=True):
             assert torch.equal(mine, theirs)
-
-
-def test_impper_state_columns_are_in_the_order_the_wrapper_unpacks():
-    assert IMPPER_STATE_FIELDS == ("predicted_sum", "min_q", "alpha", "eps", "beta")

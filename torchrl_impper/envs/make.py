@@ -185,4 +185,3 @@ def make_env(
     env = TransformedEnv(env, Compose(*transforms, InitTracker(), RewardSum(), StepCounter()))
     env.set_seed(seed)
     return env
-

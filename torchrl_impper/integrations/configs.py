@@ -17,16 +17,16 @@ group                   name                 builds
 ``hook``                ``impper_schedule``  :class:`.ImpPERScheduleHook`
 ======================  ===================  ===============================================
 
-The fields mirror the constructors (``tests/integration/test_torchrl_trainers.py`` checks it).
+Each dataclass is derived from its constructor's signature (:func:`torchrl_impper.config_nodes.builds`):
+the constructor owns every default, and a new argument reaches the config without an edit here.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
 from torchrl.objectives import HardUpdate, LossModule, SoftUpdate
 from torchrl.trainers.algorithms.configs.data import RoundRobinWriterConfig, SamplerConfig
 from torchrl.trainers.algorithms.configs.hooks import HookConfig
@@ -36,81 +36,60 @@ from torchrl.trainers.algorithms.configs.objectives import (
     SoftUpdateConfig,
 )
 
+from torchrl_impper.config_nodes import arguments, builds, builds_fields
+from torchrl_impper.integrations.hooks import ImpPERScheduleHook
 from torchrl_impper.integrations.loss import ImpPERTrainerLoss
 from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, TimestampWriter
+
+ImpPERSamplerConfig = builds(
+    ImpPERSampler,
+    exclude=("dtype",),
+    bases=(SamplerConfig,),
+    target_path="torchrl_impper.ImpPERSampler",
+    doc="Hydra configuration for :class:`~torchrl_impper.ImpPERSampler` (all but ``dtype``).",
+)
+
+TimestampWriterConfig = builds(
+    TimestampWriter,
+    bases=(RoundRobinWriterConfig,),
+    target_path="torchrl_impper.TimestampWriter",
+    doc="Hydra configuration for :class:`~torchrl_impper.TimestampWriter`.",
+)
+
+# ImpPERLoss's keyword arguments (after loss_module): what make_impper_loss hands it
+LOSS_OPTIONS = tuple(arguments(ImpPERLoss, skip=1))
 
 
-@dataclass
-class ImpPERSamplerConfig(SamplerConfig):
-    """Hydra configuration for :class:`~torchrl_impper.ImpPERSampler` (every argument but ``dtype``)."""
+def make_impper_loss(loss_module: LossModule | Any, **kwargs: Any) -> ImpPERTrainerLoss:
+    """Builds the inner loss (a loss, or a partial given the trainer's networks) and wraps it.
 
-    max_capacity: int = MISSING
-    alpha: float = MISSING
-    beta: float = MISSING
-    eps: float = 1e-8
-    num_fragments: int = 16  # M, rows per sweep (eq. 9)
-    rho_sum: float = 0.3  # rho_1 of eq. 10 (paper)
-    rho_min: float = 0.3  # rho_2 of eq. 10 (paper)
-    feature: str = "timestamp"  # or "age"
-    stamp: str = "last_write"  # or "insertion"
-    history: int = 4  # sweeps of rows the sum model keeps
-    reduction: str = "max"
-    max_priority_within_buffer: bool = False
-    _target_: str = "torchrl_impper.ImpPERSampler"
-
-
-@dataclass
-class TimestampWriterConfig(RoundRobinWriterConfig):
-    """Hydra configuration for :class:`~torchrl_impper.TimestampWriter`."""
-
-    timestamp_key: str = "timestamp"
-    _target_: str = "torchrl_impper.TimestampWriter"
-
-
-@dataclass
-class ImpPERLossConfig(LossConfig):
-    """Hydra configuration for :class:`~torchrl_impper.integrations.ImpPERTrainerLoss`.
-
-    ``loss_module`` is a TorchRL loss config (``DQNLossConfig``, ``SACLossConfig``, ...), or an
-    interpolation of the user's own loss node (``loss_module: ${loss}``). The wrapper is a
-    partial exactly when that inner config is, so a trainer that hands the networks to a partial
-    loss (``DQNTrainer`` calls ``loss_module(value_network=...)``) reaches the inner loss.
+    ``kwargs`` are :class:`~torchrl_impper.ImpPERLoss`'s options (:data:`LOSS_OPTIONS`) and the
+    networks a trainer calls a partial loss with, some of them ``None`` (``SACTrainer``:
+    ``actor_network=..., critic_network=...``); only those given reach an inner partial. An inner
+    loss that is already built keeps its own networks, as TorchRL's trainers leave a built loss
+    alone.
     """
-
-    loss_module: Any = MISSING
-    correction: str = "impper"  # or "impper_sn", "per", "none"
-    tau_min: float = 0.0  # lower truncation of w (paper: 0)
-    tau_max: float | None = None  # upper truncation of w; None is sqrt(batch size) (paper)
-    weight_actor: bool = False  # DDPG: also weight loss_actor
-    _partial_: Any = "${.loss_module._partial_}"
-    _target_: str = "torchrl_impper.integrations.configs.make_impper_loss"
-
-
-def make_impper_loss(
-    loss_module: LossModule | Any,
-    *,
-    correction: str = "impper",
-    tau_min: float = 0.0,
-    tau_max: float | None = None,
-    weight_actor: bool = False,
-    **networks: Any,
-) -> ImpPERTrainerLoss:
-    """Builds the inner loss (a loss, or a partial given the trainer's ``networks``) and wraps it.
-
-    A trainer calls a partial loss with its networks, some of them ``None``
-    (``SACTrainer``: ``actor_network=..., critic_network=...``); only those given reach an inner
-    partial. An inner loss that is already built keeps its own networks, as TorchRL's trainers
-    leave a built loss alone.
-    """
+    options = {name: kwargs.pop(name) for name in LOSS_OPTIONS if name in kwargs}
     if not isinstance(loss_module, LossModule):
-        loss_module = loss_module(**{name: net for name, net in networks.items() if net is not None})
-    return ImpPERTrainerLoss(
-        loss_module,
-        correction=correction,
-        tau_min=tau_min,
-        tau_max=tau_max,
-        weight_actor=weight_actor,
-    )
+        loss_module = loss_module(**{name: net for name, net in kwargs.items() if net is not None})
+    return ImpPERTrainerLoss(loss_module, **options)
+
+
+ImpPERLossConfig = builds(
+    ImpPERLoss,
+    bases=(LossConfig,),
+    extra=(("_partial_", Any, field(default="${.loss_module._partial_}")),),
+    target_path="torchrl_impper.integrations.configs.make_impper_loss",
+    name="ImpPERLossConfig",
+    doc="""Hydra configuration for :class:`~torchrl_impper.integrations.ImpPERTrainerLoss`.
+
+``loss_module`` is a TorchRL loss config (``DQNLossConfig``, ``SACLossConfig``, ...), or an
+interpolation of the user's own loss node (``loss_module: ${loss}``). The wrapper is a
+partial exactly when that inner config is, so a trainer that hands the networks to a partial
+loss (``DQNTrainer`` calls ``loss_module(value_network=...)``) reaches the inner loss.
+""",
+)
 
 
 def _inner_loss(loss_module: LossModule) -> LossModule:
@@ -142,22 +121,20 @@ class ImpPERSoftUpdateConfig(SoftUpdateConfig):
     _target_: str = "torchrl_impper.integrations.configs.make_soft_update"
 
 
-@dataclass
-class ImpPERScheduleHookConfig(HookConfig):
-    """Hydra configuration for :class:`~torchrl_impper.integrations.ImpPERScheduleHook`.
+# the schedule's options (after the buffer and the TD-error function, the trainer's), then the hook's
+ImpPERScheduleHookConfig = builds(
+    ImpPERSchedule,
+    skip=2,
+    bases=(HookConfig,),
+    extra=tuple(builds_fields(ImpPERScheduleHook, skip=2)),
+    target_path="torchrl_impper.integrations.ImpPERScheduleHook",
+    name="ImpPERScheduleHookConfig",
+    doc="""Hydra configuration for :class:`.ImpPERScheduleHook`.
 
-    The replay buffer and the TD-error function are the trainer's (taken at registration), so
-    the config holds the schedule only.
-    """
-
-    refit_every: int = MISSING  # K, optimisation steps between sweeps (paper: 1e4-1e5)
-    predict_every: int = MISSING  # D, optimisation steps between predictions (paper: 1e4)
-    sweep_batch_size: int = 1024  # items per forward pass of a sweep
-    device: Any = None  # where a sweep's batches go (the network's device)
-    sweep_fraction: float = 1.0  # f in (0, 1]: share of each fragment a sweep evaluates (1: all)
-    sweep_seed: int = 0  # seeds the sub-sampled sweeps' subsets (checkpointed)
-    log_diagnostics: bool = True  # sweep diagnostics into the trainer's log, as "impper/<name>"
-    _target_: str = "torchrl_impper.integrations.ImpPERScheduleHook"
+The replay buffer and the TD-error function are the trainer's (taken at registration), so
+the config holds the schedule's options and the hook's own.
+""",
+)
 
 
 CONFIGS = (

@@ -28,7 +28,6 @@ from tensordict import TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
 
 from torchrl_impper.replay import ImpPERSchedule
-from torchrl_impper.replay.checks import check_positive_int, check_sweep_fraction
 
 LOG_PREFIX = "impper/"
 
@@ -43,14 +42,14 @@ class ImpPERScheduleHook(TrainerHookBase):
             ``trainer.loss_module.td_error`` (:meth:`ImpPERLoss.td_error`).
 
     Keyword Args:
-        refit_every: K, optimisation steps between sweeps (the first step sweeps).
-        predict_every: D, optimisation steps between predictions.
-        sweep_batch_size: items per forward pass of a sweep.
-        device: where a sweep's batches go.
-        sweep_fraction, sweep_seed: sub-sampled sweeps (:class:`~torchrl_impper.ImpPERSchedule`).
         log_diagnostics: on a step that swept, log the sweep's diagnostics (``sum_ape``,
             ``exact_sum``, ...; ``estimated_sum``, ... at ``sweep_fraction < 1``) and the sweep
             count through the trainer's logger, each under ``"impper/<name>"``.
+        **schedule_options: :class:`~torchrl_impper.ImpPERSchedule`'s keyword arguments
+            (``refit_every`` and ``predict_every``, required; ``sweep_batch_size``, ``device``,
+            ``sweep_fraction``, ``sweep_seed``), checked now by
+            :meth:`ImpPERSchedule.check_options <torchrl_impper.ImpPERSchedule.check_options>`;
+            the schedule is built at :meth:`register`.
 
     Attributes:
         sweeps: sweeps run so far. ``last_sweep``: the latest sweep's diagnostics.
@@ -68,25 +67,12 @@ class ImpPERScheduleHook(TrainerHookBase):
         replay_buffer: Any | None = None,
         td_error_fn: Callable[[TensorDictBase], torch.Tensor] | None = None,
         *,
-        refit_every: int,
-        predict_every: int,
-        sweep_batch_size: int = 1024,
-        device: torch.device | str | None = None,
-        sweep_fraction: float = 1.0,
-        sweep_seed: int = 0,
         log_diagnostics: bool = True,
+        **schedule_options: Any,
     ) -> None:
         self.replay_buffer = replay_buffer
         self.td_error_fn = td_error_fn
-        # ImpPERSchedule's options, checked now (the schedule itself is built at register time)
-        self.schedule_options = {
-            "refit_every": check_positive_int("refit_every", refit_every),
-            "predict_every": check_positive_int("predict_every", predict_every),
-            "sweep_batch_size": check_positive_int("sweep_batch_size", sweep_batch_size),
-            "device": device,
-            "sweep_fraction": check_sweep_fraction(sweep_fraction),
-            "sweep_seed": sweep_seed,
-        }
+        self.schedule_options = ImpPERSchedule.check_options(**schedule_options)
         self.log_diagnostics = log_diagnostics
         self.schedule: ImpPERSchedule | None = None
         self.sweeps = 0

@@ -34,23 +34,8 @@ from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
 from torchrl_impper.objectives.adapters import loss_adapter
-from torchrl_impper.objectives.weights import (
-    effective_sample_size,
-    self_normalised_terms,
-    truncation,
-    weight_terms,
-)
-
-# correction -> the batch keys it reads (fields of ImpPERLoss._AcceptedKeys), in the order of
-# ImpPERLoss.in_keys; the weights of each are computed in ImpPERLoss._sample_weights
-CORRECTION_KEYS = {
-    "impper": ("stored_probability", "impper_state"),
-    "impper_sn": ("stored_probability", "impper_state"),
-    "per": ("priority_weight",),
-    "none": (),
-}
-CORRECTIONS = tuple(CORRECTION_KEYS)
-IMPPER_DIAGNOSTICS = ("w_mean", "w_max", "v_mean", "v_max", "clip_fraction")
+from torchrl_impper.objectives.corrections import CORRECTIONS
+from torchrl_impper.objectives.weights import effective_sample_size
 
 
 class ImpPERLoss(LossModule):
@@ -66,7 +51,8 @@ class ImpPERLoss(LossModule):
             target-network updaters the inner loss: ``HardUpdate(loss.loss_module, ...)``.
 
     Keyword Args:
-        correction: ``"impper"`` (default), ``"impper_sn"``, ``"per"`` or ``"none"``. The
+        correction: ``"impper"`` (default), ``"impper_sn"``, ``"per"`` or ``"none"``
+            (:data:`~torchrl_impper.objectives.corrections.CORRECTIONS`). The
             sampler must match: ``"impper"`` and ``"impper_sn"`` read what
             :class:`~torchrl_impper.ImpPERSampler` writes (``"impper_sn"`` needs no schedule: it
             reads neither :math:`\\tilde Z` nor :math:`\\min_q`, see
@@ -95,7 +81,7 @@ class ImpPERLoss(LossModule):
 
         priority_weight: NestedKey = "priority_weight"
         stored_probability: NestedKey = "stored_probability"
-        impper_state: NestedKey = "impper_state"  # columns: IMPPER_STATE_FIELDS
+        impper_state: NestedKey = "impper_state"  # columns: replay.sampler.IMPPER_STATE_FIELDS
 
     default_keys = _AcceptedKeys
 
@@ -109,7 +95,9 @@ class ImpPERLoss(LossModule):
         weight_actor: bool = False,
     ) -> None:
         if correction not in CORRECTIONS:
-            raise ValueError(f"correction must be one of {CORRECTIONS}, got correction={correction!r}.")
+            raise ValueError(
+                f"correction must be one of {tuple(CORRECTIONS)}, got correction={correction!r}."
+            )
         if tau_min < 0:
             raise ValueError(f"tau_min must be >= 0, got tau_min={tau_min}.")
         if tau_max is not None and tau_max < tau_min:
@@ -140,7 +128,8 @@ class ImpPERLoss(LossModule):
             loss_module.scalar_output_mode = "non_tensor"
         self.loss_module = loss_module
         self.adapter = adapter
-        self.correction = correction
+        self._correction_name = correction
+        self._correction = CORRECTIONS[correction]
         self.report_diagnostics = True
         self.tau_min = float(tau_min)
         self.tau_max = tau_max
@@ -160,13 +149,18 @@ class ImpPERLoss(LossModule):
                 del self._forward_pre_hooks[handle]
 
     @property
+    def correction(self) -> str:
+        """The correction's name (fixed at construction: the batch keys follow from it)."""
+        return self._correction_name
+
+    @property
     def priority_key(self) -> NestedKey:
         return self._inner_keys.priority
 
     @property
     def in_keys(self) -> list[NestedKey]:
         """The inner loss's keys plus the ones the correction reads from the batch."""
-        extra = [getattr(self.tensor_keys, name) for name in CORRECTION_KEYS[self.correction]]
+        extra = [getattr(self.tensor_keys, name) for name in self._correction.reads]
         return [*self.loss_module.in_keys, *extra]
 
     @property
@@ -174,12 +168,7 @@ class ImpPERLoss(LossModule):
         """The inner loss's outputs, then the diagnostics (when :attr:`report_diagnostics`)."""
         if not self.report_diagnostics:
             return list(self.loss_module.out_keys)
-        impper = "stored_probability" in CORRECTION_KEYS[self.correction]
-        return [
-            *self.loss_module.out_keys,
-            *("weight_mean", "weight_max", "ess"),
-            *(IMPPER_DIAGNOSTICS if impper else ()),
-        ]
+        return [*self.loss_module.out_keys, "weight_mean", "weight_max", "ess", *self._correction.diagnostics]
 
     def make_value_estimator(self, *args, **kwargs):
         """Forwards to the inner loss (``gamma`` and the estimator live there)."""
@@ -223,47 +212,11 @@ class ImpPERLoss(LossModule):
     def _sample_weights(
         self, tensordict: TensorDictBase, abs_td: torch.Tensor, parts: bool
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor] | None]:
-        """The weights ``u`` and, for Imp-PER with ``parts``, the diagnostics of their parts.
-
-        No ``no_grad`` context is needed: ``abs_td`` is detached and the sampler's entries carry
-        no graph, so ``u`` is a constant for autograd as it is.
-        """
-        keys = self.tensor_keys
-        if self.correction == "none":
-            return torch.ones_like(abs_td), None
-        if self.correction == "per":
-            weight = tensordict.get(keys.priority_weight, None)
-            if weight is None:
-                raise KeyError(
-                    f"ImpPERLoss(correction='per') needs {keys.priority_weight!r} in the batch: "
-                    "sample with torchrl.data.PrioritizedSampler (or torchrl_impper.LaBERSampler)."
-                )
-            return weight.reshape(-1).to(abs_td.dtype), None
-        stored = tensordict.get(keys.stored_probability, None)
-        if stored is None:
-            raise KeyError(
-                f"ImpPERLoss(correction={self.correction!r}) needs {keys.stored_probability!r} in the "
-                "batch: sample with torchrl_impper.ImpPERSampler (and its TimestampWriter)."
-            )
-        if stored.ndim != 1:
-            stored = stored.reshape(-1)
-        # the columns of IMPPER_STATE_FIELDS, in order (tests/unit/test_loss.py checks it)
-        predicted_sum, min_q, alpha, eps, beta = tensordict.get(keys.impper_state).unbind(-1)
-        tau_max = truncation(abs_td, self.tau_max)
-        if self.correction == "impper":
-            _, ratio, w, v = weight_terms(
-                abs_td, stored, predicted_sum, min_q, alpha, eps, beta, self.tau_min, tau_max
-            )
-            weight = (w * v).to(abs_td.dtype)
-        else:  # impper_sn: Z~ and min_q are not read
-            ratio, w, v, weight = self_normalised_terms(
-                abs_td, stored, alpha, eps, beta, self.tau_min, tau_max
-            )
-            weight = weight.to(abs_td.dtype)
-        if not parts:
-            return weight, None
-        clipped = (ratio < self.tau_min) | (ratio > tau_max)
-        return weight, {"w": w, "v": v, "clipped": clipped}
+        """The weights ``u`` and, with ``parts``, the diagnostics of their parts (the correction's
+        weight function, :mod:`~torchrl_impper.objectives.corrections`)."""
+        return self._correction.weights(
+            self.tensor_keys, tensordict, abs_td, self.tau_min, self.tau_max, parts
+        )
 
     @staticmethod
     @torch.no_grad()

@@ -18,6 +18,7 @@ Call ``step()`` before sampling the iteration's batch (the paper's order).
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from typing import Any
@@ -157,13 +158,41 @@ class ImpPERSchedule(_SweepingSchedule):
                 "ImpPERSchedule needs a buffer sampled by torchrl_impper.ImpPERSampler, got "
                 f"{sampler_type.__name__}."
             )
+        options = self.check_options(
+            refit_every=refit_every,
+            predict_every=predict_every,
+            sweep_batch_size=sweep_batch_size,
+            device=device,
+            sweep_fraction=sweep_fraction,
+            sweep_seed=sweep_seed,
+        )
         super().__init__(replay_buffer, td_error_fn, sweep_batch_size=sweep_batch_size, device=device)
-        self.refit_every = check_positive_int("refit_every", refit_every)
-        self.predict_every = check_positive_int("predict_every", predict_every)
-        self._sweep_fraction = check_sweep_fraction(sweep_fraction)
-        if isinstance(sweep_seed, bool) or int(sweep_seed) != sweep_seed:
-            raise ValueError(f"sweep_seed must be an integer, got sweep_seed={sweep_seed!r}.")
-        self.generator = torch.Generator().manual_seed(int(sweep_seed))
+        self.refit_every, self.predict_every = options["refit_every"], options["predict_every"]
+        self._sweep_fraction = options["sweep_fraction"]
+        self.generator = torch.Generator().manual_seed(options["sweep_seed"])
+
+    @classmethod
+    def check_options(cls, **options: Any) -> dict[str, Any]:
+        """The keyword arguments of the constructor, checked, with its defaults filled in: a
+        ``TypeError`` names a missing or unknown one, a ``ValueError`` a bad value. For callers
+        that build the schedule later, once the buffer exists (``ImpPERScheduleHook``)."""
+        try:
+            bound = inspect.signature(cls).bind(None, None, **options)
+        except TypeError as err:
+            raise TypeError(f"ImpPERSchedule: {err}") from None
+        bound.apply_defaults()
+        given = bound.arguments
+        seed = given["sweep_seed"]
+        if isinstance(seed, bool) or int(seed) != seed:
+            raise ValueError(f"sweep_seed must be an integer, got sweep_seed={seed!r}.")
+        return {
+            "refit_every": check_positive_int("refit_every", given["refit_every"]),
+            "predict_every": check_positive_int("predict_every", given["predict_every"]),
+            "sweep_batch_size": check_positive_int("sweep_batch_size", given["sweep_batch_size"]),
+            "device": given["device"],
+            "sweep_fraction": check_sweep_fraction(given["sweep_fraction"]),
+            "sweep_seed": int(seed),
+        }
 
     @property
     def sweep_fraction(self) -> float:

@@ -21,7 +21,6 @@ out: their defaults live here and nowhere else.
 
 from __future__ import annotations
 
-import inspect
 import os
 from dataclasses import dataclass, field
 from functools import partial
@@ -31,6 +30,7 @@ from hydra.core.config_store import ConfigStore
 from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from torchrl_impper.config_nodes import constructor_signature
 from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.replay.checks import check_sweep_fraction
@@ -294,12 +294,6 @@ def validate(cfg: Any) -> None:
         except ValueError as err:
             raise ValueError(f"replay.schedule: {err}") from None
     _validate_distribution(cfg)
-
-
-def constructor_signature(target: Any) -> inspect.Signature:
-    """The signature a ``_target_`` is called with (a class's ``__init__``: TorchRL's samplers
-    define ``__new__(cls, *args, **kwargs)``, which ``inspect.signature(cls)`` would report)."""
-    return inspect.signature(target.__init__ if isinstance(target, type) else target)
 
 
 def _validate_components(replay: DictConfig) -> None:
