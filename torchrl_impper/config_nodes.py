@@ -1,5 +1,6 @@
-"""Hydra ``_target_`` dataclasses derived from constructor signatures (in the style of
-hydra-zen's ``builds``), so a constructor's defaults have one owner: the constructor.
+"""Where the YAML configs live (:data:`CONFIG_DIR`), and Hydra ``_target_`` dataclasses derived
+from constructor signatures (in the style of hydra-zen's ``builds``), so that a constructor's
+defaults have one owner: the constructor.
 
 :func:`builds` turns each parameter into a field of the same name, typed where Hydra can check
 the annotation (``int``, ``float``, ``bool``, ``str``, and those or ``None``) and ``Any``
@@ -19,9 +20,21 @@ from __future__ import annotations
 
 import inspect
 from dataclasses import field, make_dataclass
+from pathlib import Path
 from typing import Any, Optional
 
 from omegaconf import MISSING
+
+
+def _config_dir() -> str:
+    """``configs/`` as installed inside the package (a wheel: ``torchrl_impper/configs``, setup.py),
+    else the repository's top-level ``configs/`` beside the package (a checkout, ``pip install -e``)."""
+    package = Path(__file__).resolve().parent
+    installed = package / "configs"
+    return str(installed if (installed / "config.yaml").is_file() else package.parent / "configs")
+
+
+CONFIG_DIR = _config_dir()
 
 # annotation text (the package uses postponed annotations) -> the type Hydra checks
 _HYDRA_TYPES: dict[str, Any] = {kind.__name__: kind for kind in (int, float, bool, str)}

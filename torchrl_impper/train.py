@@ -33,20 +33,10 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
 from torchrl_impper.trainers.resume import is_resume, restored_config, resume_arguments
-
-
-def _config_dir() -> str:
-    """``configs/`` as installed inside the package (a wheel: ``torchrl_impper/configs``, setup.py),
-    else the repository's top-level ``configs/`` beside the package (a checkout, ``pip install -e``)."""
-    package = Path(__file__).resolve().parent
-    installed = package / "configs"
-    return str(installed if (installed / "config.yaml").is_file() else package.parent / "configs")
-
-
-CONFIG_DIR = _config_dir()
 
 register_configs()
 

@@ -4,6 +4,9 @@
 # the paper's values.
 defaults:
   - base
+  - /impper_sampler_node@sampler     # ImpPERSampler's arguments with its defaults (num_fragments, rho_sum, ...)
+  - /impper_schedule_node@schedule   # ImpPERSchedule's (sweep_fraction, ...)
+  - /impper_loss_node@loss           # ImpPERLoss's (tau_min, tau_max)
   - _self_
 
 name: impper
@@ -14,12 +17,9 @@ sampler:
   alpha: ${..alpha}
   beta: ${..beta}
   eps: ${..eps}
-  num_fragments: 16         # M, rows per sweep (paper: not given)
-  rho_sum: 0.3              # rho_1, paper
-  rho_min: 0.3              # rho_2, paper
-  feature: timestamp        # paper: x2 = sum of timestamps; "age" = sum of ages
-  stamp: last_write         # tau_i = step of the last priority write
-  history: 4                # sweeps of fragment rows kept for the least squares
+  # and ImpPERSampler's own defaults: num_fragments (M, rows per sweep; paper: not given), rho_sum
+  # and rho_min (rho_1, rho_2 = 0.3, paper), feature (timestamp: x2 = sum of timestamps, paper;
+  # age), stamp (last_write: tau_i = step of the last priority write), history (sweeps of rows kept)
 writer:
   _target_: torchrl_impper.TimestampWriter
   _partial_: true
@@ -30,14 +30,13 @@ schedule:
   predict_every: ${..predict_every}
   sweep_batch_size: ${..sweep_batch_size}
   device: ${device}         # the sweep's batches go where the network is
-  sweep_fraction: 1.0       # f in (0, 1]: share of each fragment a sweep evaluates; < 1 estimates
-                            # each fragment's fresh sum from a uniform random subset (unbiased,
-                            # cost ~ f). 1: f = 0.1 meets the cost target on the Pong CNN but its
-                            # accuracy is not shown (docs/benchmarks.md, "Sub-sampled sweeps")
   sweep_seed: ${seed}       # seeds the subset draws (checkpointed with the schedule)
+  # sweep_fraction (ImpPERSchedule's default 1): f in (0, 1], the share of each fragment a sweep
+  # evaluates; < 1 estimates each fragment's fresh sum from a uniform random subset (unbiased,
+  # cost ~ f). f = 0.1 meets the cost target on the Pong CNN but its accuracy is not shown
+  # (docs/benchmarks.md, "Sub-sampled sweeps")
 loss:
   _target_: torchrl_impper.ImpPERLoss
   _partial_: true           # the algorithm hands its TorchRL loss over
   correction: impper        # w * v, eq. 12
-  tau_min: 0.0              # lower truncation of w, paper
-  tau_max: null             # upper truncation of w; null = sqrt(batch_size), paper
+  # tau_min, tau_max (ImpPERLoss's defaults 0 and null = sqrt(batch_size), paper): truncation of w

@@ -6,6 +6,7 @@
 # shows whether the sum model earns its cost.
 defaults:
   - base
+  - /impper_loss_node@loss           # ImpPERLoss's arguments with its defaults (tau_min, tau_max)
   - _self_
 
 name: impper_sn
@@ -24,6 +25,4 @@ schedule:
 loss:
   _target_: torchrl_impper.ImpPERLoss
   _partial_: true
-  correction: impper_sn
-  tau_min: 0.0              # truncation of the self-normalised ratio, as replay=impper
-  tau_max: null             # null = sqrt(batch_size)
+  correction: impper_sn       # tau_min, tau_max truncate the self-normalised ratio, as replay=impper

@@ -6,14 +6,15 @@
 # replay.backend=local (the draw runs the learner's network).
 defaults:
   - base
+  - /laber_sampler_node@sampler      # LaBERSampler's arguments with its defaults (factor)
   - _self_
 
 name: laber
 sampler:
   _target_: torchrl_impper.LaBERSampler
   _partial_: true
-  factor: 4                 # m: the large batch is m x batch_size (paper: 4 on Atari and MinAtar)
-  eps: ${..eps}
+  eps: ${..eps}             # and factor (LaBERSampler's default 4 = m, the paper's on Atari and
+                            # MinAtar): the large batch is m x batch_size
 writer:
   _target_: torchrl_impper.TimestampWriter
   _partial_: true

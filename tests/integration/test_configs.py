@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import pytest
-from hydra.utils import get_object, instantiate
+from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
-from torchrl_impper.replay.baselines import REPLAY_SCHEMES as PYTHON_SCHEMES
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
 GROUPS = {
@@ -65,19 +62,6 @@ def test_every_replay_node_matches_its_class():
     read_by_the_trainer = {"name", "batch_size", "beta_end", "backend", "n_steps", "memory"}
     shared = set(OmegaConf.load(CONFIGS / "replay" / "base.yaml")) - set(REPLAY_COMPONENTS)
     assert shared - read_by_the_trainer == interpolated
-
-
-@pytest.mark.parametrize("scheme", sorted(PYTHON_SCHEMES))
-def test_each_yaml_scheme_agrees_with_the_python_table(scheme):
-    """``configs/replay/<name>.yaml`` and ``make_replay_buffer``'s table build the same classes."""
-    replay, row = compose_config(f"replay={scheme}").replay, PYTHON_SCHEMES[scheme]
-    assert instantiate(replay.sampler).func is row.sampler
-    assert instantiate(replay.loss).keywords["correction"] == row.correction
-    schedule = instantiate(replay.schedule)
-    if isinstance(schedule, partial):
-        assert schedule.func is row.schedule
-    else:  # the no-op schedule, built at once
-        assert type(schedule) is type(row.schedule(None, None))
 
 
 def test_one_eps_reaches_every_sampler_that_takes_one():

@@ -1,12 +1,7 @@
 """Replay: writer (clock, timestamps) -> storage (FrameStorage: image frames once, uint8) ->
 sampler (PER; owns the estimator of Z~) -> schedule."""
 
-from torchrl_impper.replay.baselines import (
-    CORRECTIONS,
-    REPLAY_KINDS,
-    make_replay_buffer,
-    make_schedule,
-)
+from torchrl_impper.replay.baselines import REPLAY_KINDS, make_replay_buffer, make_schedule, scheme_config
 from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
@@ -22,7 +17,6 @@ from torchrl_impper.replay.timestamps import SlotTimestamps
 from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
 
 __all__ = [
-    "CORRECTIONS",
     "REPLAY_KINDS",
     "TIMESTAMP_KEY",
     "IMPPER_STATE_FIELDS",
@@ -40,5 +34,6 @@ __all__ = [
     "impper_state",
     "make_replay_buffer",
     "make_schedule",
+    "scheme_config",
     "sweep_td_error",
 ]

@@ -1,4 +1,4 @@
-"""The replay schemes compared, for code that builds them without Hydra.
+"""The replay schemes compared, for code that builds them without the Hydra app.
 
 =========  ==========================  =========================  ==============================
 scheme     sampler                     schedule                   loss correction
@@ -11,84 +11,69 @@ impper_sn  ``ImpPERSampler``           none                       ``"impper_sn"`
 laber      ``LaBERSampler``            gives it ``td_error``      ``"per"`` (LaBER-mean weights)
 =========  ==========================  =========================  ==============================
 
-Every scheme writes with :class:`TimestampWriter`, so every stored item carries its timestamp
-and the clock is checkpointed the same way whatever the scheme.
-
-The table is :data:`REPLAY_SCHEMES`; :func:`make_replay_buffer` and :func:`make_schedule` read it
-and nothing else. The trainer does not use this module: it builds each scheme from its
-``configs/replay/<name>.yaml`` (``_target_`` nodes naming the same classes;
-``tests/integration/test_configs.py`` checks that the two agree). A new scheme for the trainer is
-one YAML file and its class; a row here only makes it reachable by name from Python too.
+A scheme is one file, ``configs/replay/<name>.yaml`` on ``configs/replay/base.yaml``: ``_target_``
+nodes for its storage, sampler, writer, schedule and loss. The trainer composes it with Hydra;
+:func:`make_replay_buffer` and :func:`make_schedule` read the same file (:func:`scheme_config`)
+and build its nodes with ``hydra.utils.instantiate``, so a new scheme is one YAML file (and its
+classes) for both. Every scheme writes with :class:`TimestampWriter`, so every stored item carries
+its timestamp and the clock is checkpointed the same way whatever the scheme.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import re
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import torch
-from torchrl.data import (
-    LazyTensorStorage,
-    PrioritizedSampler,
-    RandomSampler,
-    Storage,
-    TensorDictReplayBuffer,
-)
-from torchrl.data.replay_buffers.samplers import Sampler
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from torchrl.data import Storage, TensorDictReplayBuffer
 
-from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
-from torchrl_impper.replay.sampler import ImpPERSampler
-from torchrl_impper.replay.schedule import (
-    ImpPERSchedule,
-    RealPrioritySchedule,
-    ReplaySchedule,
-    TDErrorFn,
-)
-from torchrl_impper.replay.writer import TimestampWriter
+from torchrl_impper.config_nodes import CONFIG_DIR
+from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn
+
+SCHEMES_DIR = Path(CONFIG_DIR) / "replay"
+REPLAY_KINDS = tuple(sorted(path.stem for path in SCHEMES_DIR.glob("*.yaml") if path.stem != "base"))
+# the app-level values scheme nodes interpolate (``${device}``, ``${seed}``), outside the app: the
+# constructors' own defaults (no device; seed 0)
+_APP_VALUES = {"device": None, "seed": 0}
+_READ_DEFAULTS = re.compile(r"_self_|/\w+_node@\w+")  # after base: the constructors' defaults
 
 
-def _no_schedule(replay_buffer: TensorDictReplayBuffer, td_error_fn: TDErrorFn) -> ReplaySchedule:
-    """Uniform replay and PER keep nothing between steps."""
-    return ReplaySchedule()
+def scheme_config(kind: str, **fields: Any) -> DictConfig:
+    """``configs/replay/<kind>.yaml`` on ``base.yaml``, as the trainer composes it, with the shared
+    ``fields`` set (``capacity=``, ``alpha=``, ...).
 
+    A scheme's other defaults entries (``/impper_sampler_node@sampler``, ...) add its
+    constructors' own defaults, which the constructors apply anyway, so they are not read here.
 
-@dataclass(frozen=True)
-class ReplayScheme:
-    """What one scheme is made of.
-
-    Attributes:
-        sampler: the sampler class; a prioritized one is built as
-            ``sampler(capacity, alpha=, beta=, eps=, **options)``, another as ``sampler(**options)``.
-        prioritized: whether the sampler takes PER's ``max_capacity, alpha, beta, eps``.
-        schedule: called as ``schedule(replay_buffer, td_error_fn, **options)``.
-        correction: the ``ImpPERLoss`` correction that matches the sampler.
+    Examples:
+        >>> scheme_config("oracle", capacity=500).sampler.max_capacity
+        500
     """
-
-    sampler: type[Sampler]
-    prioritized: bool
-    schedule: Callable[..., ReplaySchedule]
-    correction: str
-
-
-REPLAY_SCHEMES = {
-    "uniform": ReplayScheme(RandomSampler, False, _no_schedule, "none"),
-    "per": ReplayScheme(PrioritizedSampler, True, _no_schedule, "per"),
-    "oracle": ReplayScheme(PrioritizedSampler, True, RealPrioritySchedule, "per"),
-    "impper": ReplayScheme(ImpPERSampler, True, ImpPERSchedule, "impper"),
-    "impper_sn": ReplayScheme(ImpPERSampler, True, _no_schedule, "impper_sn"),
-    "laber": ReplayScheme(LaBERSampler, False, LaBERSchedule, "per"),
-}
-REPLAY_KINDS = tuple(REPLAY_SCHEMES)
-CORRECTIONS = {kind: scheme.correction for kind, scheme in REPLAY_SCHEMES.items()}
-
-
-def _scheme(kind: str) -> ReplayScheme:
-    scheme = REPLAY_SCHEMES.get(kind)
-    if scheme is None:
+    if kind not in REPLAY_KINDS:
         raise ValueError(f"replay kind must be one of {REPLAY_KINDS}, got {kind!r}.")
-    return scheme
+    scheme = OmegaConf.load(SCHEMES_DIR / f"{kind}.yaml")
+    defaults = [str(entry) for entry in scheme.pop("defaults")]
+    if defaults[:1] != ["base"] or not all(_READ_DEFAULTS.fullmatch(entry) for entry in defaults[1:]):
+        raise ValueError(
+            f"configs/replay/{kind}.yaml: defaults {defaults} are not [base, /<component>_node@<component>"
+            ", ..., _self_], the entries scheme_config reads"
+        )
+    base = OmegaConf.load(SCHEMES_DIR / "base.yaml")
+    unknown = set(fields) - set(base)
+    if unknown:
+        raise ValueError(f"{sorted(unknown)} are not fields of configs/replay/base.yaml: {sorted(base)}")
+    root = OmegaConf.create({"replay": OmegaConf.merge(base, scheme, fields), **_APP_VALUES})
+    return root.replay
+
+
+def _interpolated(node: DictConfig, name: str) -> bool:
+    """Whether ``node`` takes the shared field ``name`` (``key: ${..name}``)."""
+    raw = OmegaConf.to_container(node, resolve=False)
+    return f"${{..{name}}}" in raw.values()
 
 
 def make_replay_buffer(
@@ -96,8 +81,8 @@ def make_replay_buffer(
     capacity: int,
     *,
     batch_size: int,
-    alpha: float = 0.6,
-    beta: float = 0.4,
+    alpha: float | None = None,
+    beta: float | None = None,
     eps: float | None = None,
     storage: Storage | None = None,
     generator: torch.Generator | None = None,
@@ -105,12 +90,13 @@ def make_replay_buffer(
     buffer_options: dict[str, Any] | None = None,
     **sampler_options: Any,
 ) -> TensorDictReplayBuffer:
-    """A ``TensorDictReplayBuffer`` for ``kind``; ``sampler_options`` go to its sampler (e.g.
-    :class:`ImpPERSampler`'s ``num_fragments``).
+    """A ``TensorDictReplayBuffer`` for the scheme ``kind``; ``sampler_options`` go to its sampler
+    (e.g. :class:`ImpPERSampler`'s ``num_fragments``).
 
-    ``eps=None`` keeps the sampler's own default (TorchRL's ``1e-8``); the trainer passes the
-    config's ``replay.eps`` (``configs/replay/base.yaml``). ``alpha`` and ``beta`` apply to the
-    prioritized schemes only; ``eps`` to those and to ``laber``.
+    ``alpha`` and ``beta`` default to ``configs/replay/base.yaml``'s (0.6, 0.4) and reach the
+    prioritized samplers; ``eps=None`` keeps the sampler's own default (TorchRL's ``1e-8``; the
+    trainer passes the config's ``replay.eps``). A value the scheme's sampler does not take
+    (``eps`` for uniform replay, ``alpha`` for LaBER) raises ``ValueError``.
 
     Storage, sampler and writer are handed to ``buffer_class`` as constructors, which TorchRL's
     buffers call; ``buffer_options`` go to ``buffer_class`` too. With
@@ -122,22 +108,20 @@ def make_replay_buffer(
         >>> type(rb.sampler).__name__, type(rb.writer).__name__
         ('ImpPERSampler', 'TimestampWriter')
     """
-    scheme = _scheme(kind)
-    if scheme.prioritized:
-        eps_option = {} if eps is None else {"eps": eps}
-        sampler_options = {
-            "max_capacity": capacity,
-            "alpha": alpha,
-            "beta": beta,
-            **eps_option,
-            **sampler_options,
-        }
-    elif eps is not None:  # LaBER's offset; uniform replay has none and refuses it
-        sampler_options = {"eps": eps, **sampler_options}
+    given = {
+        name: value for name, value in (("alpha", alpha), ("beta", beta), ("eps", eps)) if value is not None
+    }
+    replay = scheme_config(kind, capacity=capacity, batch_size=batch_size, **given)
+    sampler = replay.sampler
+    for name in given:
+        if not _interpolated(sampler, name):
+            raise ValueError(f"replay kind {kind!r}: its sampler ({sampler._target_}) takes no {name}")
+    if eps is None and "eps" in sampler:
+        del sampler["eps"]  # the sampler's own default
     return buffer_class(
-        storage=storage if storage is not None else partial(LazyTensorStorage, capacity),
-        sampler=partial(scheme.sampler, **sampler_options),
-        writer=TimestampWriter,
+        storage=storage if storage is not None else instantiate(replay.storage),
+        sampler=instantiate(sampler, **sampler_options),
+        writer=instantiate(replay.writer),
         batch_size=batch_size,
         generator=generator,
         **(buffer_options or {}),
@@ -147,13 +131,15 @@ def make_replay_buffer(
 def make_schedule(
     kind: str, replay_buffer: TensorDictReplayBuffer, td_error_fn: TDErrorFn, **options: Any
 ) -> ReplaySchedule:
-    """The per-step schedule for ``kind``; ``options`` go to its class (``impper``:
-    ``refit_every``, ``predict_every``; ``oracle``: ``refresh_every``; both: ``sweep_batch_size``,
-    ``device``). Uniform replay and PER get the no-op :class:`ReplaySchedule` and take no options.
+    """The per-step schedule of the scheme ``kind``, given the buffer and the TD-error function;
+    ``options`` go to its class (``impper``: ``refit_every``, ``predict_every``; ``oracle``:
+    ``refresh_every``; ...), the rest are ``configs/replay/base.yaml``'s. Uniform replay and PER
+    get the no-op :class:`ReplaySchedule`, which takes no options.
 
     Examples:
         >>> rb = make_replay_buffer("oracle", 100, batch_size=8)
         >>> type(make_schedule("oracle", rb, lambda batch: batch["td_error"], refresh_every=5)).__name__
         'RealPrioritySchedule'
     """
-    return _scheme(kind).schedule(replay_buffer, td_error_fn, **options)
+    made = instantiate(scheme_config(kind).schedule, **options)
+    return made(replay_buffer, td_error_fn) if isinstance(made, partial) else made

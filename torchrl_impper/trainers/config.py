@@ -30,9 +30,11 @@ from hydra.core.config_store import ConfigStore
 from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from torchrl_impper.config_nodes import constructor_signature
+from torchrl_impper.config_nodes import builds, constructor_signature
 from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.envs import ENV_MAKERS
+from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler
 from torchrl_impper.replay.checks import check_sweep_fraction
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
@@ -202,16 +204,31 @@ def _path_part(text: str) -> str:
     return str(text).replace("/", "-")
 
 
+_PARTIAL = (("_partial_", bool, field(default=True)),)  # the buffer (or the trainer) calls them
+# Replay components whose options a scheme's YAML exposes with their constructor's defaults: each
+# YAML takes the node in its defaults (``/impper_sampler_node@sampler``) and sets only what it
+# interpolates, so the constructor stays the one owner of every default.
+COMPONENT_NODES = {
+    "impper_sampler_node": builds(ImpPERSampler, exclude=("dtype",), extra=_PARTIAL),
+    "laber_sampler_node": builds(LaBERSampler, exclude=("priority_fn",), extra=_PARTIAL),
+    "impper_schedule_node": builds(ImpPERSchedule, skip=2, extra=_PARTIAL),
+    # weight_actor is the algorithm's (algo.weight_actor): the trainer passes it
+    "impper_loss_node": builds(ImpPERLoss, skip=1, exclude=("weight_actor",), extra=_PARTIAL),
+}
+
+
 def register_configs() -> None:
-    """The schemas in Hydra's ConfigStore, and the resolver the run folder's name uses
-    (``${impper.path_part:${env.name}}``: ``ALE/Pong-v5`` -> ``ALE-Pong-v5``)."""
+    """The schemas and :data:`COMPONENT_NODES` in Hydra's ConfigStore, and the resolver the run
+    folder's name uses (``${impper.path_part:${env.name}}``: ``ALE/Pong-v5`` -> ``ALE-Pong-v5``)."""
     OmegaConf.register_new_resolver("impper.path_part", _path_part, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
-    # outside the algo group (configs/algo/<name>.yaml takes /algo_<name>_schema@_here_), so
-    # that --help lists only the algorithms among the algo choices
+    # outside any group (configs/algo/<name>.yaml takes /algo_<name>_schema@_here_), so that
+    # --help lists only the algorithms among the algo choices, and no component group
     for name, schema in (("dqn", DQNConfig), ("ddpg", DDPGConfig), ("td3", TD3Config), ("sac", SACConfig)):
         store.store(name=f"algo_{name}_schema", node=schema)
+    for name, node in COMPONENT_NODES.items():
+        store.store(name=name, node=node)
 
 
 def _check(condition: bool, message: str) -> None:
