@@ -21,6 +21,8 @@ TorchRL's ``priority_weight`` is not computed: the loss computes Imp-PER's weigh
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +36,25 @@ from torchrl_impper.replay.estimator import FreshSumEstimator, full_sweep, subsa
 from torchrl_impper.replay.staleness import staleness
 from torchrl_impper.replay.timestamps import SlotTimestamps
 
-FEATURES = ("timestamp", "age")
+
+@dataclass(frozen=True)
+class Feature:
+    """One choice of the sum model's :math:`x_2`, read from the slots' timestamps :math:`\\tau_i`.
+
+    Attributes:
+        total: ``(timestamps, stamp_sum) -> x2`` of the whole memory, in O(1) from the running
+            stamp sum.
+        per_slot: ``(timestamps, stamps) ->`` the per-slot terms, which a sweep sums per fragment.
+    """
+
+    total: Callable[[SlotTimestamps, float], float]
+    per_slot: Callable[[SlotTimestamps, np.ndarray], np.ndarray]
+
+
+FEATURES = {  # the sampler's ``feature`` argument
+    "timestamp": Feature(lambda ts, total: total, lambda ts, stamps: stamps),  # paper: sum of tau_i
+    "age": Feature(lambda ts, total: ts.clock * ts.size - total, lambda ts, stamps: ts.clock - stamps),
+}
 STAMP_SOURCES = ("last_write", "insertion")
 IMPPER_STATE_FIELDS = ("predicted_sum", "min_q", "alpha", "eps", "beta")
 
@@ -124,7 +144,7 @@ class ImpPERSampler(PrioritizedSampler):
         if not (eps > 0 and np.isfinite(eps)):
             raise ValueError(f"eps must be a finite number > 0, got eps={eps}.")
         if feature not in FEATURES:
-            raise ValueError(f"feature must be one of {FEATURES}, got feature={feature!r}.")
+            raise ValueError(f"feature must be one of {tuple(FEATURES)}, got feature={feature!r}.")
         if stamp not in STAMP_SOURCES:
             raise ValueError(f"stamp must be one of {STAMP_SOURCES}, got stamp={stamp!r}.")
         self.estimator = FreshSumEstimator(
@@ -255,12 +275,11 @@ class ImpPERSampler(PrioritizedSampler):
     def feature_sum(self) -> float:
         """:math:`x_2`: the timestamp sum, or the age sum :math:`t\\,n - \\sum_i \\tau_i`."""
         ts = self._timestamps
-        total = ts.stamp_sum(self.stamp)
-        return float(total if self.feature == "timestamp" else ts.clock * ts.size - total)
+        return float(FEATURES[self.feature].total(ts, ts.stamp_sum(self.stamp)))
 
     def _slot_features(self) -> np.ndarray:
-        stamps = self._timestamps.stamps(self.stamp).astype(np.float64)
-        return stamps if self.feature == "timestamp" else self._timestamps.clock - stamps
+        ts = self._timestamps
+        return FEATURES[self.feature].per_slot(ts, ts.stamps(self.stamp).astype(np.float64))
 
     # ----------------------------------------------------------------------------- writes
     def record_insertion(self, index: int | torch.Tensor, stamps: np.ndarray) -> None:
