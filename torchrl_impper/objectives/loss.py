@@ -1,7 +1,7 @@
 """The loss wrapper: per-sample TorchRL loss, reduced with the replay correction.
 
-``ImpPERLoss`` wraps a TorchRL off-policy loss (DQN, DDPG, TD3, TD3-BC, SAC, discrete SAC, TQC,
-CrossQ, REDQ, IQL, CQL, discrete CQL: see :mod:`torchrl_impper.objectives.adapters`), runs it per
+``ImpPERLoss`` wraps a TorchRL off-policy loss (any with an entry in the table of
+:mod:`torchrl_impper.objectives.adapters`, its subclasses included), runs it per
 sample (``reduction="none"``, TorchRL's own PER weighting switched off) and reduces each weighted
 loss key (the critic's; the actor's with ``weight_actor=True``) as
 
