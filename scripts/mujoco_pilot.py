@@ -27,22 +27,33 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from data_utilization import CELLS, MUJOCO_REPLAYS
+from hydra import compose, initialize_config_dir
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
+from torchrl_impper.config_nodes import CONFIG_DIR
+from torchrl_impper.trainers.config import register_configs
 
 ROOT = Path(__file__).resolve().parents[1]
-INIT, EVAL_EPISODES, EVAL_MAX_STEPS = 10_000, 10, 1_000  # experiment=paper_mujoco
+
+
+def cell_config(overrides: list[str]):
+    """The config a study run of the cell composes (its warm-up, budget and evaluation cadence)."""
+    register_configs()
+    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
 
 
 def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
     cell = CELLS[cell_name]
     run_dir = workdir / cell_name / replay
+    study = cell_config([*cell.overrides, f"replay={replay}"])
+    init, budget = study.collector.init_random_frames, study.collector.total_frames
     overrides = [
         *cell.overrides,
         f"replay={replay}",
         "seed=0",
-        f"collector.total_frames={INIT + steps}",
+        f"collector.total_frames={init + steps}",
         f"eval.every_frames={steps}",
         "eval.stop_return=null",
         "checkpoint.every_frames=0",
@@ -53,13 +64,11 @@ def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
         raise RuntimeError(f"{cell_name}/{replay} failed:\n{proc.stderr[-3000:]}")
     frames, seconds = read_scalars(run_dir)["time/train_seconds"]
     at = dict(zip(frames.tolist(), seconds.tolist(), strict=True))
-    random_ms = 1e3 * at[INIT] / INIT
-    update_ms = 1e3 * (at[INIT + steps] - at[INIT]) / steps
-    budget = int(next(o for o in cell.overrides if o.startswith("collector.total_frames=")).split("=")[1])
-    evals = budget // int(1e4)  # experiment=paper_mujoco evaluates every 1e4 frames
-    projected = (
-        INIT * random_ms + (budget - INIT) * update_ms + evals * EVAL_EPISODES * EVAL_MAX_STEPS * random_ms
-    ) / 1e3
+    random_ms = 1e3 * at[init] / init
+    update_ms = 1e3 * (at[init + steps] - at[init]) / steps
+    evals = budget // study.eval.every_frames
+    eval_frames = evals * study.eval.episodes * study.eval.max_steps
+    projected = (init * random_ms + (budget - init) * update_ms + eval_frames * random_ms) / 1e3
     return {
         "cell": cell_name,
         "replay": replay,
