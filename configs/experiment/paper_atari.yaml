@@ -23,7 +23,7 @@ replay:
   refit_every: 100_000      # K, section 4.1
   predict_every: 10_000     # D, section 4.1
   refresh_every: 100_000    # oracle: one sweep per K (the paper's ATDC-PER refreshes every step)
-  sweep_batch_size: 4096    # rho_1 = rho_2 = 0.3 (section 4.1) are replay/impper.yaml's defaults
+  sweep_batch_size: 4096    # rho_1 = rho_2 = 0.3 (section 4.1) are ImpPERSampler's defaults
 collector:
   total_frames: 15_000_000  # agent steps (1.5e7, Tables 5-7)
   frames_per_batch: 4

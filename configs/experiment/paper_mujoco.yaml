@@ -24,7 +24,7 @@ replay:
   beta: 0.4                 # Table 2, 0.4 -> 1.0
   beta_end: 1.0             # Table 2
   refit_every: 10_000       # K, section 4.1 ("training period of the prediction model ... 10^4")
-  predict_every: 10_000     # D, section 4.1 (rho_1 = rho_2 = 0.3: replay/impper.yaml)
+  predict_every: 10_000     # D, section 4.1 (rho_1 = rho_2 = 0.3: ImpPERSampler's defaults)
   refresh_every: 10_000     # the oracle's R (not in the paper; issue #20's study uses 100)
 collector:
   total_frames: 1_000_000   # Fig. 14 plots about 1e6 steps
