@@ -41,6 +41,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_impper._torchrl_compat import storage_data
 from torchrl_impper.analysis.machine import environment, rss_bytes
 from torchrl_impper.replay import FrameStorage
 from torchrl_impper.train import CONFIG_DIR
@@ -62,7 +63,7 @@ def compose_config_from(overrides: list[str]):
 
 def storage_bytes(storage) -> int:
     """Bytes the storage holds: its tensors, plus a frame memory's frames."""
-    held = sum(t.numel() * t.element_size() for t in storage._storage.values(True, True))
+    held = sum(t.numel() * t.element_size() for t in storage_data(storage).values(True, True))
     return held + (storage.frame_bytes() if isinstance(storage, FrameStorage) else 0)
 
 

@@ -27,6 +27,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.trainers import Trainer, TrainerHookBase
 
+from torchrl_impper._torchrl_compat import register_first
 from torchrl_impper.replay import ImpPERSchedule
 from torchrl_impper.replay.estimator import check_positive_int
 from torchrl_impper.replay.schedule import check_sweep_fraction
@@ -137,14 +138,7 @@ class ImpPERScheduleHook(TrainerHookBase):
     def register(self, trainer: Trainer, name: str = "impper_schedule") -> None:
         """Builds the schedule and puts it first among the trainer's ``process_optim_batch`` ops."""
         self.schedule = self._build_schedule(trainer)
-        ops = getattr(trainer, "_process_optim_batch_ops", None)
-        if ops is None:
-            raise RuntimeError(
-                "ImpPERScheduleHook relies on Trainer._process_optim_batch_ops (TorchRL 0.14.1) to "
-                "run before the trainer samples; this Trainer has none."
-            )
-        trainer.register_op("process_optim_batch", self)
-        ops.insert(0, ops.pop())  # register_op appends: run ahead of the trainer's own sample
+        register_first(trainer, self)  # ahead of the trainer's own sample
         if self.log_diagnostics:
             trainer.register_op("post_optim_log", self.log)
         trainer.register_module(name, self)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from torchrl_impper._torchrl_compat import action_spec, set_action_spec
 from torchrl_impper.objectives import ImpPERLoss
 
 # the attributes TorchRL 0.14.1's trainers read from their loss module
@@ -55,12 +56,13 @@ class ImpPERTrainerLoss(ImpPERLoss):
 
     @property
     def _action_spec(self) -> Any:
-        """The inner loss's action spec (``AttributeError`` if it keeps none)."""
-        return self._modules["loss_module"]._action_spec
+        """The inner loss's action spec (``AttributeError`` if it keeps none); TorchRL's SAC and
+        CQL trainers read and set it under this name."""
+        return action_spec(self._modules["loss_module"])
 
     @_action_spec.setter
     def _action_spec(self, value: Any) -> None:
-        self._modules["loss_module"]._action_spec = value
+        set_action_spec(self._modules["loss_module"], value)
 
     def set_keys(self, **kwargs: Any) -> None:
         """Sets the wrapper's keys (``stored_probability``, ...) here and the others on the inner loss."""

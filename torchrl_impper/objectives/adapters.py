@@ -114,7 +114,7 @@ def priority_from_method(name: str, *, metadata: bool = False, max_over_critics:
 
 
 def _refuse_sac_v1(loss: SACLoss) -> None:
-    if loss._version == 1:
+    if loss.value_network_params is not None:  # SAC v1 keeps a value network
         raise ValueError(
             "ImpPERLoss does not support SACLoss with a value_network (SAC v1): its TD error "
             "(pred - target)**2 sends the first half of a batch to one Q-net and the second half to "

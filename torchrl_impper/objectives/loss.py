@@ -33,6 +33,7 @@ from tensordict import TensorDict, TensorDictBase, is_non_tensor
 from tensordict.utils import NestedKey
 from torchrl.objectives import LossModule
 
+from torchrl_impper._torchrl_compat import drop_updater_check, unwrapped_forward
 from torchrl_impper.objectives.adapters import loss_adapter
 from torchrl_impper.objectives.weights import (
     effective_sample_size,
@@ -155,9 +156,7 @@ class ImpPERLoss(LossModule):
         # LossModule's forward pre-hook warns when no target updater is registered on *this*
         # module; the updater belongs to the inner loss (whose own hook still checks it), and the
         # hook would only put every call on nn.Module's slow path.
-        for handle, hook in list(self._forward_pre_hooks.items()):
-            if getattr(hook, "__name__", "") == "_updater_check_forward_prehook":
-                del self._forward_pre_hooks[handle]
+        drop_updater_check(self)
 
     @property
     def priority_key(self) -> NestedKey:
@@ -312,7 +311,7 @@ class ImpPERLoss(LossModule):
 # LossModule's metaclass wraps every ``forward`` in TorchRL's exploration- and recurrent-mode
 # contexts. The inner loss's own ``forward`` enters them for everything that can sample; the
 # wrapper's arithmetic samples nothing, so its forward runs unwrapped (two contexts fewer a call).
-ImpPERLoss.forward = ImpPERLoss.forward.__wrapped__
+ImpPERLoss.forward = unwrapped_forward(ImpPERLoss)
 
 
 @contextmanager

@@ -28,6 +28,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 
+from torchrl_impper._torchrl_compat import priority_eps, sum_tree
 from torchrl_impper.replay.estimator import check_positive_int
 from torchrl_impper.replay.sampler import ImpPERSampler
 from torchrl_impper.replay.staleness import staleness
@@ -249,10 +250,10 @@ class RealPrioritySchedule(_SweepingSchedule):
         fresh = self.sweep()
         out = {"refreshed_items": float(fresh.numel())}
         sampler = self.replay_buffer.sampler
-        tree = getattr(sampler, "_sum_tree", None)  # TorchRL's tree (no public read); None if remote
+        tree = sum_tree(sampler)  # None if remote
         if tree is not None:  # how stale the tree was, before the refresh replaces it
             stored = np.asarray(tree[np.arange(fresh.numel())], dtype=np.float64)
-            real = (fresh.double().numpy() + sampler._eps) ** sampler._alpha
+            real = (fresh.double().numpy() + priority_eps(sampler)) ** sampler.alpha
             out |= staleness(stored, real)
         self.replay_buffer.update_priority(torch.arange(fresh.numel()), fresh)
         return out

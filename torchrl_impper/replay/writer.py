@@ -22,6 +22,8 @@ import torch
 from tensordict import is_tensor_collection
 from torchrl.data import RoundRobinWriter
 
+from torchrl_impper._torchrl_compat import attached_entities
+
 TIMESTAMP_KEY = "timestamp"
 
 
@@ -80,7 +82,7 @@ class TimestampWriter(RoundRobinWriter):
 
     def _mark_update_entities(self, index: torch.Tensor | int) -> None:
         stamps = self._pending_stamps
-        for entity in self._storage._attached_entities_iter():
+        for entity in attached_entities(self._storage):
             record = getattr(getattr(entity, "sampler", None), "record_insertion", None)
             if record is not None:
                 record(index, stamps)

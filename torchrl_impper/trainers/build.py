@@ -35,6 +35,12 @@ from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.envs import EnvBase, MultiStepTransform
 
+from torchrl_impper._torchrl_compat import (
+    collector_state,
+    load_collector_state,
+    multistep_frames,
+    set_multistep_frames,
+)
 from torchrl_impper.distributed.collector import collect, make_ray_collector
 from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
@@ -61,11 +67,8 @@ class EnvState:
         self.restored: bool | None = None
 
     def state_dict(self) -> dict[str, Any]:
-        collector = self.collector
         try:
-            blob = pickle.dumps(
-                (collector.env.base_env._env, collector._carrier, collector._traj_pool.state_dict())
-            )
+            blob = pickle.dumps(collector_state(self.collector))
         except (pickle.PicklingError, TypeError, AttributeError):
             blob = None
         return {"env_carrier_trajectories": blob}
@@ -77,9 +80,7 @@ class EnvState:
         blob = state["env_carrier_trajectories"]
         self.restored = blob is not None
         if self.restored:
-            env, self.collector._carrier, trajectories = pickle.loads(blob)
-            self.collector.env.base_env._env = env
-            self.collector._traj_pool.load_state_dict(trajectories)
+            load_collector_state(self.collector, *pickle.loads(blob))
 
 
 class PendingFrames:
@@ -91,10 +92,10 @@ class PendingFrames:
         self.transform = transform
 
     def state_dict(self) -> dict[str, Any]:
-        return {"frames": self.transform._buffer}
+        return {"frames": multistep_frames(self.transform)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.transform._buffer = state["frames"]
+        set_multistep_frames(self.transform, state["frames"])
 
 
 @dataclass

@@ -1,0 +1,160 @@
+"""The one module that reaches into TorchRL's (and torch's) private attributes.
+
+TorchRL 0.14.1 has no public route for what the functions below read or write; each says why.
+:data:`PRIVATE_ATTRIBUTES` declares, by the class that defines them, every private the project
+relies on: the ones these functions use, and the ones the project's subclasses use as their own
+(the Imp-PER sampler's hot path reads its trees directly, without a call in between).
+``tests/unit/test_torchrl_compat.py`` checks each on the installed TorchRL, and
+``tests/unit/test_private_access.py`` checks that no other module reaches a private that is not
+declared here. docs/api.md ("Private TorchRL access") lists them with the upstream requests.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, RoundRobinWriter
+from torchrl.data.replay_buffers.samplers import Sampler
+from torchrl.data.replay_buffers.storages import Storage
+from torchrl.envs import GymWrapper, MultiStepTransform, Transform
+from torchrl.objectives import LossModule
+from torchrl.trainers import Trainer
+
+#: TorchRL class -> {private name the project relies on: its kind ("method", "property", or the
+#: value's kind)}. Subclasses of a class here may use its names as their own.
+PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
+    Sampler: {"_rng": "generator or None", "_empty": "method"},
+    PrioritizedSampler: {
+        "_sum_tree": "sum tree",
+        "_min_tree": "min tree",
+        "_max_priority": "property",
+        "_max_priority_within_buffer": "bool",
+        "_max_capacity": "int",
+        "_alpha": "float",
+        "_beta": "float",
+        "_eps": "float",
+    },
+    RoundRobinWriter: {"_write_count": "int", "_storage": "storage", "_mark_update_entities": "method"},
+    Storage: {"_attached_entities_iter": "method", "_bump_mutation_revision": "method"},
+    LazyTensorStorage: {"_storage": "tensordict", "_init": "method", "_len": "property", "_empty": "method"},
+    Transform: {"_call": "method", "_apply_transform": "method", "_reset": "method"},
+    MultiStepTransform: {"_buffer": "tensordict or None"},
+    Collector: {"_carrier": "tensordict", "_traj_pool": "property"},
+    GymWrapper: {"_env": "gymnasium env"},
+    Trainer: {"_process_optim_batch_ops": "list"},
+    LossModule: {"_AcceptedKeys": "dataclass"},
+    torch.nn.Module: {"_modules": "dict", "_forward_pre_hooks": "dict"},
+    torch.Tensor: {"_version": "int"},
+}
+
+#: (module path inside the package, private name) read on an object other than ``self`` outside
+#: this module: only where a call in between would slow a hot path.
+DIRECT_READS: frozenset[tuple[str, str]] = frozenset(
+    {("replay/sampler.py", "_version")}  # torch has no public read of a tensor's in-place counter
+)
+
+#: Private names TorchRL's own code reads on a loss the project hands it, so the project's losses
+#: define them: name -> the TorchRL functions that read it.
+PROTOCOLS: dict[str, tuple[str, ...]] = {
+    "_action_spec": (
+        "torchrl.trainers.algorithms.sac.SACTrainer._pass_action_spec_from_collector_to_loss",
+        "torchrl.trainers.algorithms.cql.CQLTrainer._pass_action_spec_from_collector_to_loss",
+    ),
+}
+
+# The name TorchRL gives LossModule's forward pre-hook (``objectives/common.py``).
+_UPDATER_CHECK_HOOK = "_updater_check_forward_prehook"
+
+
+def attached_entities(storage: Storage) -> list:
+    """The replay buffers attached to ``storage``. ``Storage.attach`` is public; the list it
+    appends to is not (RoundRobinWriter walks it the same way to mark updates)."""
+    return storage._attached_entities_iter()
+
+
+def sum_tree(sampler: Sampler) -> Any:
+    """A ``PrioritizedSampler``'s sum-tree of ``(p + eps) ** alpha``, ``None`` for other samplers
+    (a remote one). TorchRL has no public read of the stored tree values."""
+    return sampler._sum_tree if isinstance(sampler, PrioritizedSampler) else None
+
+
+def priority_eps(sampler: PrioritizedSampler) -> float:
+    """The ``eps`` of ``(p + eps) ** alpha``: ``alpha`` and ``beta`` are public properties,
+    ``eps`` is not."""
+    return sampler._eps
+
+
+def collector_state(collector: Collector) -> tuple[Any, TensorDictBase, dict]:
+    """``(gymnasium env, carried step, trajectory-id counter state)`` of a single-env collector,
+    for a resume mid-episode. ``Collector.state_dict`` keeps none of the three: not the env's
+    RNG and episode, not the step it carries to the next batch, and ``load_state_dict`` starts a
+    new trajectory id."""
+    return collector.env.base_env._env, collector._carrier, collector._traj_pool.state_dict()
+
+
+def load_collector_state(collector: Collector, env: Any, carrier: TensorDictBase, trajectories: dict) -> None:
+    """Puts back what :func:`collector_state` returned."""
+    collector.env.base_env._env = env
+    collector._carrier = carrier
+    collector._traj_pool.load_state_dict(trajectories)
+
+
+def multistep_frames(transform: MultiStepTransform) -> TensorDictBase | None:
+    """The last ``n_steps`` frames ``MultiStepTransform`` holds back until their future arrives:
+    a plain attribute, outside its ``state_dict``."""
+    return transform._buffer
+
+
+def set_multistep_frames(transform: MultiStepTransform, frames: TensorDictBase | None) -> None:
+    """Puts back what :func:`multistep_frames` returned."""
+    transform._buffer = frames
+
+
+def register_first(trainer: Trainer, op: Any) -> None:
+    """Registers ``op`` as the trainer's first ``process_optim_batch`` op (ahead of the sample).
+
+    ``Trainer.register_op`` only appends; the list it appends to is the only way to reorder.
+    """
+    ops = getattr(trainer, "_process_optim_batch_ops", None)
+    if ops is None:
+        raise RuntimeError(
+            f"{type(trainer).__name__} has no _process_optim_batch_ops (TorchRL 0.14.1 Trainer's "
+            "list of process_optim_batch ops): torchrl_impper/_torchrl_compat.py needs updating "
+            "for this TorchRL."
+        )
+    trainer.register_op("process_optim_batch", op)
+    ops.insert(0, ops.pop())
+
+
+def drop_updater_check(loss: LossModule) -> None:
+    """Removes LossModule's forward pre-hook that warns when no target updater is registered.
+    ``LossModule.__init__`` registers it without keeping the handle, so only nn.Module's hook
+    dict can remove it."""
+    hooks = loss._forward_pre_hooks
+    for handle, hook in list(hooks.items()):
+        if getattr(hook, "__name__", "") == _UPDATER_CHECK_HOOK:
+            del hooks[handle]
+
+
+def unwrapped_forward(cls: type[LossModule]) -> Any:
+    """``cls.forward`` without the exploration- and recurrent-mode contexts LossModule's
+    metaclass wraps around every ``forward`` (no switch turns the wrapping off)."""
+    return cls.forward.__wrapped__
+
+
+def action_spec(loss: LossModule) -> Any:
+    """A loss's ``_action_spec`` (SAC, CQL: no public read; ``AttributeError`` if it keeps none)."""
+    return loss._action_spec
+
+
+def set_action_spec(loss: LossModule, value: Any) -> None:
+    """Sets a loss's ``_action_spec``, as TorchRL's SAC and CQL trainers do."""
+    loss._action_spec = value
+
+
+def storage_data(storage: LazyTensorStorage) -> TensorDictBase:
+    """Every slot of a tensor storage, filled or not (indexing returns the filled ones only)."""
+    return storage._storage
