@@ -9,6 +9,9 @@ load average included; see docs/benchmarks.md, "The frame memory"):
 * ``timing``: ``rb.sample(32)``, a sweep (Nature CNN, Imp-PER's ``td_error``) and a 4-item write
   on a float and a frame memory holding the same synthetic Pong-shaped frames, one after the other
   in one process, medians of ``--repeats``.
+* ``write``: the 4-item write and ``rb.sample()`` of the float memory, the frame memory and
+  (``--before REV``) the frame memory of commit ``REV``, interleaved call by call in one process
+  so that the machine's load falls on all of them alike; medians.
 * ``peak``: peak RSS growth per transition over a run, final checkpoint included, as a new user
   measures it: two ``impper-train experiment=paper_atari env=pong`` runs of 6,000 random-play
   frames under ``/usr/bin/time -v`` that differ only in ``replay.capacity`` (1,000 and 6,000);
@@ -16,13 +19,18 @@ load average included; see docs/benchmarks.md, "The frame memory"):
 * ``full``: a 1e6-slot Pong memory (the paper's) filled with synthetic ``uint8`` frames of the real
   shape through ``rb.extend`` (:func:`fast_fill`); RSS, ``rb.sample(32)`` and one sub-sampled sweep
   (``sweep_fraction=0.01``).
+* ``dumps``: the peak RSS a checkpoint write adds: a ``--capacity``-slot Pong memory filled as in
+  ``full``, the peak reset (``/proc/self/clear_refs``), then ``rb.dumps``; the growth of
+  ``VmHWM`` per transition and against the memory's bytes.
 
 ::
 
     python scripts/frame_memory.py sizes --frames 1000
     python scripts/frame_memory.py timing --capacity 20000 --repeats 5
+    python scripts/frame_memory.py write --capacity 4000 --before cb76908
     python scripts/frame_memory.py peak --frames 6000
     python scripts/frame_memory.py full --capacity 1000000
+    python scripts/frame_memory.py dumps --capacity 200000
 """
 
 from __future__ import annotations
@@ -36,6 +44,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from pathlib import Path
 
 import torch
@@ -63,7 +72,9 @@ def compose_config_from(overrides: list[str]):
 def storage_bytes(storage) -> int:
     """Bytes the storage holds: its tensors, plus a frame memory's frames."""
     held = sum(t.numel() * t.element_size() for t in storage._storage.values(True, True))
-    return held + (storage.frame_bytes() if isinstance(storage, FrameStorage) else 0)
+    if isinstance(storage, FrameStorage):
+        held += storage.frame_bytes() + storage.reference_bytes()
+    return held
 
 
 def folder_bytes(folder: Path) -> int:
@@ -172,6 +183,68 @@ def timing(args) -> dict:
     return out
 
 
+def storage_of_commit(rev: str) -> type:
+    """``FrameStorage`` as commit ``rev`` wrote it (``git show``), for a before/after timing."""
+    source = subprocess.run(
+        ["git", "show", f"{rev}:torchrl_impper/replay/frames.py"],
+        cwd=RESULTS.parents[1],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    module = types.ModuleType(f"frames_{rev}")
+    exec(compile(source, f"{rev}:frames.py", "exec"), module.__dict__)
+    return module.FrameStorage
+
+
+def write(args) -> dict:
+    """4-item writes (the trainer's batch) and ``rb.sample()`` (32) on memories of
+    ``--capacity`` slots filled with the same synthetic frames, interleaved, medians."""
+    template = real_item()
+    memories = {"float": "float", "frames": "frames"} | ({"frames_before": "frames"} if args.before else {})
+    buffers = {}
+    for name, memory in memories.items():
+        parts = build(
+            compose_config_from([*PONG, f"replay.memory={memory}", f"replay.capacity={args.capacity}"])
+        )
+        if name == "frames_before":  # the same object under the older class: its code, its attributes
+            parts.replay.storage.__class__ = storage_of_commit(args.before)
+        for batch in synthetic_batches(template, args.capacity, args.chunk):
+            parts.replay.extend(batch)
+        buffers[name] = parts
+    stream = synthetic_batches(template, args.capacity + args.writes * 4, args.chunk)
+    fours = torch.cat(list(stream)[args.capacity // args.chunk :]).split(4)
+    writes, samples = {name: [] for name in buffers}, {name: [] for name in buffers}
+    for four in fours:
+        for name, parts in buffers.items():
+            start = time.perf_counter()
+            parts.replay.extend(four)
+            writes[name].append(time.perf_counter() - start)
+    for _ in range(args.writes // 4):
+        for name, parts in buffers.items():
+            start = time.perf_counter()
+            parts.replay.sample()
+            samples[name].append(time.perf_counter() - start)
+    index = torch.arange(args.capacity)
+    want = buffers["float"].replay.storage.get(index)
+    out = {
+        "capacity": args.capacity,
+        "writes": len(fours),
+        "samples": args.writes // 4,
+        "before": args.before,
+    }
+    for name, parts in buffers.items():
+        got = parts.replay.storage.get(index)
+        out[name] = {
+            "write_4_us": statistics.median(writes[name][1:]) * 1e6,
+            "sample_us": statistics.median(samples[name][1:]) * 1e6,
+            "stacks_equal_float": all(torch.equal(got[k], want[k]) for k in ("pixels", ("next", "pixels"))),
+        }
+        print(name, out[name], flush=True)
+        parts.close()
+    return out
+
+
 def real_item():
     """One transition of the trainer's Pong memory (its keys, shapes and dtypes)."""
     parts = filled_parts([*PONG, "replay.memory=frames"], 32)
@@ -201,21 +274,16 @@ def synthetic_batches(template, count: int, chunk: int):
 
 
 def fast_fill(replay, template, count: int, chunk: int) -> None:
-    """Fills ``replay`` through ``rb.extend`` (writer, sampler and storage at work) with one
-    synthetic chunk of frames written again and again under new step counts. The storage's
-    float-to-uint8 conversion and its quantization check are handed the chunk's uint8 frames
-    (computed once): checking 1e6 float stacks takes over an hour on this shared 2-core machine,
-    and the cost per write is measured by ``timing`` instead."""
+    """Fills ``replay`` through ``rb.extend`` (writer, sampler and storage at work, the write's
+    checks included) with one synthetic chunk of frames written again and again under new step
+    counts (each repeat's first stacks reach into the previous repeat, so they are kept as side
+    frames: a few frames a chunk)."""
     batch = next(synthetic_batches(template, chunk, chunk))
-    storage = replay.storage
-    units = {key: storage._quantized(batch, key) for key in ("pixels", ("next", "pixels"))}
-    storage._quantized = lambda data, name: units[name][: data.shape[0]]
     for start in range(0, count, chunk):
         size = min(chunk, count - start)
         part = batch[:size].clone()
         part["step_count"] = torch.arange(3 + start, 3 + start + size).reshape(part["step_count"].shape)
         replay.extend(part)
-    del storage._quantized
 
 
 def full(args) -> dict:
@@ -248,6 +316,46 @@ def full(args) -> dict:
     }
     out["rss_end"] = rss_bytes()
     out["ru_maxrss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    parts.close()
+    return out
+
+
+def reset_peak_rss() -> bool:
+    """Resets this process's ``VmHWM`` to its current RSS (Linux: ``5`` into ``clear_refs``)."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
+
+
+def checkpoint_peak(args) -> dict:
+    """Peak RSS added by ``rb.dumps`` of a full memory of ``--capacity`` Pong transitions."""
+    template = real_item()
+    parts = build(compose_config_from([*PONG, f"replay.capacity={args.capacity}"]))
+    fast_fill(parts.replay, template, args.capacity, args.chunk)
+    memory = storage_bytes(parts.replay.storage)
+    out = {"capacity": args.capacity, "storage_bytes": memory}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, target in (("storage", parts.replay.storage), ("replay", parts.replay)):
+            if not reset_peak_rss():
+                raise RuntimeError("dumps: /proc/self/clear_refs is not writable, the peak cannot be reset")
+            before = rss_bytes()
+            start = time.perf_counter()
+            target.dumps(Path(tmp) / name)
+            seconds = time.perf_counter() - start
+            after = rss_bytes()
+            growth = after["peak_rss_bytes"] - before["rss_bytes"]
+            out[name] = {
+                "rss_before": before,
+                "rss_after": after,
+                "seconds": seconds,
+                "on_disk_bytes": folder_bytes(Path(tmp) / name),
+                "peak_growth_bytes": growth,
+                "peak_growth_per_transition": growth / args.capacity,
+                "peak_over_memory": (memory + growth) / memory,
+            }
+            print(name, out[name], flush=True)
     parts.close()
     return out
 
@@ -295,20 +403,29 @@ def peak(args) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("part", choices=("sizes", "timing", "peak", "full"))
+    parser.add_argument("part", choices=("sizes", "timing", "write", "peak", "full", "dumps"))
     parser.add_argument("--frames", type=int, default=3000, help="sizes, peak: frames collected per memory")
-    parser.add_argument("--capacity", type=int, default=20_000, help="timing / full: memory slots")
+    parser.add_argument("--capacity", type=int, default=20_000, help="timing, full, dumps: memory slots")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--sweep-fraction", type=float, default=0.1, help="timing: the sweeps' fraction")
-    parser.add_argument("--chunk", type=int, default=1000, help="full: items per rb.extend")
+    parser.add_argument("--chunk", type=int, default=1000, help="full, dumps: items per rb.extend")
     parser.add_argument("--memories", nargs="+", default=["frames", "float"], help="peak: which memories")
+    parser.add_argument("--writes", type=int, default=2000, help="write: 4-item writes timed")
+    parser.add_argument("--before", default=None, help="write: also time the FrameStorage of this commit")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
     result = {
         "part": args.part,
         "machine": environment(),
-        **{"sizes": sizes, "timing": timing, "peak": peak, "full": full}[args.part](args),
+        **{
+            "sizes": sizes,
+            "timing": timing,
+            "write": write,
+            "peak": peak,
+            "full": full,
+            "dumps": checkpoint_peak,
+        }[args.part](args),
     }
     result["machine_after"] = {"load_average": environment()["load_average"]}
     out = args.out or RESULTS / f"frame_memory_{args.part}.json"

@@ -24,13 +24,19 @@ Slot ``w`` keeps :math:`g_w = f_{t+k}`, the newest frame of its own ``next`` sta
 (``w - jE``). Only an episode's first ``n`` frames are nobody's ``g``: a slot with ``t < n`` also
 keeps its own :math:`f_t` ("side frame" 0). Each slot stores, for its ``2N`` stack entries, a
 reference ``(hops, which)``: ``which = -1`` reads ``g``, ``which = m >= 0`` reads side frame
-``m`` of the slot ``hops`` steps back.
+``m`` of the slot ``hops`` steps back, two ``int8`` per entry kept beside the scalars (16 bytes a
+slot for ``N = 4``). A slot's write position is not stored: after ``W`` writes, slot ``s`` holds
+write :math:`s + C \\lfloor (W - 1 - s) / C \\rfloor`.
 
-Checked at write time: every reference is resolved and compared with the incoming stacks, and a
-frame that does not match (a broken link: interleaved Ray workers, a missing ``step_count``
-increment, an ``n_steps`` that does not match the transform) is kept as an extra side frame of
-its own slot. So ``get`` returns the written stacks bit for bit in every case; a mismatch only
-costs memory.
+Checked at write time, before anything changes: every reference is resolved and its frame,
+rebuilt as :meth:`~FrameStorage.get` rebuilds it (:math:`u / s` in float32), compared with the
+incoming stack entry. A float comparison, so the check that an entry is a level :math:`u / s` and
+the check that its reference holds :math:`u` are one pass; only the frames the slot keeps
+(:math:`g`, an episode's first frames) and the entries that do not match are rounded to ``uint8``
+(and refused if they are not levels). A frame that does not match (a broken link: interleaved
+Ray workers, a missing ``step_count`` increment, an ``n_steps`` that does not match the
+transform) is kept as an extra side frame of its own slot. So ``get`` returns the written stacks
+bit for bit in every case; a mismatch only costs memory.
 
 No slot is ever unsampleable: when slot ``w mod C`` is overwritten, frames that newer slots still
 reference (at most ``H = n + N - 1`` steps back, so ``H E`` writes) are kept aside until the
@@ -54,8 +60,9 @@ import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import LazyTensorStorage
 
-META_KEY = "_frames"  # nested key of the per-slot layout fields inside the scalar storage
 STACK_DIM = -3  # CatFrames(dim=-3): stacks are [N * c, H, W]
+REFERENCE_LIMIT = 127  # references are int8: hops in [-n, H], which in [-1, 2N]
+_FORMAT = 2  # checkpoint format: 2 keeps the references beside the items (1 kept them inside)
 _LAYOUT_FILE = "frame_storage.json"
 
 
@@ -118,21 +125,34 @@ class FrameStorage(LazyTensorStorage):
                 raise ValueError(f"FrameStorage: {name}={value!r} must be an integer >= 1")
         if not scale > 0:
             raise ValueError(f"FrameStorage: scale={scale!r} must be > 0 (255 for image frames)")
+        horizon = int(n_steps) + int(frames_per_stack) - 1  # H: the furthest reference, in steps
+        if max(horizon, 2 * int(frames_per_stack) + 1) > REFERENCE_LIMIT:
+            raise ValueError(
+                f"FrameStorage: n_steps={n_steps} with frames_per_stack={frames_per_stack} needs "
+                f"references {horizon} steps back and up to {2 * frames_per_stack + 1} side frames a "
+                f"slot; the int8 references hold at most {REFERENCE_LIMIT} of each."
+            )
         super().__init__(max_size, **kwargs)
         if self.device.type != "cpu":
             raise ValueError(f"FrameStorage: device={self.device} must be cpu (the frames stay on the CPU)")
         self.key, self.frames_per_stack, self.scale = key, int(frames_per_stack), float(scale)
         self.num_envs, self.n_steps = int(num_envs), int(n_steps)
         self.step_count_key, self.steps_to_next_obs_key = step_count_key, steps_to_next_obs_key
-        self.horizon = self.n_steps + self.frames_per_stack - 1  # H: the furthest reference, in steps
+        self.horizon = horizon
+        self._frame_table: torch.Tensor | None = None  # [max_size, *frame] uint8: g per slot
+        self._references: torch.Tensor | None = None  # [max_size, 2, 2N] int8: (hops, which)
         self._reset_frames()
 
     def _reset_frames(self) -> None:
-        self._frame_table: torch.Tensor | None = None  # [max_size, *frame] uint8: g per slot
         self._stack_dtype = torch.get_default_dtype()
         self._side: dict[int, torch.Tensor] = {}  # write position -> [m, *frame] side frames
         self._kept: dict[int, torch.Tensor] = {}  # overwritten position -> its g, still referenced
         self._written = 0  # writes so far (the next write's position)
+
+    def _allocate(self, frame_shape: torch.Size) -> None:
+        if self._frame_table is None:
+            self._frame_table = torch.empty((self.max_size, *frame_shape), dtype=torch.uint8)
+            self._references = torch.empty((self.max_size, 2, 2 * self.frames_per_stack), dtype=torch.int8)
 
     # ----------------------------------------------------------------------------- write
     def set(self, cursor: Any, data: Any, *, set_cursor: bool = True) -> None:
@@ -141,41 +161,26 @@ class FrameStorage(LazyTensorStorage):
                 "FrameStorage writes in round-robin order only (rb.extend / rb.add); item "
                 "assignment (storage[index] = ...) would break the frame references."
             )
-        data, positions, obs, nxt, steps, ahead = self._checked(cursor, data)
-        n, capacity, count = self.n_steps, self.max_size, len(positions)
+        positions, obs, nxt, steps, ahead = self._checked(cursor, data)
+        g, starts, references, own = self._planned(positions, obs, nxt, steps, ahead)
+        # nothing has changed so far: a refused write left the buffer as it was
+        count, slots, first = len(positions), positions % self.max_size, self._written % self.max_size
         self._keep_overwritten(count)
+        self._allocate(g.shape[1:])
+        if not self._written:
+            self._stack_dtype = obs.dtype
         self._written += count
-        slots = positions % capacity
-        # predicted references of the 2N stack entries (module docstring)
-        offsets = torch.arange(self.frames_per_stack) - (self.frames_per_stack - 1)
-        frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(
-            min=0
-        )
-        from_g = frame_index >= n
-        hops = torch.where(from_g, steps[:, None] + n - frame_index, steps[:, None] - frame_index)
-        which = torch.where(from_g, -1, 0)
-        for b in torch.nonzero(steps < n).reshape(-1).tolist():  # an episode's first n frames
-            self._side[int(positions[b])] = obs[b, -1:].clone()
-        if self._frame_table is None:
-            self._frame_table = torch.empty((capacity, *obs.shape[2:]), dtype=torch.uint8)
-            self._stack_dtype = data[self.key].dtype
-        self._frame_table.index_copy_(0, slots, nxt[:, -1].contiguous())
-        actual = torch.cat([obs, nxt], 1)
-        fetched, found = self._fetch(positions[:, None] - hops * self.num_envs, which)
-        matches = found & (fetched == actual).flatten(2).all(-1)
-        for b, r in torch.nonzero(~matches).tolist():  # a broken link: keep the frame itself
-            hops[b, r], which[b, r] = 0, self._own_side_frame(int(positions[b]), actual[b, r])
-        scalars = data.exclude(self.key, ("next", self.key))
-        scalars.set(
-            META_KEY,
-            TensorDict(
-                position=positions, hops=hops.to(torch.int16), which=which.to(torch.int16), batch_size=[count]
-            ),
-        )
-        super().set(slots, scalars)
+        self._side.update(starts)
+        for b, r, frame in own:  # a broken link: keep the frame itself
+            references[b, :, r] = torch.tensor([0, self._own_side_frame(int(positions[b]), frame)])
+        # through a slice where the write does not wrap: a row copy, cheaper than an index
+        rows = slice(first, first + count) if first + count <= self.max_size else slots
+        self._frame_table[rows] = g
+        self._references[rows] = references.to(torch.int8)
+        super().set(rows, data.exclude(self.key, ("next", self.key)))
 
     def _checked(self, cursor: Any, data: Any) -> tuple:
-        """Everything ``set`` reads, validated before anything changes."""
+        """The write's positions, stacks (``[B, N, c, H, W]`` views), steps and ``k``, validated."""
         if not is_tensor_collection(data) or data.batch_dims != 1:
             raise ValueError(
                 "FrameStorage stores a 1-D TensorDict of transitions, got "
@@ -197,10 +202,10 @@ class FrameStorage(LazyTensorStorage):
                 "(TimestampWriter) and no consuming sampler."
             )
         for name in (self.key, ("next", self.key), self.step_count_key):
-            if name not in data.keys(include_nested=True):
+            if data.get(name, None) is None:
                 hint = "add TorchRL's StepCounter to the env" if name == self.step_count_key else ""
                 raise KeyError(f"FrameStorage(key={self.key!r}) needs {name!r} in every item. {hint}")
-        obs, nxt = self._quantized(data, self.key), self._quantized(data, ("next", self.key))
+        obs, nxt = self._stack(data, self.key), self._stack(data, ("next", self.key))
         steps = data[self.step_count_key].reshape(count, -1)[:, 0].long()
         ahead = data.get(self.steps_to_next_obs_key, None)
         ahead = torch.ones_like(steps) if ahead is None else ahead.reshape(count, -1)[:, 0].long()
@@ -210,28 +215,76 @@ class FrameStorage(LazyTensorStorage):
                 f"in [1, n_steps={self.n_steps}]; got step counts {steps[:4].tolist()}... and "
                 f"{ahead[:4].tolist()}...: set n_steps to the MultiStepTransform's n."
             )
-        return data, positions, obs, nxt, steps, ahead
+        return positions, obs, nxt, steps, ahead
 
-    def _quantized(self, data: TensorDictBase, name: Any) -> torch.Tensor:
-        """``data[name]`` (``[B, N * c, H, W]``, values ``u / scale``) as ``uint8 [B, N, c, H, W]``."""
-        stack = data[name]
-        n = self.frames_per_stack
+    def _stack(self, data: TensorDictBase, name: Any) -> torch.Tensor:
+        """``data[name]`` (``[B, N * c, H, W]``) viewed as ``[B, N, c, H, W]``."""
+        stack, n = data[name], self.frames_per_stack
         if stack.dim() < 4 or stack.shape[STACK_DIM] % n:
             raise ValueError(
                 f"FrameStorage: {name!r} of shape {tuple(stack.shape)} is not a stack of "
                 f"frames_per_stack={n} frames along dim {STACK_DIM} ([B, N * c, H, W])."
             )
-        units = stack.mul(self.scale).round_()
-        if not stack.is_floating_point() or not (
-            torch.equal(units.div(self.scale), stack) and 0 <= units.min() and units.max() <= 255
-        ):
-            raise ValueError(
-                f"FrameStorage: {name!r} ({stack.dtype}) holds values that are not u / {self.scale:g} "
-                "for integers u in [0, 255], so one uint8 frame cannot hold them: quantize the "
-                "frames in the env (torchrl_impper.envs.QuantizeFrames after Resize) or keep the "
-                "float storage (replay.memory=float)."
+        if not stack.is_floating_point():
+            raise self._not_levels(name, stack)
+        return stack.unflatten(STACK_DIM, (n, -1))
+
+    def _planned(self, positions, obs, nxt, steps, ahead) -> tuple:
+        """What the write keeps, checked against the incoming stacks before anything changes:
+        ``g`` (``uint8 [B, *frame]``), the episode starts' side frames by position, the
+        references ``[B, 2, 2N]`` (hops, which; module docstring) and the entries ``(b, r,
+        frame)`` no reference rebuilds (kept as their slot's own side frames)."""
+        n = self.n_steps
+        offsets = torch.arange(self.frames_per_stack) - (self.frames_per_stack - 1)
+        frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(
+            min=0
+        )
+        from_g = frame_index >= n
+        hops = torch.where(from_g, steps[:, None] + n - frame_index, steps[:, None] - frame_index)
+        which = torch.where(from_g, -1, 0)
+        # the frames kept, rounded unchecked: each is a stack entry (g the newest of next, a
+        # start's side frame the newest of obs), and every entry below either equals a rebuilt
+        # level u / s or goes through _levels, so a frame that is not a level is refused
+        g = self._rounded(nxt[:, -1])
+        first = torch.nonzero(steps < n).reshape(-1)  # an episode's first n frames
+        start_frames = self._rounded(obs[first, -1:]).unbind(0)
+        starts = dict(zip(positions[first].tolist(), start_frames, strict=True))
+        fetched, found = self._fetch(
+            *self._halves(positions[:, None] - hops * self.num_envs, which), g, starts
+        )
+        rebuilt = self._floats(fetched, obs.dtype)  # what get returns, compared with the input
+        own, m = [], self.frames_per_stack
+        if not (bool(found.all()) and torch.equal(rebuilt[0], obs) and torch.equal(rebuilt[1], nxt)):
+            same = torch.stack(
+                [(rebuilt[0] == obs).flatten(2).all(-1), (rebuilt[1] == nxt).flatten(2).all(-1)]
             )
-        return units.to(torch.uint8).unflatten(STACK_DIM, (n, -1))
+            for h, b, r in torch.nonzero(~(found & same)).tolist():
+                name, stack = (self.key, obs) if h == 0 else (("next", self.key), nxt)
+                own.append((b, h * m + r, self._levels(stack[b, r], name)))
+        return g, starts, torch.stack([hops, which], 1), own
+
+    def _levels(self, frames: torch.Tensor, name: Any) -> torch.Tensor:
+        """``frames`` (values ``u / scale``) as ``uint8`` ``u``, refused unless :meth:`get`
+        rebuilds them exactly (so values outside ``[0, 255 / scale]`` are refused too)."""
+        units = self._rounded(frames)
+        if not torch.equal(self._floats(units, frames.dtype), frames):
+            raise self._not_levels(name, frames)
+        return units
+
+    def _rounded(self, frames: torch.Tensor) -> torch.Tensor:
+        return frames.mul(self.scale).round_().clamp_(0, 255).to(torch.uint8)
+
+    def _floats(self, units: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+        """``u / scale`` in float32 (``ToTensorImage``'s division), then as ``dtype``."""
+        return units.to(torch.float32, memory_format=torch.contiguous_format).div_(self.scale).to(dtype)
+
+    def _not_levels(self, name: Any, stack: torch.Tensor) -> ValueError:
+        return ValueError(
+            f"FrameStorage: {name!r} ({stack.dtype}) holds values that are not u / {self.scale:g} "
+            "for integers u in [0, 255], so one uint8 frame cannot hold them: quantize the "
+            "frames in the env (torchrl_impper.envs.QuantizeFrames after Resize) or keep the "
+            "float storage (replay.memory=float)."
+        )
 
     def _keep_overwritten(self, count: int) -> None:
         """Before ``count`` writes: set aside ``g`` of the positions they overwrite that newer
@@ -256,21 +309,49 @@ class FrameStorage(LazyTensorStorage):
         self._side[position] = frame[None].clone()
         return 0
 
-    def _fetch(self, positions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The frames ``(positions, which)`` reference, and whether each one exists."""
-        table = self._frame_table  # index_select: a 1-D gather, several times faster than table[positions]
-        out = table.index_select(0, (positions % self.max_size).reshape(-1)).view(
-            *positions.shape, *table.shape[1:]
+    def _halves(self, positions: torch.Tensor, which: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """References ``[B, 2N]`` as ``[2, B, N]`` (obs, next): each stack then comes out of
+        :meth:`_fetch` as one contiguous block."""
+        n = self.frames_per_stack
+        return tuple(x.view(len(x), 2, n).transpose(0, 1) for x in (positions, which))
+
+    def _fetch(
+        self,
+        positions: torch.Tensor,
+        which: torch.Tensor,
+        new_g: torch.Tensor | None = None,
+        new_side: dict[int, torch.Tensor] | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The frames ``(positions, which)`` reference, and whether each one exists. Positions
+        from ``self._written`` on belong to a write under way: ``new_g`` holds their ``g``,
+        ``new_side`` their side frames."""
+        written, table, capacity = self._written, self._frame_table, self.max_size
+        new_g = torch.empty((0, *table.shape[1:]), dtype=torch.uint8) if new_g is None else new_g
+        shape = (*positions.shape, *new_g.shape[1:])
+        flat = positions.reshape(-1)
+        # index_select: a 1-D gather, several times faster than table[positions]
+        out = (
+            torch.zeros(shape, dtype=torch.uint8)
+            if table is None
+            else table.index_select(0, flat % capacity).view(shape)
         )
-        found = (positions >= 0) & (positions < self._written)
-        in_table = found & (which < 0) & (positions >= self._written - self.max_size)
-        for b, r in torch.nonzero(~in_table).tolist():  # side frames, set-aside frames: rare
-            position, m = int(positions[b, r]), int(which[b, r])
-            frames = self._kept.get(position) if m < 0 else self._side.get(position)
-            if not found[b, r] or frames is None or (m >= 0 and m >= len(frames)):
-                found[b, r] = False
+        found = (positions >= 0) & (positions < written + len(new_g))
+        fresh = found & (which < 0) & (positions >= written)
+        if bool(fresh.any()):  # one gather from the table's rows and the write's g
+            rows = torch.where(fresh.reshape(-1), len(flat) + flat - written, torch.arange(len(flat)))
+            out = torch.cat([out.view(-1, *new_g.shape[1:]), new_g]).index_select(0, rows).view(shape)
+        in_table = (which < 0) & (positions >= written - capacity) & (positions < written)
+        for entry in torch.nonzero(found & ~in_table & ~fresh).tolist():  # side, set-aside frames: rare
+            entry = tuple(entry)
+            position, m = int(positions[entry]), int(which[entry])
+            if m < 0:
+                frames = self._kept.get(position)
             else:
-                out[b, r] = frames if m < 0 else frames[m]
+                frames = (self._side if position < written else new_side or {}).get(position)
+            if frames is None or (m >= 0 and m >= len(frames)):
+                found[entry] = False
+            else:
+                out[entry] = frames if m < 0 else frames[m]
         return out, found
 
     # ----------------------------------------------------------------------------- read
@@ -280,18 +361,33 @@ class FrameStorage(LazyTensorStorage):
         single = data.batch_dims == 0
         if single:
             data = data.unsqueeze(0)
-        meta = data.get(META_KEY)
-        data = data.exclude(META_KEY)
-        positions = meta["position"][:, None] - meta["hops"].long() * self.num_envs
-        frames, found = self._fetch(positions, meta["which"].long())
+        slots = self._slots(index, len(data))
+        capacity = self.max_size  # the write each slot holds: s + C floor((W - 1 - s) / C)
+        positions = slots + capacity * torch.div(self._written - 1 - slots, capacity, rounding_mode="floor")
+        references = self._references.index_select(0, slots).long()
+        frames, found = self._fetch(
+            *self._halves(positions[:, None] - references[:, 0] * self.num_envs, references[:, 1])
+        )
         if not bool(found.all()):
             raise RuntimeError("FrameStorage: a frame reference no longer resolves (a bug: please report it)")
-        n = self.frames_per_stack
-        for name, part in ((self.key, frames[:, :n]), (("next", self.key), frames[:, n:])):
-            # [B, N, c, H, W] -> [B, N * c, H, W]: u / scale in float32 (ToTensorImage's division)
-            stack = part.to(torch.float32, memory_format=torch.contiguous_format).div_(self.scale)
-            data.set(name, stack.flatten(1, 2).to(self._stack_dtype))
+        stacks = self._floats(frames, self._stack_dtype)  # [2, B, N, c, H, W] -> [B, N * c, H, W]
+        data.set(self.key, stacks[0].flatten(1, 2))
+        data.set(("next", self.key), stacks[1].flatten(1, 2))
         return data[0] if single else data
+
+    def _slots(self, index: Any, count: int) -> torch.Tensor:
+        """``index`` (an int, a slice, a tensor, an array or a list) as ``count`` slot numbers."""
+        if isinstance(index, slice):
+            slots = torch.arange(*index.indices(len(self)))
+        else:
+            slots = torch.as_tensor(index).reshape(-1)
+        if slots.dtype == torch.bool or slots.is_floating_point() or slots.numel() != count:
+            raise TypeError(
+                f"FrameStorage.get: index of type {type(index).__name__} is not supported: use "
+                "integers (a tensor, an array, a list or an int) or a slice."
+            )
+        slots = slots.long()
+        return torch.where(slots < 0, slots + len(self), slots)
 
     # ----------------------------------------------------------------------------- size
     def frame_bytes(self) -> int:
@@ -301,6 +397,10 @@ class FrameStorage(LazyTensorStorage):
         per_frame = self._frame_table[0].numel()
         extra = sum(len(v) for v in self._side.values()) + len(self._kept)
         return per_frame * (len(self) + extra)
+
+    def reference_bytes(self) -> int:
+        """Bytes of the filled slots' references (``2 x 2N`` int8 a slot)."""
+        return 0 if self._references is None else len(self) * self._references[0].numel()
 
     # ----------------------------------------------------------------------------- state
     def _layout(self) -> dict[str, Any]:
@@ -314,6 +414,13 @@ class FrameStorage(LazyTensorStorage):
         }
 
     def _check_layout(self, saved: dict[str, Any]) -> None:
+        saved = dict(saved)
+        version = saved.pop("format", 1)
+        if version != _FORMAT:
+            raise ValueError(
+                f"FrameStorage: the saved memory is in format {version}, this version reads format "
+                f"{_FORMAT} (references beside the items): resume with the version that saved it."
+            )
         mine = self._layout()
         different = {
             name: (saved.get(name), value) for name, value in mine.items() if saved.get(name) != value
@@ -332,19 +439,22 @@ class FrameStorage(LazyTensorStorage):
             "kept": self._kept,
         }
 
-    def _restore(self, layout: dict, aside: dict, items: TensorDictBase | None, frames: Any) -> None:
-        """Loads a saved state into this (identically built) storage."""
+    def _restore(self, layout: dict, aside: dict, parts: dict[str, Any] | None) -> None:
+        """Loads a saved state into this (identically built) storage; ``parts``: the filled
+        slots' ``items`` (scalars), ``frames`` and ``references`` (arrays, tensors or memmaps)."""
         self._check_layout(layout)
         self._empty()
-        count = 0 if items is None else items.shape[0]
+        count = 0 if parts is None else parts["items"].shape[0]
         if count:
             if not self.initialized:
-                self._init(items[0])
-            self._storage[:count] = items
-            self._frame_table = torch.empty((self.max_size, *frames.shape[1:]), dtype=torch.uint8)
+                self._init(parts["items"][0])
+            self._storage[:count] = parts["items"]
+            frames = parts["frames"]
+            self._allocate(frames.shape[1:])
             for start in range(0, count, 65_536):  # copied in chunks: a mmap'd file is never read whole
                 stop = min(count, start + 65_536)
-                self._frame_table[start:stop] = torch.from_numpy(np.array(frames[start:stop]))
+                self._frame_table[start:stop] = torch.as_tensor(np.array(frames[start:stop]))
+            self._references[:count] = torch.as_tensor(np.array(parts["references"]))
         self._len = count
         self._written = int(aside["written"])
         self._stack_dtype = getattr(torch, aside["dtype"])
@@ -352,41 +462,47 @@ class FrameStorage(LazyTensorStorage):
 
     def state_dict(self) -> dict[str, Any]:
         count = len(self)
-        return {
-            "layout": self._layout(),
-            "aside": self._aside(),
-            "items": None if not count else self._storage[:count].clone(),
-            "frames": None if not count else self._frame_table[:count].clone(),
-        }
+        parts = None
+        if count:
+            parts = {
+                "items": self._storage[:count].clone(),
+                "frames": self._frame_table[:count].clone(),
+                "references": self._references[:count].clone(),
+            }
+        return {"layout": {**self._layout(), "format": _FORMAT}, "aside": self._aside(), "parts": parts}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        frames = state_dict["frames"]
-        self._restore(state_dict["layout"], state_dict["aside"], state_dict["items"], frames)
+        self._restore(state_dict["layout"], state_dict["aside"], state_dict.get("parts"))
 
     def dumps(self, path: str | Path) -> None:
-        """Writes the filled part only: ``items`` (scalars and references, memory-mapped),
-        ``frames.npy`` (written straight from the table, no second copy in RAM), the side and
-        set-aside frames, and the layout."""
+        """Writes the filled part only: ``items`` (scalars, memory-mapped), ``frames.npy`` and
+        ``references.npy`` (written straight from the tables, no second copy in RAM), the side
+        and set-aside frames, and the layout."""
         path = Path(path)
         path.mkdir(parents=True, exist_ok=True)
         count = len(self)
         if count:
             self._storage[:count].memmap(path / "items")
             np.save(path / "frames.npy", self._frame_table[:count].numpy())
+            np.save(path / "references.npy", self._references[:count].numpy())
         torch.save(self._aside(), path / "aside.pt")
-        (path / _LAYOUT_FILE).write_text(json.dumps({**self._layout(), "len": count}))
+        layout = {**self._layout(), "format": _FORMAT, "len": count}
+        (path / _LAYOUT_FILE).write_text(json.dumps(layout))
 
     def loads(self, path: str | Path) -> None:
         path = Path(path)
         layout = json.loads((path / _LAYOUT_FILE).read_text())
         count = layout.pop("len")
-        items = TensorDict.load_memmap(path / "items") if count else None
-        frames = np.load(path / "frames.npy", mmap_mode="r") if count else None
-        self._restore(layout, torch.load(path / "aside.pt"), items, frames)
+        parts = None
+        if count:
+            parts = {
+                "items": TensorDict.load_memmap(path / "items"),
+                "frames": np.load(path / "frames.npy", mmap_mode="r"),
+                "references": np.load(path / "references.npy", mmap_mode="r"),
+            }
+        self._restore(layout, torch.load(path / "aside.pt"), parts)
         self._bump_mutation_revision()
 
     def _empty(self) -> None:
         super()._empty()
-        table = self._frame_table
         self._reset_frames()
-        self._frame_table = table
