@@ -280,3 +280,26 @@ def test_out_of_order_writes_and_item_assignment_are_refused(breakout):
     with pytest.raises(ValueError, match=r"num_envs=0 must be an integer >= 1"):
         FrameStorage(64, num_envs=0)
     assert len(storage) == 0
+
+
+def test_a_checkpoint_of_the_first_format_and_too_long_references_are_refused(tmp_path):
+    frames = torch.randint(0, 256, (5, 1, 2, 2), dtype=torch.uint8)  # f_0 .. f_4
+
+    def stack(ts):
+        return torch.cat([frames[max(t, 0)] for t in ts]).div(255)
+
+    steps = TensorDict(
+        pixels=torch.stack([stack(range(t - 3, t + 1)) for t in range(4)]),
+        next=TensorDict(pixels=torch.stack([stack(range(t - 2, t + 2)) for t in range(4)])),
+        step_count=torch.arange(4),
+        batch_size=[4],
+    )
+    memory = TensorDictReplayBuffer(storage=FrameStorage(8), writer=TimestampWriter())
+    memory.extend(steps)
+    memory.storage.dumps(tmp_path / "storage")
+    layout = tmp_path / "storage" / "frame_storage.json"
+    layout.write_text(layout.read_text().replace('"format": 2, ', ""))  # as 0.2.0 wrote it
+    with pytest.raises(ValueError, match=r"format 1.*reads format 2.*version that saved it"):
+        FrameStorage(8).loads(tmp_path / "storage")
+    with pytest.raises(ValueError, match=r"n_steps=126 with frames_per_stack=4.*at most 127"):
+        FrameStorage(8, n_steps=126)
