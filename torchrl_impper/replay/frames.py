@@ -326,22 +326,23 @@ class FrameStorage(LazyTensorStorage):
         from ``self._written`` on belong to a write under way: ``new_g`` holds their ``g``,
         ``new_side`` their side frames."""
         written, table, capacity = self._written, self._frame_table, self.max_size
-        new_g = torch.empty((0, *table.shape[1:]), dtype=torch.uint8) if new_g is None else new_g
-        shape = (*positions.shape, *new_g.shape[1:])
-        flat = positions.reshape(-1)
+        frame = table.shape[1:] if new_g is None else new_g.shape[1:]
+        shape, flat = (*positions.shape, *frame), positions.reshape(-1)
         # index_select: a 1-D gather, several times faster than table[positions]
         out = (
             torch.zeros(shape, dtype=torch.uint8)
             if table is None
             else table.index_select(0, flat % capacity).view(shape)
         )
-        found = (positions >= 0) & (positions < written + len(new_g))
-        fresh = found & (which < 0) & (positions >= written)
-        if bool(fresh.any()):  # one gather from the table's rows and the write's g
-            rows = torch.where(fresh.reshape(-1), len(flat) + flat - written, torch.arange(len(flat)))
-            out = torch.cat([out.view(-1, *new_g.shape[1:]), new_g]).index_select(0, rows).view(shape)
-        in_table = (which < 0) & (positions >= written - capacity) & (positions < written)
-        for entry in torch.nonzero(found & ~in_table & ~fresh).tolist():  # side, set-aside frames: rare
+        found = (positions >= 0) & (positions < written + (0 if new_g is None else len(new_g)))
+        resolved = (which < 0) & (positions >= written - capacity) & (positions < written)
+        if new_g is not None:
+            fresh = found & (which < 0) & (positions >= written)
+            if bool(fresh.any()):  # one gather from the table's rows and the write's g
+                rows = torch.where(fresh.reshape(-1), len(flat) + flat - written, torch.arange(len(flat)))
+                out = torch.cat([out.view(-1, *frame), new_g]).index_select(0, rows).view(shape)
+            resolved |= fresh
+        for entry in torch.nonzero(found & ~resolved).tolist():  # side, set-aside frames: rare
             entry = tuple(entry)
             position, m = int(positions[entry]), int(which[entry])
             if m < 0:
@@ -362,8 +363,8 @@ class FrameStorage(LazyTensorStorage):
         if single:
             data = data.unsqueeze(0)
         slots = self._slots(index, len(data))
-        capacity = self.max_size  # the write each slot holds: s + C floor((W - 1 - s) / C)
-        positions = slots + capacity * torch.div(self._written - 1 - slots, capacity, rounding_mode="floor")
+        last, capacity = self._written - 1, self.max_size  # slot s holds the last write w = s (mod C)
+        positions = slots if last < capacity else last - (last - slots) % capacity
         references = self._references.index_select(0, slots).long()
         frames, found = self._fetch(
             *self._halves(positions[:, None] - references[:, 0] * self.num_envs, references[:, 1])
@@ -386,8 +387,7 @@ class FrameStorage(LazyTensorStorage):
                 f"FrameStorage.get: index of type {type(index).__name__} is not supported: use "
                 "integers (a tensor, an array, a list or an int) or a slice."
             )
-        slots = slots.long()
-        return torch.where(slots < 0, slots + len(self), slots)
+        return slots.long() % len(self)  # a negative index counts from the end, as for the items
 
     # ----------------------------------------------------------------------------- size
     def frame_bytes(self) -> int:
