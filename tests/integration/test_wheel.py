@@ -40,12 +40,17 @@ def venv(tmp_path_factory) -> Path:
     (wheel,) = (tmp / "dist").glob("torchrl_impper-*.whl")
     subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(tmp / "venv")], check=True)
     install = [str(tmp / "venv" / "bin" / "python"), "-m", "pip", "install", "--no-deps", "-q", str(wheel)]
-    subprocess.run(install, check=True, capture_output=True, timeout=300)
+    # without the caller's PYTHONPATH: a checkout on it (its egg-info) reads to pip as installed
+    subprocess.run(install, check=True, capture_output=True, timeout=300, env=_without_pythonpath())
     return tmp / "venv"
 
 
+def _without_pythonpath() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+
+
 def in_empty_folder(venv: Path, tmp_path: Path, *command: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env = _without_pythonpath()
     return subprocess.run(
         [str(venv / "bin" / command[0]), *command[1:]],
         cwd=tmp_path,
