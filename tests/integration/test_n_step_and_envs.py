@@ -10,6 +10,7 @@ from torchrl.envs import MultiStepTransform
 from tests.integration.helpers import compose_config
 from torchrl_impper.train import run
 from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.config import validate
 
 GAMMA = 0.99
 
@@ -61,6 +62,16 @@ def test_several_envs_are_stored_time_major_and_train(tmp_path):
     parts.close()
     cfg = compose_config("debug=smoke", "collector.num_envs=2", "replay.n_steps=3")
     assert run(cfg, tmp_path)["frames"] == 400
+
+
+@pytest.mark.parametrize("env", ["pong", "minatar_breakout"])
+def test_several_image_envs_are_refused_with_the_reason_and_the_fix(env):
+    kind = compose_config(f"env={env}").env.kind
+    with pytest.raises(
+        ValueError, match=rf"^collector.num_envs=2 does not build for env.kind={kind} "
+    ) as err:
+        validate(compose_config(f"env={env}", "collector.num_envs=2"))
+    assert "gymnasium ids): use collector.num_envs=1, or collector.backend=ray" in str(err.value)
 
 
 def test_n_steps_with_ray_workers_is_refused_with_the_reason(tmp_path):

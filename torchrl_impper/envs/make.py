@@ -79,6 +79,8 @@ class EnvKind:
             (Atari's ``end-of-life``: a lost life); ``None``: the env's.
         stored_frames: for image observations, the ``FrameStorage`` arguments that keep each
             frame once as ``uint8`` (``key``, ``frames_per_stack``, ``scale``); ``None``: not images.
+        no_vector_env: why ``collector.num_envs > 1`` (one gymnasium vector env) does not build for
+            the kind, for the config check's message; ``None``: it builds.
     """
 
     gym_kwargs: Callable[[DictConfig], dict[str, Any]]
@@ -87,6 +89,7 @@ class EnvKind:
     observation_key: str = OBSERVATION_KEY
     done_key: str | None = None
     stored_frames: dict[str, Any] | None = None
+    no_vector_env: str | None = None
 
 
 def _no_kwargs(cfg: DictConfig) -> dict[str, Any]:
@@ -146,12 +149,15 @@ ENV_MAKERS: dict[str, EnvKind] = {
         observation_key=PIXELS_KEY,
         done_key="end-of-life",  # EndOfLifeTransform's key
         stored_frames={"key": PIXELS_KEY, "frames_per_stack": ATARI_STACK, "scale": 255.0},
+        no_vector_env="TorchRL's NoopResetEnv refuses a batched env, and the vector env's worker "
+        "processes start without ale_py's gymnasium ids",
     ),
     "minatar": EnvKind(  # 0/1 grids: one frame, no scale
         _minatar_kwargs,
         _minatar_transforms,
         minatar_q_network,
         stored_frames={"key": OBSERVATION_KEY, "frames_per_stack": 1, "scale": 1.0},
+        no_vector_env="the vector env's worker processes start without MinAtar's gymnasium ids",
     ),
     "cliffwalk": EnvKind(_cliffwalk_kwargs, _no_transforms, linear_q_network),
 }

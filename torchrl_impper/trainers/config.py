@@ -362,6 +362,13 @@ def _validate_distribution(cfg: Any) -> None:
             f"collector.num_workers={col.num_workers} needs collector.backend=ray "
             "(a local run has one collector)",
         )
+        blocker = ENV_MAKERS[cfg.env.kind].no_vector_env
+        _check(
+            col.num_envs == 1 or blocker is None,
+            f"collector.num_envs={col.num_envs} does not build for env.kind={cfg.env.kind} ({blocker}): "
+            f"use collector.num_envs=1, or collector.backend=ray collector.num_workers={col.num_envs} "
+            "(one env per Ray worker)",
+        )
         _check(
             col.frames_per_batch % col.num_envs == 0,
             f"collector.frames_per_batch={col.frames_per_batch} must be a multiple of collector.num_envs="
