@@ -22,6 +22,11 @@ load average included; see docs/benchmarks.md, "The frame memory"):
 * ``dumps``: the peak RSS a checkpoint write adds: a ``--capacity``-slot Pong memory filled as in
   ``full``, the peak reset (``/proc/self/clear_refs``), then ``rb.dumps``; the growth of
   ``VmHWM`` per transition and against the memory's bytes.
+* ``shortened``: ``impper-train experiment=paper_atari env=pong replay=impper`` end to end with
+  the budget cut to 2e5 agent steps (:data:`SHORTENED`: K, D and the warm-up scaled so that 5
+  sweeps happen) into ``--run-dir``, then its summary from the run's own logs: RSS at every
+  logging step, peak RSS, the sweeps, the evaluations, the checkpoint on disk. A ``--run-dir``
+  that already holds this run, finished, is summarised without running it again.
 
 ::
 
@@ -31,6 +36,7 @@ load average included; see docs/benchmarks.md, "The frame memory"):
     python scripts/frame_memory.py peak --frames 6000
     python scripts/frame_memory.py full --capacity 1000000
     python scripts/frame_memory.py dumps --capacity 200000
+    python scripts/frame_memory.py shortened --run-dir runs/atari_shortened
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import argparse
 import json
 import re
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -49,9 +56,11 @@ from pathlib import Path
 
 import torch
 from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from torchrl_impper._torchrl_compat import storage_data
 from torchrl_impper.analysis.machine import environment, rss_bytes
+from torchrl_impper.analysis.runs import read_scalars
 from torchrl_impper.replay import FrameStorage
 from torchrl_impper.train import CONFIG_DIR
 from torchrl_impper.trainers.build import build
@@ -60,6 +69,20 @@ from torchrl_impper.trainers.config import validate
 RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
 WRITES = 100  # timing: 4-transition writes timed (the fill's last chunk)
 PONG = ["experiment=paper_atari", "env=pong", "replay=impper", "progress=false"]
+# issue #21's end-to-end run: 2e5 agent steps with the paper's memory (1e6 slots), K = 1e4 and
+# D = 1e3 gradient steps (the paper's 1e5 and 1e4 over 10; one gradient step per 4 agent steps,
+# so a sweep every 4e4 agent steps: 5 sweeps), a 2e4-step warm-up, sweeps of 10% of the memory
+SHORTENED = [
+    *PONG,
+    "seed=0",
+    "collector.total_frames=200000",
+    "collector.init_random_frames=20000",
+    "replay.refit_every=10000",
+    "replay.predict_every=1000",
+    "replay.schedule.sweep_fraction=0.1",
+    "eval.every_frames=100000",
+    "checkpoint.every_frames=100000",
+]
 MINATAR = ["experiment=minatar_small", "env=minatar_breakout", "replay=impper", "progress=false"]
 
 
@@ -361,26 +384,46 @@ def checkpoint_peak(args) -> dict:
     return out
 
 
+TIME_LOG = "time.log"  # a run's output under /usr/bin/time -v, in its run folder
+
+
+def timed_run(overrides: list[str], run_dir: Path) -> str:
+    """One ``impper-train`` run under ``/usr/bin/time -v`` into ``run_dir``; its output (the
+    trainer's and ``time``'s report) is also kept in ``run_dir / TIME_LOG``."""
+    command = ["/usr/bin/time", "-v", sys.executable, "-m", "torchrl_impper.train", *overrides]
+    done = subprocess.run([*command, f"hydra.run.dir={run_dir}"], capture_output=True, text=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / TIME_LOG).write_text(done.stdout + done.stderr)
+    if done.returncode:
+        raise SystemExit(f"{' '.join(command)} failed:\n{done.stderr[-4000:]}")
+    return done.stderr
+
+
+def maximum_rss(time_output: str) -> int:
+    """``/usr/bin/time -v``'s maximum resident set size, in bytes."""
+    return int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", time_output).group(1)) * 1024
+
+
+def replay_checkpoint_bytes(run_dir: Path) -> int:
+    """Bytes on disk of the replay storage in the run's newest checkpoint."""
+    checkpoint = max((run_dir / "checkpoints").iterdir())
+    return folder_bytes(next((checkpoint / "components").glob("*-replay")) / "storage")
+
+
 def peak_rss_of_run(memory: str, capacity: int, frames: int, run_dir: Path) -> tuple[int, int]:
     """Maximum RSS (bytes) of one training run under ``/usr/bin/time -v``, and its checkpoint's
     replay storage size on disk."""
-    command = [
-        "/usr/bin/time",
-        "-v",
-        sys.executable,
-        "-m",
-        "torchrl_impper.train",
-        *PONG,
-        f"replay.memory={memory}",
-        f"replay.capacity={capacity}",
-        f"collector.total_frames={frames}",
-        f"collector.init_random_frames={frames}",
-        f"hydra.run.dir={run_dir}",
-    ]
-    done = subprocess.run(command, capture_output=True, text=True, check=True)
-    kbytes = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", done.stderr).group(1))
-    checkpoint = max((run_dir / "checkpoints").iterdir())
-    return kbytes * 1024, folder_bytes(next((checkpoint / "components").glob("*-replay")) / "storage")
+    output = timed_run(
+        [
+            *PONG,
+            f"replay.memory={memory}",
+            f"replay.capacity={capacity}",
+            f"collector.total_frames={frames}",
+            f"collector.init_random_frames={frames}",
+        ],
+        run_dir,
+    )
+    return maximum_rss(output), replay_checkpoint_bytes(run_dir)
 
 
 def peak(args) -> dict:
@@ -402,9 +445,80 @@ def peak(args) -> dict:
     return out
 
 
+def finished(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds the :data:`SHORTENED` run, run to its end (``train.log``'s last line
+    is the trainer's ``done:``)."""
+    overrides = run_dir / ".hydra" / "overrides.yaml"
+    if not overrides.exists():
+        return False
+    given = {o for o in OmegaConf.load(overrides) if not o.startswith("hydra.run.dir=")}
+    if given != set(SHORTENED):
+        raise SystemExit(f"{run_dir} holds another run ({sorted(given)}); pass a new --run-dir")
+    lines = (run_dir / "train.log").read_text().splitlines()
+    return bool(lines) and lines[-1].startswith("done: 200000 frames")
+
+
+def as_dict(curve) -> dict:
+    """A logged scalar's ``(frames, values)`` as ``{frame: value}``."""
+    frames, values = curve
+    return dict(zip(frames.tolist(), values.tolist(), strict=True))
+
+
+def learning_rss_growth(scalars) -> float:
+    """RSS growth per stored transition while the run learns: from the first logging step after the
+    warm-up (networks, optimiser and the first sweep's buffers are allocated by then) to the last."""
+    frames, rss = scalars["memory/rss_bytes"]
+    size_at = as_dict(scalars["impper/size"])
+    first = next(i for i, f in enumerate(frames) if f > 20_000 and f in size_at)
+    return float((rss[-1] - rss[first]) / (size_at[frames[-1]] - size_at[frames[first]]))
+
+
+def shortened(args) -> dict:
+    run_dir = args.run_dir
+    if not finished(run_dir):
+        shutil.rmtree(run_dir, ignore_errors=True)
+        timed_run(SHORTENED, run_dir)
+    scalars = read_scalars(run_dir)
+    frames, rss = scalars["memory/rss_bytes"]
+    items = scalars["impper/size"][1][-1]
+    swept_at, swept = scalars["sweep/swept_items"]
+    seconds = scalars["time/train_seconds"][1][-1]
+    return {
+        "overrides": SHORTENED,
+        "run_dir": str(run_dir),
+        "train_log": (run_dir / "train.log").read_text().splitlines(),
+        "frames": int(frames[-1]),
+        "train_seconds": seconds,
+        "frames_per_second": float(frames[-1]) / seconds,
+        "stored_items": int(items),
+        "rss_bytes": {"frames": frames.tolist(), "values": rss.tolist()},
+        "peak_rss_bytes_logged": int(scalars["memory/peak_rss_bytes"][1].max()),
+        "maximum_rss_bytes_final_checkpoint_included": maximum_rss((run_dir / TIME_LOG).read_text()),
+        "rss_growth_per_transition": learning_rss_growth(scalars),
+        # the committed copy of a run folder has no checkpoints: None there
+        **(
+            {
+                "checkpoint": max((run_dir / "checkpoints").iterdir()).name,
+                "checkpoint_storage_bytes_per_transition": replay_checkpoint_bytes(run_dir) / items,
+            }
+            if (run_dir / "checkpoints").exists()
+            else {"checkpoint": None, "checkpoint_storage_bytes_per_transition": None}
+        ),
+        "sweeps": {
+            "frames": swept_at.tolist(),
+            "swept_items": swept.tolist(),
+            **{
+                name: scalars[f"sweep/{name}"][1].tolist()
+                for name in ("tv_distance", "kl_real_stored", "never_replayed", "model_fitted")
+            },
+        },
+        "eval_return": as_dict(scalars["eval/return"]),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("part", choices=("sizes", "timing", "write", "peak", "full", "dumps"))
+    parser.add_argument("part", choices=("sizes", "timing", "write", "peak", "full", "dumps", "shortened"))
     parser.add_argument("--frames", type=int, default=3000, help="sizes, peak: frames collected per memory")
     parser.add_argument("--capacity", type=int, default=20_000, help="timing, full, dumps: memory slots")
     parser.add_argument("--repeats", type=int, default=5)
@@ -413,6 +527,7 @@ def main() -> None:
     parser.add_argument("--memories", nargs="+", default=["frames", "float"], help="peak: which memories")
     parser.add_argument("--writes", type=int, default=2000, help="write: 4-item writes timed")
     parser.add_argument("--before", default=None, help="write: also time the FrameStorage of this commit")
+    parser.add_argument("--run-dir", type=Path, default=Path("runs/atari_shortened"), help="shortened")
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -426,6 +541,7 @@ def main() -> None:
             "peak": peak,
             "full": full,
             "dumps": checkpoint_peak,
+            "shortened": shortened,
         }[args.part](args),
     }
     result["machine_after"] = {"load_average": environment()["load_average"]}

@@ -1,0 +1,12 @@
+- experiment=paper_atari
+- env=pong
+- replay=impper
+- seed=0
+- collector.total_frames=200000
+- collector.init_random_frames=20000
+- replay.refit_every=10000
+- replay.predict_every=1000
+- replay.schedule.sweep_fraction=0.1
+- eval.every_frames=100000
+- checkpoint.every_frames=100000
+- progress=false
