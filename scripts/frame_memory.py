@@ -455,7 +455,8 @@ def finished(run_dir: Path) -> bool:
     if given != set(SHORTENED):
         raise SystemExit(f"{run_dir} holds another run ({sorted(given)}); pass a new --run-dir")
     lines = (run_dir / "train.log").read_text().splitlines()
-    return bool(lines) and lines[-1].startswith("done: 200000 frames")
+    total = OmegaConf.load(run_dir / "config_resolved.yaml").collector.total_frames
+    return bool(lines) and lines[-1].startswith(f"done: {total} frames")
 
 
 def as_dict(curve) -> dict:
@@ -464,12 +465,13 @@ def as_dict(curve) -> dict:
     return dict(zip(frames.tolist(), values.tolist(), strict=True))
 
 
-def learning_rss_growth(scalars) -> float:
+def learning_rss_growth(scalars, warm_up: int) -> float:
     """RSS growth per stored transition while the run learns: from the first logging step after the
-    warm-up (networks, optimiser and the first sweep's buffers are allocated by then) to the last."""
+    ``warm_up`` frames (networks, optimiser and the first sweep's buffers are allocated by then) to
+    the last."""
     frames, rss = scalars["memory/rss_bytes"]
     size_at = as_dict(scalars["impper/size"])
-    first = next(i for i, f in enumerate(frames) if f > 20_000 and f in size_at)
+    first = next(i for i, f in enumerate(frames) if f > warm_up and f in size_at)
     return float((rss[-1] - rss[first]) / (size_at[frames[-1]] - size_at[frames[first]]))
 
 
@@ -494,7 +496,9 @@ def shortened(args) -> dict:
         "rss_bytes": {"frames": frames.tolist(), "values": rss.tolist()},
         "peak_rss_bytes_logged": int(scalars["memory/peak_rss_bytes"][1].max()),
         "maximum_rss_bytes_final_checkpoint_included": maximum_rss((run_dir / TIME_LOG).read_text()),
-        "rss_growth_per_transition": learning_rss_growth(scalars),
+        "rss_growth_per_transition": learning_rss_growth(
+            scalars, OmegaConf.load(run_dir / "config_resolved.yaml").collector.init_random_frames
+        ),
         # the committed copy of a run folder has no checkpoints: None there
         **(
             {
