@@ -320,7 +320,9 @@ def verdict(metrics: dict, metric: str = "best_return") -> dict[str, str] | None
     """Issue #20's rule, fixed before the runs (docs/results.md section 7), on the paper's metric:
     the claim reproduces if Imp-PER's IQM is above PER's and the CI of P(impper > per) lies above
     0.5; otherwise it is refuted at this scale. Apart from that: whether the oracle beats PER (the
-    CI of P(oracle > per) above 0.5), or there was nothing for a correction to fix."""
+    CI of P(oracle > per) above 0.5), or there was nothing for a correction to fix. ``seeds``
+    gives each scheme's number of runs: a scheme with few seeds (the oracle's, cut by the
+    budget rule) makes its interval wide and its clause weak."""
     row = metrics.get(metric, {})
     if "p_impper_better_than_per" not in row:
         return None
@@ -330,6 +332,7 @@ def verdict(metrics: dict, metric: str = "best_return") -> dict[str, str] | None
     if "p_oracle_better_than_per" in row:
         oracle = row["p_oracle_better_than_per"]["ci"][0] > 0.5
         out["oracle"] = "beats PER" if oracle else "does not beat PER: nothing was there to correct"
+    out["seeds"] = ", ".join(f"{k} {v['runs']}" for k, v in row.items() if not k.startswith("p_"))
     return out
 
 

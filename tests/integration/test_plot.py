@@ -101,3 +101,43 @@ def test_data_utilization_runner_skips_a_run_another_runner_holds(study, tmp_pat
         assert (run_dir / "partial.csv").read_text() == "in progress"  # not cleared, not restarted
     with study.claimed(run_dir) as mine:
         assert mine  # released with its holder
+
+
+def _best_scores(impper_iqm, impper_ci, oracle_ci):
+    """A ``best_return`` row as ``summarize_cell`` writes it, with PER's IQM at 1000."""
+    return {
+        "best_return": {
+            "per": {"iqm": 1000.0, "ci": [900.0, 1100.0], "runs": 5},
+            "impper": {"iqm": impper_iqm, "ci": [impper_iqm - 100, impper_iqm + 100], "runs": 5},
+            "oracle": {"iqm": 1000.0, "ci": [900.0, 1100.0], "runs": 2},
+            "p_impper_better_than_per": {"p": sum(impper_ci) / 2, "ci": list(impper_ci)},
+            "p_oracle_better_than_per": {"p": sum(oracle_ci) / 2, "ci": list(oracle_ci)},
+        }
+    }
+
+
+@pytest.mark.parametrize(
+    ("impper_iqm", "impper_ci", "oracle_ci", "claim", "oracle"),
+    [
+        # Issue #20's rule: reproduces iff IQM(impper) > IQM(per) and the CI of P(impper > per)
+        # lies above 0.5; the oracle beats PER iff the CI of P(oracle > per) lies above 0.5.
+        (1360.0, (0.6, 0.9), (0.55, 0.8), "reproduces", "beats PER"),
+        (1360.0, (0.45, 0.9), (0.3, 0.7), "refuted at this scale", "does not beat PER"),
+        (1360.0, (0.5, 0.9), (0.5, 0.9), "refuted at this scale", "does not beat PER"),  # 0.5 is in it
+        (900.0, (0.6, 0.9), (0.1, 0.4), "refuted at this scale", "does not beat PER"),  # IQM below PER's
+    ],
+)
+def test_study_verdict_follows_the_rule_fixed_before_the_runs(
+    study, impper_iqm, impper_ci, oracle_ci, claim, oracle
+):
+    verdict = study.verdict(_best_scores(impper_iqm, impper_ci, oracle_ci))
+    assert verdict["metric"] == "best_return"
+    assert verdict["claim"] == claim
+    assert verdict["oracle"].startswith(oracle)
+    assert verdict["seeds"] == "per 5, impper 5, oracle 2"
+
+
+def test_study_verdict_is_none_without_both_schemes(study):
+    row = _best_scores(1360.0, (0.6, 0.9), (0.6, 0.9))["best_return"]
+    del row["p_impper_better_than_per"]
+    assert study.verdict({"best_return": row}) is None
