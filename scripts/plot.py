@@ -71,8 +71,9 @@ def main(argv: list[str] | None = None) -> None:
             ax.axhline(value, color=colors[label], ls="--", lw=1)
         for label, curve in numbers[str(task)].items():
             last = curve["iqm"][-1], curve["ci_low"][-1], curve["ci_high"][-1]
-            print(
+            print(  # the last frame shows a group cut short by a run still going
                 f"{task} {label}: {curve['runs']} runs, last IQM {last[0]:.4g} [{last[1]:.4g}, {last[2]:.4g}]"
+                f" at frame {curve['frames'][-1]:g}"
             )
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -34,6 +34,7 @@ def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_pat
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert out.stat().st_size > 10_000  # a real PNG with drawn content
+    assert proc.stdout.count("runs, last IQM") == 2 and proc.stdout.count("at frame 400") == 2
     panels = json.loads(out.with_suffix(".json").read_text())["panels"]
     assert list(panels) == ["CartPole-v1"]
     groups = panels["CartPole-v1"]
