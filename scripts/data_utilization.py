@@ -388,9 +388,12 @@ def markdown_tables(results: dict) -> str:
         names = [key[2:].replace("_better_than_", " > ") for key in pairs]
         lines += ["| metric | " + " | ".join([*cell["reached"], *(f"P({n})" for n in names)]) + " |"]
         lines += ["|---" * (len(cell["reached"]) + len(pairs) + 1) + "|"]
+        paper = cell.get("paper_best_score") or {}
         for metric, row in metrics.items():
             cells = [
-                f"{row[k]['iqm']:.4g} [{row[k]['ci'][0]:.4g}, {row[k]['ci'][1]:.4g}]" for k in cell["reached"]
+                f"{row[k]['iqm']:.4g} [{row[k]['ci'][0]:.4g}, {row[k]['ci'][1]:.4g}]"
+                + (f" (paper: {paper[k]:g})" if metric == "best_return" and k in paper else "")
+                for k in cell["reached"]
             ]
             cells += [f"{row[p]['p']:.2f} [{row[p]['ci'][0]:.2f}, {row[p]['ci'][1]:.2f}]" for p in pairs]
             lines.append(f"| {metric} | " + " | ".join(cells) + " |")
@@ -400,9 +403,9 @@ def markdown_tables(results: dict) -> str:
                 f"Staleness ({replay}, median over runs of the mean over sweeps): "
                 + ", ".join(f"{k} {v:.3g}" for k, v in stale.items())
             )
-        if cell.get("paper_best_score"):
-            paper = ", ".join(f"{k} {v:g}" for k, v in cell["paper_best_score"].items())
-            lines += ["", f"The paper's best scores (Table 8): {paper}."]
+        if paper:
+            listed = ", ".join(f"{k} {v:g}" for k, v in paper.items())
+            lines += ["", f"The paper's best scores (Table 8, beside ours in the best_return row): {listed}."]
         if cell.get("verdict"):
             lines += ["", "Verdict: " + "; ".join(f"{k}: {v}" for k, v in cell["verdict"].items()) + "."]
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())

@@ -89,6 +89,18 @@ def test_data_utilization_summary_on_the_sweep(sweep, study):
     assert 0.0 <= summary["staleness"]["impper"]["tv_distance"] <= 1.0
     table = study.markdown_tables({"cells": {"smoke": summary}})
     assert "| final_return |" in table and "P(impper > per)" in table and "Staleness (impper" in table
+    assert "(paper:" not in table  # a cell without Table 8 values names none
+
+
+def test_data_utilization_table_puts_the_papers_score_beside_ours(sweep, study):
+    groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.name").items()}
+    cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0, paper={"per": 800.0, "impper": 1360.0})
+    table = study.markdown_tables({"cells": {"smoke": study.summarize_cell(cell, groups, reps=20)}})
+    header = next(line for line in table.splitlines() if line.startswith("| metric |"))
+    best = next(line for line in table.splitlines() if line.startswith("| best_return |"))
+    columns = dict(zip(header.split(" | ")[1:], best.split(" | ")[1:]))
+    assert columns["per"].endswith("(paper: 800)") and columns["impper"].endswith("(paper: 1360)")
+    assert "(paper:" not in next(line for line in table.splitlines() if line.startswith("| final_return |"))
 
 
 def test_data_utilization_runner_skips_a_run_another_runner_holds(study, tmp_path):
