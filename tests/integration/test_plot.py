@@ -98,7 +98,7 @@ def test_data_utilization_table_puts_the_papers_score_beside_ours(sweep, study):
     table = study.markdown_tables({"cells": {"smoke": study.summarize_cell(cell, groups, reps=20)}})
     header = next(line for line in table.splitlines() if line.startswith("| metric |"))
     best = next(line for line in table.splitlines() if line.startswith("| best_return |"))
-    columns = dict(zip(header.split(" | ")[1:], best.split(" | ")[1:]))
+    columns = dict(zip(header.split(" | ")[1:], best.split(" | ")[1:], strict=True))
     assert columns["per"].endswith("(paper: 800)") and columns["impper"].endswith("(paper: 1360)")
     assert "(paper:" not in next(line for line in table.splitlines() if line.startswith("| final_return |"))
 
