@@ -17,6 +17,7 @@ import pytest
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
+from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ARGS = ["debug=smoke", "collector.total_frames=1200", "checkpoint.every_frames=0", "logger.every_frames=50"]
@@ -254,6 +255,7 @@ def test_resume_skips_a_damaged_latest_checkpoint(part, how, straight_600, tmp_p
     older, latest = CheckpointRotation(tmp_path / "checkpoints", keep_last=2).checkpoints()
     assert latest.name.endswith("400") and older.name.endswith("200")
     damage(next(latest.glob(f"components/*-{part}")) if part != "manifest.json" else latest / part, how)
+    write_checksums(latest)  # taken of the damage, so the load itself fails (test_checkpoint_manifest.py)
     capsys.readouterr()
 
     resumed = train_in_process(tmp_path, "resume=true")

@@ -45,7 +45,8 @@ from torchrl.record.loggers import get_logger
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
-from torchrl_impper.trainers.resume import cut_metrics
+from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
+from torchrl_impper.trainers.resume import cut_metrics, last_logged
 
 METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
@@ -170,21 +171,35 @@ class OffPolicyTrainer:
                 self.logger.log_scalar(name, value, step=self.counters.frames)
 
     def _save(self) -> Path:
-        self.last_good_checkpoint = self.rotation.save(self.checkpoint, step=self.counters.frames)
-        return self.last_good_checkpoint
+        """Saves a checkpoint and then its ``checksums.json``, the last file written; only then is
+        the oldest beyond ``checkpoint.keep_last`` removed, so a save stopped before its checksums
+        still leaves ``keep_last`` verified checkpoints."""
+        rotation = self.rotation
+        saving = CheckpointRotation(
+            rotation.directory, keep_last=rotation.keep_last + 1, prefix=rotation.prefix
+        )
+        path = saving.save(self.checkpoint, step=self.counters.frames)
+        write_checksums(path)
+        rotation.prune()
+        self.last_good_checkpoint = path
+        return path
 
     def resume(self) -> Path:
         """Restores the newest checkpoint in ``checkpoints/`` that loads and returns its path.
 
-        A checkpoint that does not load (a truncated or corrupted file; a manifest that does not
-        parse) is skipped with a printed reason, and the next older one is tried on parts built
-        afresh from the config: a failed load may have restored some components already (and
-        TorchRL's ``PrioritizedSampler.loads`` cannot load twice), so nothing of it remains. TorchRL
-        writes each checkpoint into a hidden staging folder and renames it into place when
-        complete, so a save killed halfway never becomes a checkpoint; its staging folder is
-        removed here. Every metric CSV is then cut back to the loaded checkpoint's frame
-        (:func:`~torchrl_impper.trainers.resume.cut_metrics`). Raises ``FileNotFoundError`` when
-        no checkpoint loads.
+        Each checkpoint's files are first checked against its ``checksums.json`` (written last by
+        :meth:`_save`; :mod:`~torchrl_impper.trainers.checksums`): one with a missing, extra,
+        truncated or altered file, or without checksums, is skipped before anything of it loads,
+        with a printed reason naming the file. A checkpoint that verifies but does not load (a
+        manifest or payload this version cannot read) is also skipped, and the next older one is
+        tried on parts built afresh from the config: a failed load may have restored some
+        components already (and TorchRL's ``PrioritizedSampler.loads`` cannot load twice), so
+        nothing of it remains. TorchRL writes each checkpoint into a hidden staging folder and
+        renames it into place when complete, so a save killed halfway never becomes a
+        checkpoint; its staging folder is removed here. Every metric CSV is then cut back to the
+        loaded checkpoint's frame (:func:`~torchrl_impper.trainers.resume.cut_metrics`), and the
+        last logged ``eval/return`` is the run's last greedy return until it evaluates again.
+        Raises ``FileNotFoundError`` when no checkpoint loads.
         """
         directory, prefix = self.rotation.directory, self.rotation.prefix
         for unfinished in sorted(directory.glob(f".{prefix}-*.stage-*")):
@@ -194,13 +209,20 @@ class OffPolicyTrainer:
         failures = []
         for path in sorted(directory.iterdir()) if directory.is_dir() else ():
             if re.fullmatch(rf"{re.escape(prefix)}-\d+(\.torchrl)?", path.name) and path not in recognised:
-                self.say(f"resume: skipped {path} (no readable checkpoint manifest)")
-                failures.append(f"{path.name} (no readable checkpoint manifest)")
+                problem = checksum_problem(path) if path.is_dir() else None
+                reason = "no readable checkpoint manifest" + (f"; {problem}" if problem else "")
+                self.say(f"resume: skipped {path} ({reason})")
+                failures.append(f"{path.name} ({reason})")
         if not recognised:
             found = f": {'; '.join(failures)}" if failures else ""
             raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads{found}")
         loaded_into = False  # whether a failed load may have restored some components already
         for path in reversed(recognised):
+            problem = checksum_problem(path)
+            if problem:  # before anything of it loads
+                self.say(f"resume: skipped {path} ({problem})")
+                failures.append(f"{path.name} ({problem})")
+                continue
             if loaded_into:
                 self.parts.close()
                 self._use(build(self.cfg))
@@ -220,6 +242,9 @@ class OffPolicyTrainer:
             note = self.parts.collection.after_resume(self.counters.frames)
             if note:
                 self.say(note)
+            evaluated = last_logged(self.run_dir / METRICS, "eval/return")
+            if evaluated is not None:  # the return the run last reported, until it evaluates again
+                self.last_eval_return = evaluated[1]
             self.last_good_checkpoint = path
             return path
         raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads: {'; '.join(failures)}")

@@ -173,3 +173,11 @@ def cut_metrics(scalars: Path, frames: int) -> tuple[int, int]:
             os.replace(staged, path)
             files, rows = files + 1, rows + len(lines) - kept
     return files, rows
+
+
+def last_logged(scalars: Path, name: str) -> tuple[int, float] | None:
+    """The last ``(frame, value)`` row of the metric ``name`` (``eval/return``) under ``scalars``,
+    or ``None`` when it was never logged."""
+    path = scalars / f"{name}.csv"
+    rows = [line.split(",") for line in path.read_text().splitlines() if line] if path.is_file() else []
+    return (int(rows[-1][0]), float(rows[-1][1])) if rows else None
