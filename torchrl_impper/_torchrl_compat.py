@@ -37,7 +37,12 @@ PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
         "_beta": "float",
         "_eps": "float",
     },
-    RoundRobinWriter: {"_write_count": "int", "_storage": "storage", "_mark_update_entities": "method"},
+    RoundRobinWriter: {
+        "_write_count": "int",
+        "_cursor": "property",
+        "_storage": "storage",
+        "_mark_update_entities": "method",
+    },
     Storage: {"_attached_entities_iter": "method", "_bump_mutation_revision": "method"},
     LazyTensorStorage: {"_storage": "tensordict", "_init": "method", "_len": "property", "_empty": "method"},
     Transform: {"_call": "method", "_apply_transform": "method", "_reset": "method"},

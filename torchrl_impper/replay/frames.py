@@ -148,6 +148,7 @@ class FrameStorage(LazyTensorStorage):
         self._side: dict[int, torch.Tensor] = {}  # write position -> [m, *frame] side frames
         self._kept: dict[int, torch.Tensor] = {}  # overwritten position -> its g, still referenced
         self._written = 0  # writes so far (the next write's position)
+        self._held: dict | None = None  # key -> (dtype, item shape) of the stored scalars
 
     def _allocate(self, frame_shape: torch.Size) -> None:
         if self._frame_table is None:
@@ -161,8 +162,11 @@ class FrameStorage(LazyTensorStorage):
                 "FrameStorage writes in round-robin order only (rb.extend / rb.add); item "
                 "assignment (storage[index] = ...) would break the frame references."
             )
+        if is_tensor_collection(data) and data.batch_dims == 0:  # rb.add: one transition
+            data, cursor = data.unsqueeze(0), torch.as_tensor(cursor).reshape(1)
         positions, obs, nxt, steps, ahead = self._checked(cursor, data)
         g, starts, references, own = self._planned(positions, obs, nxt, steps, ahead)
+        scalars = self._checked_scalars(data.exclude(self.key, ("next", self.key)))
         # nothing has changed so far: a refused write left the buffer as it was
         count, slots, first = len(positions), positions % self.max_size, self._written % self.max_size
         self._keep_overwritten(count)
@@ -177,15 +181,16 @@ class FrameStorage(LazyTensorStorage):
         rows = slice(first, first + count) if first + count <= self.max_size else slots
         self._frame_table[rows] = g
         self._references[rows] = references.to(torch.int8)
-        super().set(rows, data.exclude(self.key, ("next", self.key)))
+        super().set(rows, scalars)
 
     def _checked(self, cursor: Any, data: Any) -> tuple:
         """The write's positions, stacks (``[B, N, c, H, W]`` views), steps and ``k``, validated."""
         if not is_tensor_collection(data) or data.batch_dims != 1:
             raise ValueError(
-                "FrameStorage stores a 1-D TensorDict of transitions, got "
+                "FrameStorage stores a 1-D TensorDict of transitions (or one transition), got "
                 f"{type(data).__name__} of batch size {getattr(data, 'batch_size', None)}: use "
-                "rb.extend(td) with a TensorDictReplayBuffer (its writer flattens [envs, T])."
+                "rb.extend(td) or rb.add(td) with a TensorDictReplayBuffer (its writer flattens "
+                "[envs, T])."
             )
         count = data.shape[0]
         if count > self.max_size:
@@ -198,8 +203,9 @@ class FrameStorage(LazyTensorStorage):
         if slots.numel() != count or not torch.equal(slots, positions % self.max_size):
             raise ValueError(
                 f"FrameStorage: the writer wrote to slots {slots[:4].tolist()}..., not the round-robin "
-                f"slots {(positions % self.max_size)[:4].tolist()}...: use a RoundRobinWriter "
-                "(TimestampWriter) and no consuming sampler."
+                f"slots {(positions % self.max_size)[:4].tolist()}...: use a TimestampWriter (it "
+                "puts its cursor back when a write is refused; TorchRL's RoundRobinWriter does not) "
+                "and no consuming sampler."
             )
         for name in (self.key, ("next", self.key), self.step_count_key):
             if data.get(name, None) is None:
@@ -216,6 +222,34 @@ class FrameStorage(LazyTensorStorage):
                 f"{ahead[:4].tolist()}...: set n_steps to the MultiStepTransform's n."
             )
         return positions, obs, nxt, steps, ahead
+
+    def _checked_scalars(self, scalars: TensorDictBase) -> TensorDictBase:
+        """``scalars``, refused unless each entry the memory already holds comes with its stored
+        dtype and item shape (TorchRL's storage would refuse it halfway through the write). The
+        stored ``(dtype, item shape)`` per key are kept, and read again after a write adds keys."""
+        if not self.initialized:
+            return scalars
+        if self._held is None:
+            self._held = {
+                name: (value.dtype, value.shape[1:]) if isinstance(value, torch.Tensor) else None
+                for name, value in self._storage.items(include_nested=True, leaves_only=True)
+            }
+        held, new = self._held, False
+        for name, value in scalars.items(include_nested=True, leaves_only=True):
+            kind = held.get(name, False)
+            if kind is False:
+                new = True
+            elif kind is not None and isinstance(value, torch.Tensor):
+                if value.dtype != kind[0] or value.shape[1:] != kind[1]:
+                    raise ValueError(
+                        f"FrameStorage: {name!r} comes as {value.dtype} of item shape "
+                        f"{tuple(value.shape[1:])}, the memory holds {kind[0]} of item shape "
+                        f"{tuple(kind[1])}: write every batch with the keys, dtypes and shapes "
+                        "of the first."
+                    )
+        if new:
+            self._held = None  # read again at the next write, with the keys this one adds
+        return scalars
 
     def _stack(self, data: TensorDictBase, name: Any) -> torch.Tensor:
         """``data[name]`` (``[B, N * c, H, W]``) viewed as ``[B, N, c, H, W]``."""
@@ -267,8 +301,9 @@ class FrameStorage(LazyTensorStorage):
         """``frames`` (values ``u / scale``) as ``uint8`` ``u``, refused unless :meth:`get`
         rebuilds them exactly (so values outside ``[0, 255 / scale]`` are refused too)."""
         units = self._rounded(frames)
-        if not torch.equal(self._floats(units, frames.dtype), frames):
-            raise self._not_levels(name, frames)
+        rebuilt = self._floats(units, frames.dtype)
+        if not torch.equal(rebuilt, frames):
+            raise self._not_levels(name, frames, frames[rebuilt != frames].reshape(-1)[0])
         return units
 
     def _rounded(self, frames: torch.Tensor) -> torch.Tensor:
@@ -278,9 +313,10 @@ class FrameStorage(LazyTensorStorage):
         """``u / scale`` in float32 (``ToTensorImage``'s division), then as ``dtype``."""
         return units.to(torch.float32, memory_format=torch.contiguous_format).div_(self.scale).to(dtype)
 
-    def _not_levels(self, name: Any, stack: torch.Tensor) -> ValueError:
+    def _not_levels(self, name: Any, stack: torch.Tensor, value: torch.Tensor | None = None) -> ValueError:
+        example = "" if value is None else f" (such as {float(value)!r})"
         return ValueError(
-            f"FrameStorage: {name!r} ({stack.dtype}) holds values that are not u / {self.scale:g} "
+            f"FrameStorage: {name!r} ({stack.dtype}) holds values{example} that are not u / {self.scale:g} "
             "for integers u in [0, 255], so one uint8 frame cannot hold them: quantize the "
             "frames in the env (torchrl_impper.envs.QuantizeFrames after Resize) or keep the "
             "float storage (replay.memory=float)."

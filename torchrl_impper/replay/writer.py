@@ -11,6 +11,11 @@ A batch of several environments, laid out ``[*envs, T]`` as TorchRL's collectors
 last), goes into a 1-D storage **time-major**: every environment's frame ``t`` before any frame
 ``t + 1``, so stamps follow time whatever the number of environments. The returned index has the
 batch's own shape (``index[e, t]`` is the slot of ``data[e, t]``).
+
+A write the storage refuses (:class:`~torchrl_impper.replay.FrameStorage` refuses frames that are
+not ``uint8`` levels, for one) changes nothing here: TorchRL's writer advances its cursor and clock
+before the storage sees the data, and this writer puts both back, so the next valid write lands
+where it would have without the refused one.
 """
 
 from __future__ import annotations
@@ -48,6 +53,7 @@ class TimestampWriter(RoundRobinWriter):
         super().__init__(**kwargs)
         self.timestamp_key = timestamp_key
         self._pending_stamps = np.zeros(0, dtype=np.int64)
+        self._stored = False  # whether the storage took the write under way
 
     @property
     def clock(self) -> int:
@@ -63,7 +69,7 @@ class TimestampWriter(RoundRobinWriter):
 
     def add(self, data: Any) -> int | torch.Tensor:
         self._stamp(data, 1, batched=False)
-        return super().add(data)
+        return self._unless_refused(super().add, data)
 
     def extend(self, data: Any) -> torch.Tensor:
         dims = data.batch_dims if is_tensor_collection(data) else 1
@@ -72,7 +78,22 @@ class TimestampWriter(RoundRobinWriter):
             index = self.extend(time_major).reshape(data.shape[-1], *data.shape[:-1])
             return index.permute(*range(1, dims), 0)
         self._stamp(data, len(data), batched=True)
-        return super().extend(data)
+        return self._unless_refused(super().extend, data)
+
+    def _unless_refused(self, write: Any, data: Any) -> int | torch.Tensor:
+        """``write(data)``; if the storage refuses it, the cursor and the clock as they were.
+
+        :class:`~torchrl.data.RoundRobinWriter` moves both before ``storage.set``; the entities
+        are marked only after the storage took the data, so a write that fails later (an
+        attached sampler refusing) is not undone here: the items are stored.
+        """
+        cursor, count, self._stored = self._cursor, self._write_count, False
+        try:
+            return write(data)
+        except BaseException:
+            if not self._stored:
+                self._cursor, self._write_count = cursor, count
+            raise
 
     def write_at(self, index: int | torch.Tensor, data: Any) -> int | torch.Tensor:
         raise NotImplementedError(
@@ -81,6 +102,7 @@ class TimestampWriter(RoundRobinWriter):
         )
 
     def _mark_update_entities(self, index: torch.Tensor | int) -> None:
+        self._stored = True  # the storage took the write
         stamps = self._pending_stamps
         for entity in attached_entities(self._storage):
             record = getattr(getattr(entity, "sampler", None), "record_insertion", None)
