@@ -1,12 +1,17 @@
 """The package as a user who is not in this checkout gets it (issue #24): a wheel built from the
 repository, installed into a fresh venv, runs ``impper-train`` from an empty folder.
 
-The venv reuses the installed dependencies (``--system-site-packages``) and gets the wheel alone
-(``--no-deps``); the test checks that the package it imports is the wheel's, not this checkout.
+The venv reuses the caller's installed dependencies and gets the wheel alone (``--no-deps``); the
+test checks that the package it imports is the wheel's, not this checkout. ``--system-site-packages``
+alone links the *base* interpreter's site-packages, which inside a venv lacks what the venv holds
+(issue #33: "No module named 'torch'"), so a ``.pth`` file in the new venv adds the running
+interpreter's own site directories (``site.getsitepackages()``, and the user site where it is
+enabled) after the venv's own: the same packages in a venv, a conda env or neither.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -38,11 +43,36 @@ def venv(tmp_path_factory) -> Path:
     build = [sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q", "-w", str(tmp / "dist")]
     subprocess.run(build, check=True, capture_output=True, timeout=300)
     (wheel,) = (tmp / "dist").glob("torchrl_impper-*.whl")
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(tmp / "venv")], check=True)
+    make_venv(tmp / "venv")
     install = [str(tmp / "venv" / "bin" / "python"), "-m", "pip", "install", "--no-deps", "-q", str(wheel)]
     # without the caller's PYTHONPATH: a checkout on it (its egg-info) reads to pip as installed
     subprocess.run(install, check=True, capture_output=True, timeout=300, env=_without_pythonpath())
     return tmp / "venv"
+
+
+SITE_DIRS = (
+    "import json, site; user = [site.getusersitepackages()] if site.ENABLE_USER_SITE else []; "
+    "print(json.dumps([*site.getsitepackages(), *user]))"
+)
+
+
+def make_venv(path: Path, python: str = sys.executable, *, with_pip: bool = True) -> Path:
+    """``python -m venv --system-site-packages path``, which sees ``python``'s own packages: a
+    ``_caller_site.pth`` in the new venv passes each of ``python``'s site directories (a venv's,
+    a conda env's or the system's; the user site where ``python`` reads it) to
+    ``site.addsitedir``, so their ``.pth`` files (editable installs) are read as ``python`` reads
+    them, after the new venv's own site-packages."""
+    options = [] if with_pip else ["--without-pip"]
+    subprocess.run([python, "-m", "venv", "--system-site-packages", *options, str(path)], check=True)
+    dirs = json.loads(subprocess.run([python, "-c", SITE_DIRS], **CHECKED).stdout)
+    purelib = "import sysconfig; print(sysconfig.get_path('purelib'))"
+    own = Path(subprocess.run([str(path / "bin" / "python"), "-c", purelib], **CHECKED).stdout.strip())
+    lines = [f"import site; site.addsitedir({d!r})" for d in dirs if Path(d).is_dir()]
+    (own / "_caller_site.pth").write_text("".join(f"{line}\n" for line in lines))
+    return path
+
+
+CHECKED = {"check": True, "capture_output": True, "text": True, "timeout": 120}
 
 
 def _without_pythonpath() -> dict[str, str]:
@@ -79,3 +109,22 @@ def test_the_installed_wheel_trains_and_sweeps_from_an_empty_folder(venv, tmp_pa
     assert proc.returncode == 0, proc.stderr[-3000:]
     runs = sorted((tmp_path / "sweep").glob("*/config_resolved.yaml"))
     assert [p.parent.name for p in runs] == ["0_impper_s0", "1_impper_s1"]
+
+
+def test_a_venv_made_inside_a_venv_sees_the_outer_venvs_packages(tmp_path):
+    """Issue #33: ``--system-site-packages`` from a venv's interpreter links the base
+    interpreter's site-packages, not the venv's; the wheel's venv must see the venv's."""
+    outer = tmp_path / "outer"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(outer)], check=True)
+    purelib = "import sysconfig; print(sysconfig.get_path('purelib'))"
+    outer_site = Path(
+        subprocess.run([str(outer / "bin" / "python"), "-c", purelib], **CHECKED).stdout.strip()
+    )
+    (outer_site / "only_in_the_outer_venv.py").write_text("HERE = True\n")
+    inner = make_venv(tmp_path / "inner", str(outer / "bin" / "python"), with_pip=False)
+    probe = "import json, only_in_the_outer_venv as m, sys; print(m.__file__); print(json.dumps(sys.path))"
+    proc = subprocess.run([str(inner / "bin" / "python"), "-c", probe], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert Path(proc.stdout.splitlines()[0]).parent == outer_site
+    path = json.loads(proc.stdout.splitlines()[1])  # the inner venv's own site-packages comes first
+    assert path.index(str(outer_site)) > min(i for i, d in enumerate(path) if d.startswith(str(inner)))
