@@ -178,6 +178,8 @@ def test_the_n_step_line_trains_and_the_resume_line_continues_it(tmp_path):
     proc = cli(*arguments(RUN_HERE[0]), "debug=smoke", f"hydra.run.dir={run_dir}")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "done: 400 frames" in proc.stdout
+    # redirected: no colour codes, no TorchRL INFO lines (issue #33)
+    assert "\x1b[" not in proc.stdout + proc.stderr and "[torchrl][INFO]" not in proc.stdout
     proc = cli(*arguments(RUN_HERE[2], run_dir))
     assert proc.returncode == 0, proc.stderr[-2000:]
 

@@ -16,6 +16,7 @@ The data path, one module per step::
 
 from importlib.metadata import version as _version
 
+from torchrl_impper._console import quiet_torchrl_logger
 from torchrl_impper.objectives import (
     ImpPERLoss,
     LossAdapter,
@@ -30,6 +31,7 @@ from torchrl_impper.replay import (
     IMPPER_STATE_FIELDS,
     REPLAY_KINDS,
     FrameStorage,
+    GatherStorage,
     ImpPERSampler,
     ImpPERSchedule,
     LaBERSampler,
@@ -46,9 +48,13 @@ from torchrl_impper.replay import (
 
 __version__ = _version("torchrl-impper")
 
+# TorchRL's INFO lines only where asked (RL_LOGGING_LEVEL), its colour codes only on a terminal
+quiet_torchrl_logger()
+
 __all__ = [
     "REPLAY_KINDS",
     "FrameStorage",
+    "GatherStorage",
     "ImpPERLoss",
     "IMPPER_STATE_FIELDS",
     "ImpPERSampler",

@@ -1,0 +1,53 @@
+"""TorchRL's console logger, quiet unless asked (issue #33).
+
+TorchRL 0.14.1 sets up its logger (``logging.getLogger("torchrl")``, ``torchrl/_utils.py``) at
+import: level ``RL_LOGGING_LEVEL`` (default ``INFO``), one stream handler on stdout whose
+formatter wraps every line in ANSI colour codes, whether or not stdout is a terminal. So a run
+redirected to a file got lines such as ``\\x1b[92m... [torchrl][INFO]\\x1b[0m Initialized
+LazyTensorStorage ...``. :func:`quiet_torchrl_logger`, called when ``torchrl_impper`` is
+imported, changes two things and nothing else:
+
+* without ``RL_LOGGING_LEVEL`` in the environment, the logger's level is ``WARNING`` (TorchRL's
+  INFO lines are asked for with ``RL_LOGGING_LEVEL=INFO``, as TorchRL documents);
+* the colour codes are written only to a terminal, and never under ``NO_COLOR``
+  (https://no-color.org); elsewhere a line reads ``2026-12-21 00:12:22,419 [torchrl][INFO]
+  Initialized ...``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Mapping
+
+import torchrl  # noqa: F401  (sets its logger up first)
+
+TORCHRL_LOGGER = "torchrl"
+PLAIN_FORMAT = "%(asctime)s [%(name)s][%(levelname)s]    %(message)s"
+
+
+class PlainUnlessTerminal(logging.Formatter):
+    """``coloured``'s lines where the handler's stream is a terminal (and ``NO_COLOR`` is unset),
+    the same lines without colour codes elsewhere. Decided per record: the stream may change."""
+
+    def __init__(self, handler: logging.StreamHandler, coloured: logging.Formatter) -> None:
+        super().__init__(PLAIN_FORMAT)
+        self.handler, self.coloured = handler, coloured
+
+    def format(self, record: logging.LogRecord) -> str:
+        isatty = getattr(self.handler.stream, "isatty", None)
+        terminal = bool(isatty and isatty()) and "NO_COLOR" not in os.environ
+        return self.coloured.format(record) if terminal else super().format(record)
+
+
+def quiet_torchrl_logger(environ: Mapping[str, str] = os.environ) -> logging.Logger:
+    """TorchRL's logger at ``WARNING`` unless ``RL_LOGGING_LEVEL`` is set, and its stream
+    handlers' colour codes for terminals only. Idempotent; returns the logger."""
+    logger = logging.getLogger(TORCHRL_LOGGER)
+    if "RL_LOGGING_LEVEL" not in environ:
+        logger.setLevel(logging.WARNING)
+    for handler in logger.handlers:
+        formatter = handler.formatter
+        if isinstance(handler, logging.StreamHandler) and not isinstance(formatter, PlainUnlessTerminal):
+            handler.setFormatter(PlainUnlessTerminal(handler, formatter or logging.Formatter()))
+    return logger
