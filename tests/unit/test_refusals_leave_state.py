@@ -310,6 +310,20 @@ def test_a_refused_priority_update_changes_nothing_and_the_next_gives_the_twins_
 
 @pytest.mark.xfail(
     strict=True,
+    reason="TorchRL's PrioritizedSampler (replay=per, oracle) takes a NaN priority: the sum tree turns "
+    "NaN without a word (reported, issue #33); ImpPERSampler refuses it",
+)
+@pytest.mark.parametrize("kind", ["per", "oracle"])
+def test_the_torchrl_prioritized_schemes_refuse_a_nan_priority(kind):
+    rb = filled(kind)
+    before = state(rb)
+    with pytest.raises(ValueError):
+        rb.update_priority(torch.arange(3), torch.tensor([0.5, math.nan, 0.2]))
+    assert_same(before, state(rb))
+
+
+@pytest.mark.xfail(
+    strict=True,
     reason="replay/laber.py: LaBERSampler.sample draws its large batch from the generator before "
     "it refuses a bad priority_fn result, so a refused draw moves the generator (reported, issue #33)",
 )
