@@ -15,6 +15,10 @@ num_threads: 1           # torch threads (two made small-network runs slower her
 resume: false            # continue from the newest checkpoint in the run folder (docs/training.md)
 progress: true           # tqdm progress bar
 
+compile:                   # TorchRL's sota-implementations keys (trainers/update.py)
+  compile: true            # torch.compile the learner's loss and backward (false: eager)
+  compile_mode: null       # torch.compile's mode (null: its default)
+
 collector:
   total_frames: 60_000     # env steps
   frames_per_batch: 10     # env steps per collector batch

@@ -21,3 +21,5 @@ logger:
 checkpoint:
   every_frames: 200
 progress: false
+compile:
+  compile: false           # a few hundred steps: compiling would take longer than the run

@@ -30,6 +30,6 @@ memory: frames            # frames | float. frames: image envs (env.kind=atari, 
                           # from the env kind; ~7.3 KB per Atari transition); float: the storage
                           # below for them too (float32 stacks, 226 KB per Atari transition)
 storage:                  # every non-image env, and image envs with memory=float
-  _target_: torchrl.data.LazyTensorStorage
+  _target_: torchrl_impper.GatherStorage  # TorchRL's LazyTensorStorage, one gather a tensor on reads
   _partial_: true         # storage, sampler and writer are built by the buffer (here or in the Ray actor)
   max_size: ${..capacity}

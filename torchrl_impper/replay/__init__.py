@@ -1,4 +1,4 @@
-"""Replay: writer (clock, timestamps) -> storage (FrameStorage: image frames once, uint8) ->
+"""Replay: writer (clock, timestamps) -> storage (GatherStorage; FrameStorage: image frames once, uint8) ->
 sampler (PER; owns the estimator of Z~) -> schedule."""
 
 from torchrl_impper.replay.baselines import REPLAY_KINDS, make_replay_buffer, make_schedule, scheme_config
@@ -12,6 +12,7 @@ from torchrl_impper.replay.schedule import (
     ReplaySchedule,
     sweep_td_error,
 )
+from torchrl_impper.replay.storage import GatherStorage
 from torchrl_impper.replay.sum_model import TDSumModel
 from torchrl_impper.replay.timestamps import SlotTimestamps
 from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
@@ -22,6 +23,7 @@ __all__ = [
     "IMPPER_STATE_FIELDS",
     "FrameStorage",
     "FreshSumEstimator",
+    "GatherStorage",
     "ImpPERSampler",
     "ImpPERSchedule",
     "LaBERSampler",

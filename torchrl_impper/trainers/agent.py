@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import torch
@@ -12,6 +12,14 @@ from torchrl.objectives.utils import TargetNetUpdater
 from torchrl_impper.objectives import ImpPERLoss
 
 LossWrapper = Callable[..., ImpPERLoss]  # the replay scheme's correction: wraps a TorchRL loss
+
+
+def adam(params: Iterable[torch.Tensor], *, lr: float, eps: float) -> torch.optim.Adam:
+    """The trainers' Adam: PyTorch's fused kernel (one call for every tensor; 0.14 ms a step on the
+    CartPole MLP and 0.30 ms on DDPG's two 256x256 MLPs, against 0.41 and 1.00 ms for the default
+    single-tensor loop, ``scripts/bench_speed.py``). The same update as the default, rounded
+    differently: the CHANGELOG names the change."""
+    return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
 
 
 @dataclass

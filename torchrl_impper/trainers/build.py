@@ -10,6 +10,7 @@
                                             envs' frames go to a FrameStorage (replay.memory)
     cfg.replay.schedule                  -> the per-step schedule, given the buffer and loss.td_error
     cfg.replay.beta_end                  -> TorchRL's LinearScheduler on the sampler's beta (if any)
+    cfg.compile                          -> the learner's gradient step, eager or compiled (update.py)
     cfg.collector                        -> TorchRL Collector, here or on Ray workers
 
 The replay nodes are ``_target_`` configs (``configs/replay/<scheme>.yaml``) built with
@@ -54,6 +55,7 @@ from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
+from torchrl_impper.trainers.update import GradientStep
 
 AGENTS = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent, "td3": make_td3_agent, "sac": make_sac_agent}
 
@@ -126,6 +128,7 @@ class Parts:
     env: EnvBase
     eval_env: EnvBase
     agent: Agent
+    update: GradientStep  # the agent's loss -> backward -> clip -> optimizer step, maybe compiled
     replay: Any  # a TensorDictReplayBuffer, or a RemoteReplayBuffer in Ray mode
     schedule: ReplaySchedule
     beta_scheduler: LinearScheduler | None  # None when the sampler has no beta (uniform replay)
@@ -189,7 +192,8 @@ def build(cfg: DictConfig) -> Parts:
             num_steps=learning_batches * col.updates_per_batch,
         )
     collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent.policy, replay, device)
-    return Parts(device, env, eval_env, agent, replay, schedule, beta_scheduler, collection, shutdown)
+    update = GradientStep(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
+    return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
 
 class _Named:

@@ -3,15 +3,15 @@ exploration, TorchRL's DDPGLoss and SoftUpdate."""
 
 from __future__ import annotations
 
-import torch
 from tensordict.nn import TensorDictSequential
 from torchrl.envs import EnvBase
 from torchrl.modules import OrnsteinUhlenbeckProcessModule
-from torchrl.objectives import DDPGLoss, SoftUpdate, group_optimizers
+from torchrl.objectives import DDPGLoss, group_optimizers
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
+from torchrl_impper.trainers.targets import ForeachSoftUpdate
 
 
 def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
@@ -28,15 +28,15 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
     optimizer = group_optimizers(
-        torch.optim.Adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
-        torch.optim.Adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
+        adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
+        adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
     )
     return Agent(
         loss=loss,
         policy=TensorDictSequential(actor, noise),
         greedy_policy=actor,
         exploration_step=noise.step,
-        target_updater=SoftUpdate(inner, tau=algo.target_tau),
+        target_updater=ForeachSoftUpdate(inner, tau=algo.target_tau),
         optimizer=optimizer,
         loss_keys=("loss_actor", "loss_value"),
         grad_clip=algo.grad_clip,

@@ -7,16 +7,16 @@ linear Q), the key it reads and, for Atari, the key that ends the bootstrap (``e
 
 from __future__ import annotations
 
-import torch
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical, OneHot
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
-from torchrl.objectives import DQNLoss, HardUpdate
+from torchrl.objectives import DQNLoss
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
+from torchrl_impper.trainers.targets import ForeachHardUpdate
 
 
 def q_network(cfg, env: EnvBase) -> nn.Module:
@@ -56,10 +56,8 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         greedy_policy=actor,
         exploration_step=greedy.step,
         # TorchRL's HardUpdate copies when its counter reaches the interval, i.e. every interval+1 steps
-        target_updater=HardUpdate(inner, value_network_update_interval=algo.target_update_every - 1),
-        optimizer=torch.optim.Adam(
-            inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps
-        ),
+        target_updater=ForeachHardUpdate(inner, value_network_update_interval=algo.target_update_every - 1),
+        optimizer=adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
         loss_keys=("loss",),
         grad_clip=algo.grad_clip,
     )

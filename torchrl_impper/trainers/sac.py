@@ -7,16 +7,16 @@ mode (``ExplorationType.DETERMINISTIC``).
 
 from __future__ import annotations
 
-import torch
 from tensordict.nn import InteractionType, NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.envs import EnvBase
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
-from torchrl.objectives import SACLoss, SoftUpdate, group_optimizers
+from torchrl.objectives import SACLoss, group_optimizers
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
 from torchrl_impper.trainers.continuous import bounded_action_spec, q_critic
+from torchrl_impper.trainers.targets import ForeachSoftUpdate
 
 
 def make_sac_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
@@ -47,18 +47,18 @@ def make_sac_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     )
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
-    adam = {"lr": algo.lr, "eps": algo.adam_eps}
+    eps = algo.adam_eps
     optimizer = group_optimizers(
-        torch.optim.Adam(inner.actor_network_params.values(True, True), **{**adam, "lr": algo.actor_lr}),
-        torch.optim.Adam(inner.qvalue_network_params.values(True, True), **adam),
-        torch.optim.Adam([inner.log_alpha], **adam),
+        adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=eps),
+        adam(inner.qvalue_network_params.values(True, True), lr=algo.lr, eps=eps),
+        adam([inner.log_alpha], lr=algo.lr, eps=eps),
     )
     return Agent(
         loss=loss,
         policy=actor,
         greedy_policy=actor,
         exploration_step=lambda frames: None,  # the policy samples: no schedule to advance
-        target_updater=SoftUpdate(inner, tau=algo.target_tau),
+        target_updater=ForeachSoftUpdate(inner, tau=algo.target_tau),
         optimizer=optimizer,
         loss_keys=("loss_actor", "loss_qvalue", "loss_alpha"),
         grad_clip=algo.grad_clip,

@@ -18,8 +18,9 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import SoftUpdate, TD3Loss
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
+from torchrl_impper.trainers.targets import ForeachSoftUpdate
 
 
 class DelayedPolicyUpdates:
@@ -104,11 +105,10 @@ def make_td3_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     )
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
-    adam = {"eps": algo.adam_eps}
     optimizer = DelayedPolicyUpdates(
-        critic=torch.optim.Adam(inner.qvalue_network_params.values(True, True), lr=algo.lr, **adam),
-        actor=torch.optim.Adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, **adam),
-        target_updater=SoftUpdate(inner, tau=algo.target_tau),
+        critic=adam(inner.qvalue_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
+        actor=adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
+        target_updater=ForeachSoftUpdate(inner, tau=algo.target_tau),
         delay=algo.policy_delay,
     )
     return Agent(

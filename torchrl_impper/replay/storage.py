@@ -1,0 +1,78 @@
+"""``GatherStorage``: TorchRL's ``LazyTensorStorage`` with one gather per stored tensor on reads.
+
+A sampled batch is ``storage.get(index)`` for a 1-D tensor of slots. TorchRL's
+``LazyTensorStorage.get`` first slices the whole TensorDict to its filled length (one view per
+stored tensor), then indexes that slice through TensorDict's general ``__getitem__`` (a batch-size
+computation and a validated ``set`` per tensor): about 2.3 us a stored tensor twice over, most of
+a ``rb.sample`` on a small network. This storage answers the same read with one
+``torch.index_select`` per stored tensor into a TensorDict built without re-validation (its
+tensors already passed TorchRL's checks when they were written), and leaves every other read,
+write, checkpoint and the layout to ``LazyTensorStorage``:
+
+* ``get(index)`` with a 1-D integer tensor whose values lie in ``[0, len(storage))``: the gather;
+  the result equals ``LazyTensorStorage.get(index)`` key for key, bit for bit, in a new
+  TensorDict that shares no memory with the storage;
+* any other index (a slice, an int, a negative or out-of-range slot, a multi-dimensional storage,
+  a storage holding non-tensor data): ``LazyTensorStorage.get``, which raises or wraps exactly as
+  it does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase, is_tensor_collection
+from torchrl.data import LazyTensorStorage
+
+from torchrl_impper._torchrl_compat import unchecked_tensordict
+
+
+class GatherStorage(LazyTensorStorage):
+    """:class:`~torchrl.data.LazyTensorStorage` whose reads by a slot tensor gather each stored
+    tensor once (module docstring). Takes ``LazyTensorStorage``'s arguments."""
+
+    def get(self, index: Any) -> Any:
+        leaves = self._leaves()
+        if leaves is None or not _slot_tensor(index, len(self)):
+            return super().get(index)
+        return _tree(leaves, index, torch.Size([index.numel()]))
+
+    def _leaves(self) -> list[tuple[tuple[str, ...], torch.Tensor]] | None:
+        """``(path, tensor)`` of every stored tensor, cached while the storage keeps its TensorDict
+        (``load_state_dict`` and ``loads`` may replace it); ``None`` where the gather does not apply."""
+        storage = self._storage if self.initialized else None
+        cached = self.__dict__.get("_gather_leaves")
+        if cached is not None and cached[0] is storage:
+            return cached[1]
+        leaves = None
+        if is_tensor_collection(storage) and storage.batch_dims == 1:
+            items = list(storage.items(include_nested=True, leaves_only=True))
+            if all(type(value) is torch.Tensor for _, value in items):
+                leaves = [(key if isinstance(key, tuple) else (key,), value) for key, value in items]
+        self.__dict__["_gather_leaves"] = (storage, leaves)
+        return leaves
+
+
+def _slot_tensor(index: Any, size: int) -> bool:
+    if not isinstance(index, torch.Tensor) or index.ndim != 1 or index.dtype not in _SLOT_DTYPES:
+        return False
+    if not index.numel():
+        return False
+    low, high = torch.aminmax(index)
+    return 0 <= int(low) and int(high) < size
+
+
+_SLOT_DTYPES = (torch.int64, torch.int32)
+
+
+def _tree(
+    leaves: list[tuple[tuple[str, ...], torch.Tensor]], index: torch.Tensor, batch: torch.Size
+) -> TensorDictBase:
+    root: dict[str, Any] = {}
+    for path, value in leaves:
+        node = root
+        for name in path[:-1]:
+            node = node.setdefault(name, {})
+        node[path[-1]] = torch.index_select(value, 0, index)
+    return unchecked_tensordict(root, batch)

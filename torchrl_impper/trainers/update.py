@@ -1,0 +1,63 @@
+"""One gradient step of the learner, eager or through ``torch.compile``.
+
+::
+
+    out = loss(batch)                      # ImpPERLoss over TorchRL's loss: u_j l_j, |delta_j|
+    sum(out[k] for k in loss_keys).backward()
+    clip_grad_norm_(params, grad_clip)
+    optimizer.step(); optimizer.zero_grad(set_to_none=True)
+
+With ``compile.compile=true`` the first two lines run through ``torch.compile`` (TorchRL's
+losses are written for it; TorchRL's ``sota-implementations`` compile their update under the
+same ``compile.compile`` / ``compile.compile_mode`` keys): the loss's forward and its backward
+become Inductor kernels. The optimiser stays eager, in PyTorch's fused Adam kernel
+(:func:`~torchrl_impper.trainers.agent.adam`): TD3's delayed actor step is Python control flow
+on a counter, which a graph would recompile for. Sampling, the priority write, the schedule and
+the target update stay outside too: they read and write the sum-trees and counters. Dynamo keeps
+one graph per value of ``loss.report_diagnostics`` (the step before a log computes the
+diagnostics).
+
+What compiling changes: the same arithmetic in fused kernels, so values differ from the eager
+step's by float rounding (docs/training.md "Compiled learner" gives the measured size); a run is
+as deterministic as an eager one, and a resumed compiled run matches an uninterrupted compiled
+one. The first steps trace and compile (seconds to a minute on a CPU; Inductor caches the
+result on disk for later runs).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+
+from torchrl_impper.trainers.agent import Agent
+
+
+class GradientStep:
+    """Calls the learner's update on a batch and returns the loss's output TensorDict.
+
+    Args:
+        agent: the algorithm's parts (its loss, optimiser, ``loss_keys`` and ``grad_clip``).
+        compile: run the update through ``torch.compile``.
+        mode: ``torch.compile``'s ``mode`` (``None``: its default).
+    """
+
+    def __init__(self, agent: Agent, *, compile: bool = False, mode: str | None = None) -> None:
+        self.agent = agent
+        self.params = list(agent.loss.parameters())
+        self.compiled = compile
+        self._backward = torch.compile(self.backward, mode=mode) if compile else self.backward
+
+    def backward(self, batch: TensorDictBase) -> Any:
+        """The loss on ``batch``, its gradients, clipped to ``grad_clip``; returns the output."""
+        out = self.agent.loss(batch)
+        sum(out[key] for key in self.agent.loss_keys).backward()
+        torch.nn.utils.clip_grad_norm_(self.params, self.agent.grad_clip)
+        return out
+
+    def __call__(self, batch: TensorDictBase) -> Any:
+        out = self._backward(batch)
+        self.agent.optimizer.step()
+        self.agent.optimizer.zero_grad(set_to_none=True)
+        return out
