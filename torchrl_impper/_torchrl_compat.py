@@ -14,13 +14,14 @@ from __future__ import annotations
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, RoundRobinWriter
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 from torchrl.envs import GymWrapper, MultiStepTransform, Transform
 from torchrl.objectives import LossModule
+from torchrl.objectives.utils import TargetNetUpdater
 from torchrl.trainers import Trainer
 
 #: TorchRL class -> {private name the project relies on: its kind ("method", "property", or the
@@ -51,6 +52,7 @@ PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
     GymWrapper: {"_env": "gymnasium env"},
     Trainer: {"_process_optim_batch_ops": "list"},
     LossModule: {"_AcceptedKeys": "dataclass"},
+    TargetNetUpdater: {"_sources": "property", "_targets": "property"},
     torch.nn.Module: {"_modules": "dict", "_forward_pre_hooks": "dict"},
     torch.Tensor: {"_version": "int"},
 }
@@ -163,3 +165,18 @@ def set_action_spec(loss: LossModule, value: Any) -> None:
 def storage_data(storage: LazyTensorStorage) -> TensorDictBase:
     """Every slot of a tensor storage, filled or not (indexing returns the filled ones only)."""
     return storage._storage
+
+
+def unchecked_tensordict(tree: dict[str, Any], batch_size: torch.Size) -> TensorDict:
+    """A TensorDict over ``tree`` (tensors and nested dicts of them, each with ``batch_size`` as its
+    leading shape) built without TensorDict's per-entry validation. tensordict's public
+    constructor checks each entry's shape and device again; the storage's gather hands it tensors
+    it just indexed out of a validated TensorDict, so only the private ``_new_unsafe`` skips the
+    work (``GatherStorage``)."""
+    return TensorDict._new_unsafe(
+        {
+            key: unchecked_tensordict(value, batch_size) if isinstance(value, dict) else value
+            for key, value in tree.items()
+        },
+        batch_size=batch_size,
+    )

@@ -184,6 +184,15 @@ class CheckpointConfig:
 
 
 @dataclass
+class CompileConfig:
+    """TorchRL's ``sota-implementations`` keys: ``compile.compile`` runs the learner's loss and
+    backward through ``torch.compile`` (:mod:`~torchrl_impper.trainers.update`)."""
+
+    compile: bool = MISSING
+    compile_mode: str | None = MISSING  # torch.compile's mode: null (its default), max-autotune, ...
+
+
+@dataclass
 class TrainConfig:
     algo: AlgoConfig = MISSING
     env: EnvConfig = MISSING
@@ -193,6 +202,7 @@ class TrainConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
     ray: RayConfig = field(default_factory=RayConfig)
+    compile: CompileConfig = field(default_factory=CompileConfig)
     seed: int = MISSING
     device: str = MISSING  # networks and learner batches; the sum-trees stay on the CPU
     num_threads: int = MISSING  # torch threads (two made small-network runs slower here)
@@ -231,6 +241,9 @@ def register_configs() -> None:
         store.store(name=name, node=node)
 
 
+COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")
+
+
 def _check(condition: bool, message: str) -> None:
     if not condition:
         raise ValueError(message)
@@ -250,6 +263,7 @@ def validate(cfg: Any) -> None:
     _choice("collector.backend", col.backend, BACKENDS)
     _choice("replay.backend", replay.backend, BACKENDS)
     _choice("replay.memory", replay.memory, MEMORIES)
+    _choice("compile.compile_mode", cfg.compile.compile_mode, COMPILE_MODES)
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     if "target_tau" in algo:
         _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")

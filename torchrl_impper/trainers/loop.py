@@ -112,7 +112,8 @@ class OffPolicyTrainer:
         """Runs ``parts`` from now on, with fresh counters and a checkpoint over both."""
         self.parts = parts
         self.device, self.env, self.eval_env = parts.device, parts.env, parts.eval_env
-        self.agent, self.replay, self.schedule = parts.agent, parts.replay, parts.schedule
+        self.agent, self.update, self.replay = parts.agent, parts.update, parts.replay
+        self.schedule = parts.schedule
         self.beta_scheduler, self.collector = parts.beta_scheduler, parts.collection.collector
         self.counters = Counters()
         self.checkpoint = Checkpoint(**parts.state(), counters=self.counters)
@@ -133,11 +134,7 @@ class OffPolicyTrainer:
         with timeit("sample"):
             batch = self.replay.sample().to(self.device)
         with timeit("learner"):
-            out = agent.loss(batch)
-            sum(out[key] for key in agent.loss_keys).backward()
-            torch.nn.utils.clip_grad_norm_(agent.loss.parameters(), agent.grad_clip)
-            agent.optimizer.step()
-            agent.optimizer.zero_grad(set_to_none=True)
+            out = self.update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
             agent.target_updater.step()
         with timeit("priority_update"):
             self.replay.update_tensordict_priority(batch)
