@@ -28,22 +28,38 @@ from pathlib import Path
 
 import hydra
 from hydra import compose, initialize_config_dir
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
-from torchrl_impper.trainers.resume import is_resume, restored_config, resume_arguments
+from torchrl_impper.trainers.resume import (
+    end_line,
+    finished_message,
+    finished_run,
+    held_run_problem,
+    is_resume,
+    restored_config,
+    resume_arguments,
+)
 
 register_configs()
+MULTIRUN = ("-m", "--multirun")
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
-    """Validates ``cfg``, trains, and returns the final frame count and greedy return."""
+    """Validates ``cfg``, trains, and returns the final frame count, greedy return and status
+    (``done``, ``solved``, ``stopped``). A new run into a folder that holds one is refused
+    (``ValueError``) before anything is written."""
     validate(cfg)
+    problem = None if cfg.resume else held_run_problem(run_dir, started=True)
+    if problem:
+        raise ValueError(problem)
     run_dir.mkdir(parents=True, exist_ok=True)
     probe = run_dir / ".write_test"
     probe.write_text("")
@@ -86,7 +102,8 @@ def hydra_app(cfg: DictConfig) -> float:
             named = any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra)
             _remove_start(run_dir, named=named)
         sys.exit(f"impper-train: error: {err}")
-    report(run_dir, f"done: {result['frames']} frames, greedy return {result['eval_return']:.1f}")
+    if result["status"] == "done" and not result.get("finished_before"):  # a stop has its own line
+        report(run_dir, end_line(result))
     return result["eval_return"]
 
 
@@ -129,10 +146,19 @@ def _remove_start(run_dir: Path, named: bool) -> None:
             parent.rmdir()
 
 
-def compose_job(overrides: Sequence[str]) -> DictConfig:
-    """The job config Hydra composes for ``overrides`` (without the ``hydra`` node)."""
+def compose_job(overrides: Sequence[str], with_hydra: bool = False) -> DictConfig:
+    """The job config Hydra composes for ``overrides`` (with the ``hydra`` node if ``with_hydra``)."""
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3", job_name="train"):
-        return compose(config_name="config", overrides=list(overrides))
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=with_hydra)
+
+
+def _named_run_dir(argv: Sequence[str]) -> Path | None:
+    named = [arg.split("=", 1)[1] for arg in argv if arg.startswith("hydra.run.dir=")]
+    return Path(named[-1]) if named else None
+
+
+def _first_line(err: BaseException) -> str:
+    return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
 
 
 def checked_arguments(argv: list[str]) -> list[str]:
@@ -146,11 +172,72 @@ def checked_arguments(argv: list[str]) -> list[str]:
         return argv
     if cfg.resume:
         return resume_arguments(argv, compose_job)
+    run_dir = _named_run_dir(argv)
+    problem = held_run_problem(run_dir) if run_dir is not None else None
+    if problem:  # before Hydra writes .hydra/ into it
+        raise ValueError(problem)
     try:
         validate(cfg)
     except OmegaConfBaseException as err:  # a value left missing (???) or an interpolation to one
         raise ValueError(str(err).splitlines()[0]) from None
     return argv
+
+
+def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
+    """The overrides of each job of the sweep ``argv`` (``-m ...``), in the order Hydra's basic
+    sweeper numbers them (the config's ``hydra.sweeper.params`` first, then the command line's);
+    ``None`` where Hydra is left to decide (other Hydra flags, another sweeper, an override that
+    does not parse). Raises ``ValueError`` when what every job shares does not compose."""
+    overrides = [arg for arg in argv if arg not in MULTIRUN]
+    if any(arg.startswith("-") for arg in overrides):
+        return None
+    parser = OverridesParser.create()
+    try:
+        parsed = parser.parse_overrides(overrides)
+    except (HydraException, OmegaConfBaseException):
+        return None
+    try:
+        shared = compose_job([o.input_line for o in parsed if not o.is_sweep_override()], with_hydra=True)
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ValueError(_first_line(err)) from None
+    if shared.hydra.sweeper._target_ != f"{BasicSweeper.__module__}.{BasicSweeper.__name__}":
+        return None
+    params = [f"{key}={value}" for key, value in (shared.hydra.sweeper.get("params") or {}).items()]
+    try:
+        batches = BasicSweeper.split_arguments(parser.parse_overrides([*params, *overrides]), None)
+    except (HydraException, OmegaConfBaseException):
+        return None
+    return [job for batch in batches for job in batch]
+
+
+def _job_dir(cfg: DictConfig) -> Path:
+    """The folder of a sweep's job (``cfg`` with its ``hydra`` node), or ``/nonexistent`` where
+    its name needs what only Hydra's launch knows (``hydra.job.override_dirname``, ...)."""
+    try:
+        return Path(cfg.hydra.sweep.dir) / str(cfg.hydra.sweep.subdir)
+    except OmegaConfBaseException:
+        return Path("/nonexistent")
+
+
+def checked_sweep(argv: Sequence[str]) -> None:
+    """Composes and validates every job of the sweep ``argv`` before the first one runs, and
+    checks that no job's folder holds a run; raises ``ValueError`` (one line) naming the first bad
+    job by its number (Hydra's ``hydra.job.num``) and the overrides that make it."""
+    jobs = sweep_jobs(argv) or []
+    for num, job in enumerate(jobs):
+        label = " ".join(o for o in job if not all(o in other for other in jobs)) or " ".join(job)
+        try:
+            cfg = compose_job(job, with_hydra=True)
+            with open_dict(cfg):
+                cfg.hydra.job.num = num
+            validate(cfg)
+            problem = held_run_problem(_job_dir(cfg))
+            if problem:
+                raise ValueError(problem)
+        except (HydraException, OmegaConfBaseException, ValueError) as err:
+            raise ValueError(
+                f"sweep job {num} of {len(jobs)} ({label}): {_first_line(err)}; no job was started"
+            ) from None
 
 
 def main() -> None:
@@ -164,11 +251,22 @@ def main() -> None:
                 "impper-train: error: resume=true continues one run, without Hydra's flags "
                 "(-m, --config-name, ...): impper-train hydra.run.dir=<run folder> resume=true"
             )
+        if any(arg in MULTIRUN for arg in argv):
+            try:
+                checked_sweep(argv)
+            except ValueError as err:
+                sys.exit(f"impper-train: error: {err}")
     else:
         try:
             sys.argv[1:] = checked_arguments(argv)
         except ValueError as err:
             sys.exit(f"impper-train: error: {err}")
+        run_dir = _named_run_dir(argv)
+        resume = any(is_resume(arg) for arg in argv)
+        result = finished_run(run_dir) if run_dir is not None and resume else None
+        if result is not None:  # before Hydra opens anything in the folder
+            print(finished_message(run_dir, result))
+            return
     hydra_app()
 
 

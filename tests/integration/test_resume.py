@@ -17,6 +17,7 @@ import pytest
 from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
+from tests.integration.test_run_folder import STOP_AT
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -164,14 +165,16 @@ def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_p
     """The repeated-overrides form (what scripts that resume by re-running their command give),
     with a logging cadence and a progress setting that change nothing the run computes."""
     run_dir = tmp_path / "run"
-    proc = cli(*SHORT, f"hydra.run.dir={run_dir}")
+    proc = subprocess.run(  # stopped at 200 frames as SIGTERM stops it (a finished run does not resume)
+        [sys.executable, "-c", STOP_AT, *SHORT, f"hydra.run.dir={run_dir}"], capture_output=True, timeout=240
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     saved = saved_config_files(run_dir)
     proc = cli(*SHORT, f"hydra.run.dir={run_dir}", "resume=true", "logger.every_frames=100", "progress=false")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "with logger.every_frames=100" in proc.stdout
-    latest = run_dir / "checkpoints" / "checkpoint-000000000600"
-    assert f"resume: continuing from {latest} (600 frames)" in proc.stdout
+    latest = run_dir / "checkpoints" / "checkpoint-000000000200"
+    assert f"resume: continuing from {latest} (200 frames)" in proc.stdout
     assert saved_config_files(run_dir) == saved
 
 

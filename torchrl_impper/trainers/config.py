@@ -21,6 +21,7 @@ out: their defaults live here and nowhere else.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from dataclasses import dataclass, field
 from functools import partial
@@ -318,6 +319,13 @@ def validate(cfg: Any) -> None:
         f"collector.init_random_frames={col.init_random_frames} must be >= replay.batch_size="
         f"{replay.batch_size} (learning starts once a batch can be drawn)",
     )
+    _check(
+        col.total_frames > col.init_random_frames,
+        f"collector.total_frames={col.total_frames} must be > collector.init_random_frames="
+        f"{col.init_random_frames} (the first {col.init_random_frames} frames are random warm-up, and "
+        "learning starts after them): raise collector.total_frames or lower collector.init_random_frames",
+    )
+    _validate_machine(cfg)
     _validate_components(replay)
     if isinstance(replay.schedule, DictConfig) and "sweep_fraction" in replay.schedule:
         try:  # the schedule needs the buffer to be built: check its one value-only option here
@@ -325,6 +333,34 @@ def validate(cfg: Any) -> None:
         except ValueError as err:
             raise ValueError(f"replay.schedule: {err}") from None
     _validate_distribution(cfg)
+
+
+# logger backends whose TorchRL logger imports a package of the same name (and pip name)
+LOGGER_PACKAGES = ("tensorboard", "wandb", "mlflow")
+
+
+def _validate_machine(cfg: Any) -> None:
+    """What this machine must have for the run: a GPU for ``device=cuda``, the logger's package."""
+    device = str(cfg.device)
+    if device.startswith("cuda"):
+        import torch  # imported here: validation of a CPU run does not need it
+
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = device.partition(":")[2]
+        index = int(index) if index.isdigit() else 0
+        _check(
+            index < count,
+            f"device={device} but this machine has "
+            + (f"{count} CUDA device(s)" if count else f"no CUDA GPU (torch {torch.__version__})")
+            + ": use device=cpu, or run on a machine with a GPU and a CUDA build of torch",
+        )
+    if cfg.logger.backend in LOGGER_PACKAGES:
+        package = cfg.logger.backend
+        _check(
+            importlib.util.find_spec(package) is not None,
+            f"logger.backend={package} needs the {package} package, which is not installed: "
+            f"pip install {package} (or logger.backend=csv)",
+        )
 
 
 def _validate_components(replay: DictConfig) -> None:

@@ -46,7 +46,14 @@ from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
 from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
-from torchrl_impper.trainers.resume import cut_metrics, last_logged
+from torchrl_impper.trainers.resume import (
+    cut_metrics,
+    finished_message,
+    finished_run,
+    held_run_problem,
+    last_logged,
+    write_finished,
+)
 
 METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
@@ -262,16 +269,32 @@ class OffPolicyTrainer:
         return f"{where}: {type(err).__name__}: {err}; {state}; traceback in {log}"
 
     # ----------------------------------------------------------------------------- loop
-    def train(self) -> dict[str, float]:
-        """Runs to ``collector.total_frames`` (or the solved threshold, or a signal).
+    def train(self) -> dict[str, Any]:
+        """Runs to ``collector.total_frames`` (or the solved threshold, or a signal) and returns
+        the frames, the last greedy return and the status: ``done`` (the budget, evaluated at its
+        end), ``solved`` or ``stopped`` (a signal; continue with ``resume=true``). A run that ends
+        by its own rule (done, solved) is marked finished (``finished.json``); resuming it prints
+        its result and changes nothing.
 
-        An error while training is re-raised as :class:`TrainingError` (the cause chained, its
-        traceback in ``train.log``); errors of ``resume`` are not training errors and pass as
-        they are.
+        A new run (``resume=false``) in a folder that holds one (checkpoints, metric logs, the
+        finished marker) raises ``ValueError`` before anything is written. An error while
+        training is re-raised as :class:`TrainingError` (the cause chained, its traceback in
+        ``train.log``); errors of ``resume`` are not training errors and pass as they are.
         """
         cfg = self.cfg
         if cfg.resume:
-            self.resume()
+            result = finished_run(self.run_dir)
+            if result is None:
+                self.resume()
+                if self.counters.frames >= cfg.collector.total_frames:  # finished before the marker existed
+                    result = self._result("done")
+            if result is not None:  # printed, not logged: nothing in the folder changes
+                print(finished_message(self.run_dir, result), flush=True)
+                return {**result, "finished_before": True}
+        else:
+            problem = held_run_problem(self.run_dir, started=True)
+            if problem:
+                raise ValueError(problem)
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         self.say(self._budget())
         bar = tqdm.tqdm(
@@ -293,11 +316,14 @@ class OffPolicyTrainer:
             )
         }
         self._clock = time.perf_counter()
+        evaluated_at, status = None, "stopped"
         try:
             timeit.mark_start("collect")
             for data in self.parts.collection.batches():
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
+                if "eval/return" in logs:
+                    evaluated_at = self.counters.frames
                 self._estimate()
                 bar.update(self.counters.frames - bar.n)
                 bar.set_postfix(
@@ -308,10 +334,14 @@ class OffPolicyTrainer:
                 message = self._stop_message(logs)
                 if message:
                     self.say(message)
+                    status = "stopped" if self._stop_signal is not None else "solved"
                     break
                 timeit.mark_start("collect")
-            else:
+            else:  # the budget is spent: its end is evaluated (unless it just was) and saved
+                if evaluated_at != self.counters.frames:
+                    self._final_evaluation()
                 self._save()
+                status = "done"
         except CollectorWorkerError as err:  # the learner's state is intact: save it
             self._failure(err)
             raise CollectorWorkerError(
@@ -325,7 +355,20 @@ class OffPolicyTrainer:
             self.collector.shutdown()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-        return {"frames": self.counters.frames, "eval_return": self.last_eval_return}
+        result = self._result(status)
+        if status != "stopped":
+            write_finished(self.run_dir, {**result, "checkpoint": self.last_good_checkpoint.name})
+        return result
+
+    def _result(self, status: str) -> dict[str, Any]:
+        return {"status": status, "frames": self.counters.frames, "eval_return": self.last_eval_return}
+
+    def _final_evaluation(self) -> None:
+        """The evaluation at the end of the budget, logged at its frame as the periodic ones are."""
+        self.counters.train_seconds += time.perf_counter() - self._clock
+        self.last_eval_return = self.evaluate()
+        self._log({"time/train_seconds": self.counters.train_seconds, "eval/return": self.last_eval_return})
+        self._clock = time.perf_counter()
 
     def _iteration(self, data) -> dict[str, float]:
         """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence.
@@ -403,7 +446,8 @@ class OffPolicyTrainer:
         threshold = self.cfg.eval.stop_return
         if self._stop_signal is not None:
             return (
-                f"stopped by signal {self._stop_signal}: checkpoint {self._save()}; continue with resume=true"
+                f"stopped by signal {self._stop_signal} at {self.counters.frames} frames: checkpoint "
+                f"{self._save()}; resume with impper-train hydra.run.dir={self.run_dir} resume=true"
             )
         if "eval/return" in logs and threshold is not None and logs["eval/return"] >= threshold:
             self._save()

@@ -14,7 +14,10 @@ so the rows a killed run logged after its last checkpoint are not logged twice.
 
 from __future__ import annotations
 
+import json
+import math
 import os
+import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,6 +39,9 @@ ALLOWED_ON_RESUME = (
 )
 SAVED_CONFIG = Path(".hydra") / "config.yaml"  # in the run folder, as Hydra wrote it at the start
 SAVED_OVERRIDES = Path(".hydra") / "overrides.yaml"
+SAVED_HYDRA = Path(".hydra") / "hydra.yaml"
+FINISHED = "finished.json"  # in the run folder, written when the run has ended by its own rule
+SCALARS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 
 
 def override_key(override: str) -> str:
@@ -117,8 +123,16 @@ def resume_arguments(argv: Sequence[str], compose: Callable[[Sequence[str]], Dic
     for override in given:
         changes = _changes(before, _composed(compose, [*own, override]))
         refused = [change for change in changes if change[0] not in ALLOWED_ON_RESUME]
+        group = override_key(override)
+        if refused and all(change[0].startswith(f"{group}.") for change in refused):
+            # a config group (algo=ddpg): named by the group, not by the keys it sets
+            raise ValueError(
+                f"resume=true continues the run under its own config, but {override} changes {group} "
+                f"from {_group_choice(run_dir, group, own)!r} (this run) to {override.split('=', 1)[1]!r} "
+                f"({len(refused)} keys); drop that override, or start a new run in another folder"
+            )
         if refused:  # named by the override's own key where it is one of them
-            key, old, new = min(refused, key=lambda change: change[0] != override_key(override))
+            key, old, new = min(refused, key=lambda change: change[0] != group)
             more = f" (and {len(refused) - 1} more)" if len(refused) > 1 else ""
             raise ValueError(
                 f"resume=true continues the run under its own config, but {override} changes {key} "
@@ -127,6 +141,17 @@ def resume_arguments(argv: Sequence[str], compose: Callable[[Sequence[str]], Dic
             )
     hydra = [a for a in argv if _hydra_argument(a) and not a.startswith("hydra.output_subdir=")]
     return [*own, *given, *hydra, "resume=true", "hydra.output_subdir=null"]
+
+
+def _group_choice(run_dir: Path, group: str, own: Sequence[str]) -> str:
+    """The option of the config group ``group`` the run was composed with (``dqn`` for ``algo``):
+    from Hydra's record of the run (``.hydra/hydra.yaml``), else from its overrides."""
+    saved = run_dir / SAVED_HYDRA
+    choices = OmegaConf.select(OmegaConf.load(saved), "hydra.runtime.choices") if saved.is_file() else None
+    if choices is not None and group in choices:
+        return str(choices[group])
+    given = [o.split("=", 1)[1] for o in own if override_key(o) == group and "=" in o]
+    return given[-1] if given else "its default"
 
 
 def restored_config(cfg: DictConfig, run_dir: Path, task: Sequence[str]) -> tuple[DictConfig, list[str]]:
@@ -181,3 +206,85 @@ def last_logged(scalars: Path, name: str) -> tuple[int, float] | None:
     path = scalars / f"{name}.csv"
     rows = [line.split(",") for line in path.read_text().splitlines() if line] if path.is_file() else []
     return (int(rows[-1][0]), float(rows[-1][1])) if rows else None
+
+
+def held_run(run_dir: Path, *, started: bool = False) -> list[str]:
+    """What in ``run_dir`` shows that a run was made there: its checkpoints, metric logs and
+    finished marker, and, unless this start has begun writing (``started``: Hydra's ``.hydra/``,
+    ``config_resolved.yaml`` and the run's log are this run's own then), those files too."""
+    run_dir = Path(run_dir)
+    held = [
+        f"{name}/"
+        for name in ("checkpoints", "logs")
+        if (run_dir / name).is_dir() and any(p.is_file() for p in (run_dir / name).rglob("*"))
+    ]
+    held += [FINISHED] if (run_dir / FINISHED).exists() else []
+    if not started:
+        held += [".hydra/"] if (run_dir / SAVED_CONFIG).exists() else []
+        held += [name for name in ("config_resolved.yaml",) if (run_dir / name).exists()]
+        log = run_dir / "train.log"
+        held += ["train.log"] if log.is_file() and log.stat().st_size else []
+    return held
+
+
+def held_run_problem(run_dir: Path, *, started: bool = False) -> str | None:
+    """The one-line refusal of a new run in a folder that holds one (:func:`held_run`), or ``None``."""
+    held = held_run(run_dir, started=started)
+    if not held:
+        return None
+    result = finished_run(run_dir)
+    if result is not None:
+        return (
+            f"{run_dir} holds a finished run ({end_line(result)}), and one folder holds one run: "
+            "start a new run in another folder"
+        )
+    return (
+        f"{run_dir} holds a run already ({', '.join(held)}), and one folder holds one run: continue it "
+        f"with impper-train hydra.run.dir={run_dir} resume=true, or start a new run in another folder"
+    )
+
+
+def write_finished(run_dir: Path, result: dict[str, Any]) -> None:
+    """Marks the run in ``run_dir`` finished (``finished.json``: its status, frames, greedy return
+    and final checkpoint), written into a hidden file and renamed into place."""
+    staged = Path(run_dir) / f".{FINISHED}.stage"
+    staged.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    os.replace(staged, Path(run_dir) / FINISHED)
+
+
+def finished_run(run_dir: Path) -> dict[str, Any] | None:
+    """The result of the run in ``run_dir`` if it has ended by its own rule (its budget, or its
+    solved threshold), else ``None``. A run of torchrl-impper 0.2 or earlier has no marker: it is
+    finished when its newest checkpoint is at its frame budget."""
+    run_dir = Path(run_dir)
+    if (run_dir / FINISHED).is_file():
+        return json.loads((run_dir / FINISHED).read_text())
+    if not (run_dir / SAVED_CONFIG).is_file() or not (run_dir / "checkpoints").is_dir():
+        return None
+    budget = OmegaConf.select(OmegaConf.load(run_dir / SAVED_CONFIG), "collector.total_frames")
+    steps = [
+        int(match.group(1))
+        for path in (run_dir / "checkpoints").iterdir()
+        if (match := re.fullmatch(r"checkpoint-(\d+)", path.name))
+    ]
+    if budget is None or not steps or max(steps) < budget:
+        return None
+    evaluated = last_logged(run_dir / SCALARS, "eval/return")
+    return {"status": "done", "frames": max(steps), "eval_return": evaluated[1] if evaluated else math.nan}
+
+
+def end_line(result: dict[str, Any]) -> str:
+    """``done: 6000 frames, greedy return 217.2`` (``solved: ...`` for a run stopped at its
+    solved threshold)."""
+    ret = f"greedy return {result['eval_return']:.1f}"
+    if result.get("status") == "solved":
+        return f"solved: {ret} at {result['frames']} frames"
+    return f"done: {result['frames']} frames, {ret}"
+
+
+def finished_message(run_dir: Path, result: dict[str, Any]) -> str:
+    """What ``resume=true`` says of a finished run (and does nothing else)."""
+    return (
+        f"resume: {run_dir} is finished ({end_line(result)}); nothing to continue, nothing changed: "
+        "start a new run in another folder"
+    )

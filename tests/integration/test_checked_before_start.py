@@ -1,0 +1,122 @@
+"""Checked before anything starts (issue #33, items 8, 9, 10): every job of a ``-m`` sweep is
+composed and validated before the first one runs, and a bad one is named by its job number; a
+budget at or below the warm-up, ``device=cuda`` without a GPU and a logger whose package is
+missing are refused in one line that names the fix. Nothing is left behind."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+import torch
+
+from tests.integration.helpers import cli, compose_config
+from tests.integration.test_run_folder import one_line_error, snapshot
+from torchrl_impper.train import sweep_jobs
+from torchrl_impper.trainers.config import validate
+
+
+@pytest.mark.parametrize(
+    ("sweep", "message"),
+    [
+        (
+            ["replay.alpha=0.6,-1"],
+            "sweep job 1 of 2 (replay.alpha=-1): replay.alpha=-1.0 must be >= 0; no job was started",
+        ),
+        (
+            ["replay=uniform,perr"],
+            "sweep job 1 of 2 (replay=perr): In 'config': Could not find 'replay/perr'; no job was started",
+        ),
+        (
+            ["seed=0,1", "collector.total_frames=400,100"],
+            "sweep job 1 of 4 (seed=0 collector.total_frames=100): collector.total_frames=100 must be > "
+            "collector.init_random_frames=100",
+        ),
+    ],
+    ids=["bad-value", "bad-group", "bad-budget"],
+)
+def test_a_bad_job_of_a_sweep_is_named_before_any_job_runs(sweep, message, tmp_path):
+    line = one_line_error(cli("-m", "debug=smoke", *sweep, cwd=tmp_path))
+    assert line.startswith(f"impper-train: error: {message}"), line
+    assert not any(tmp_path.iterdir())  # no multirun/ folder, no job's folder
+    named = tmp_path / "sweep"
+    line = one_line_error(cli("-m", "debug=smoke", *sweep, f"hydra.sweep.dir={named}"))
+    assert message in line and not named.exists()
+
+
+def test_sweep_jobs_are_hydras_jobs_in_hydras_order():
+    """The config's hydra.sweeper.params come first, as Hydra's basic sweeper puts them, and a
+    command-line sweep of the same key takes its place."""
+    jobs = sweep_jobs(
+        ["-m", "experiment=paper_mujoco_grid", "hydra.sweeper.params.seed=7", "replay=per,impper"]
+    )
+    assert len(jobs) == 6 * 2
+    assert [job[:3] for job in jobs[:3]] == [
+        ["env=hopper", "replay=per", "seed=7"],
+        ["env=hopper", "replay=impper", "seed=7"],
+        ["env=walker2d", "replay=per", "seed=7"],
+    ]
+    assert sweep_jobs(["-m", "--cfg", "job", "seed=0,1"]) is None  # other Hydra flags: Hydra's call
+
+
+def test_a_sweep_into_a_folder_that_holds_its_jobs_runs_is_refused(tmp_path):
+    proc = cli("-m", "debug=smoke", "collector.total_frames=200", "seed=0", f"hydra.sweep.dir={tmp_path}")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    before = snapshot(tmp_path)
+    line = one_line_error(
+        cli("-m", "debug=smoke", "collector.total_frames=200", "seed=0,1", f"hydra.sweep.dir={tmp_path}")
+    )
+    assert line.startswith(
+        f"impper-train: error: sweep job 0 of 2 (seed=0): {tmp_path / '0_impper_s0'} holds a finished run"
+    )
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("frames", [100, 50])
+def test_a_budget_at_or_below_the_warm_up_is_refused(frames, tmp_path):
+    message = (
+        f"collector.total_frames={frames} must be > collector.init_random_frames=100 (the first 100 frames "
+        "are random warm-up, and learning starts after them): raise collector.total_frames or lower "
+        "collector.init_random_frames"
+    )
+    with pytest.raises(ValueError, match=f"^{message}$".replace("(", r"\(").replace(")", r"\)")):
+        validate(compose_config("debug=smoke", f"collector.total_frames={frames}"))
+    line = one_line_error(cli("debug=smoke", f"collector.total_frames={frames}", cwd=tmp_path))
+    assert line == f"impper-train: error: {message}"
+    assert not any(tmp_path.iterdir())
+
+
+def test_the_mujoco_sac_preset_with_a_budget_inside_its_warm_up_is_refused(tmp_path):
+    line = one_line_error(
+        cli(
+            "algo=sac",
+            "env=inverted_pendulum",
+            "experiment=mujoco_sac",
+            "collector.total_frames=2000",
+            cwd=tmp_path,
+        )
+    )
+    assert "collector.total_frames=2000 must be > collector.init_random_frames=25000" in line
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
+def test_device_cuda_without_a_gpu_is_one_line_and_no_folder(tmp_path):
+    line = one_line_error(cli("debug=smoke", "device=cuda", cwd=tmp_path))
+    assert line == (
+        f"impper-train: error: device=cuda but this machine has no CUDA GPU (torch {torch.__version__}): use "
+        "device=cpu, or run on a machine with a GPU and a CUDA build of torch"
+    )
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("backend", ["tensorboard", "wandb", "mlflow"])
+def test_a_logger_without_its_package_is_one_line_and_no_folder(backend, tmp_path):
+    if importlib.util.find_spec(backend) is not None:
+        pytest.skip(f"{backend} is installed here")
+    line = one_line_error(cli("debug=smoke", f"logger.backend={backend}", cwd=tmp_path))
+    assert line == (
+        f"impper-train: error: logger.backend={backend} needs the {backend} package, which is not "
+        f"installed: pip install {backend} (or logger.backend=csv)"
+    )
+    assert not any(tmp_path.iterdir())
