@@ -9,10 +9,12 @@ Examples::
     impper-train hydra.run.dir=outputs/my_run resume=true   # under the run's own config
 
 Errors: a problem with the command line or the config (a bad value, an unwritable folder, an
-environment that does not fit the algorithm, nothing to resume from) is one line on stderr. A
-single run's config is composed and validated before Hydra makes the run folder, so a bad value
-leaves nothing behind; an error found while the run is built (an unknown environment) removes
-what the start wrote. An error raised while training prints its full traceback, which also goes
+environment that does not fit the algorithm, nothing to resume from, a folder that holds a run
+already) is one line on stderr. A single run's config, and every job of a ``-m`` sweep, is
+composed and validated before Hydra makes a folder, so a bad value leaves nothing behind (a bad
+sweep job is named by its number); an error found while the run is built (an unknown
+environment) removes what the start wrote. Resuming a finished run prints its result and
+changes nothing. An error raised while training prints its full traceback, which also goes
 to ``<run_dir>/train.log``, and ends with a line naming the frame count and the last good
 checkpoint.
 """
