@@ -89,6 +89,10 @@ def hydra_app(cfg: DictConfig) -> float:
     fresh = not cfg.resume and _fresh_run_folder(run_dir)
     if cfg.resume:
         cfg, changed = restored_config(cfg, run_dir, hydra_cfg.overrides.task)
+        try:  # the run's config with today's machine (a logger changed on resume): before any line
+            validate(cfg)
+        except ValueError as err:
+            sys.exit(f"impper-train: error: resume=true: {err}")
         report(
             run_dir,
             f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import math
 import subprocess
@@ -160,6 +161,13 @@ def test_a_stop_says_where_and_how_to_resume_and_its_folder_is_kept_for_the_resu
         f"hydra.run.dir={run_dir} resume=true, or start a new run in another folder"
     )
     assert snapshot(run_dir) == before
+    if importlib.util.find_spec("tensorboard") is None:  # a resume refused for the machine: no line either
+        line = one_line_error(cli(f"hydra.run.dir={run_dir}", "resume=true", "logger.backend=tensorboard"))
+        assert line == (
+            "impper-train: error: resume=true: logger.backend=tensorboard needs the tensorboard package, "
+            "which is not installed: pip install tensorboard (or logger.backend=csv)"
+        )
+        assert snapshot(run_dir) == before
 
     # the resumed run's greedy return is the one its logs hold, not nan, until it evaluates again
     trainer = OffPolicyTrainer(compose_config("debug=smoke", "resume=true"), run_dir)
