@@ -14,6 +14,7 @@ import hashlib
 import importlib.util
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -185,3 +186,34 @@ def test_a_folder_that_holds_no_run_takes_a_new_run(tmp_path):
     proc = cli("debug=smoke", "collector.total_frames=200", f"hydra.run.dir={tmp_path}")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (tmp_path / "notes.txt").read_text() == "mine" and (tmp_path / "finished.json").exists()
+
+
+def test_a_finished_run_of_0_2_is_finished_too(finished, tmp_path):
+    """0.2 wrote no finished.json and no checksums: a newest checkpoint at the budget says it."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished[0], run_dir)
+    (run_dir / "finished.json").unlink()
+    for listing in run_dir.glob("checkpoints/*/checksums.json"):
+        listing.unlink()
+    before = snapshot(run_dir)
+    proc = cli(f"hydra.run.dir={run_dir}", "resume=true")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.startswith(f"resume: {run_dir} is finished (done: 300 frames, greedy return ")
+    assert snapshot(run_dir) == before
+
+
+def test_a_run_stopped_between_its_last_save_and_its_end_is_ended_by_its_resume(finished, tmp_path):
+    """Its checkpoint is at the budget but its marker was never written: resume writes what was
+    left (the evaluation its logs lack, a checkpoint, the marker) and says done."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(finished[0], run_dir)
+    (run_dir / "finished.json").unlink()
+    expected = scalars(run_dir)
+    trainer = OffPolicyTrainer(compose_config(*FINISHED, "resume=true"), run_dir)
+    try:
+        result = trainer.train()
+    finally:
+        trainer.close()
+    assert result == {"status": "done", "frames": 300, "eval_return": expected["eval/return"][-1][1]}
+    assert scalars(run_dir)["eval/return"] == expected["eval/return"]  # evaluated once at 300
+    assert json.loads((run_dir / "finished.json").read_text())["status"] == "done"
