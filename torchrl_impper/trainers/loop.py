@@ -287,6 +287,9 @@ class OffPolicyTrainer:
             if result is not None:  # printed, not logged: nothing in the folder changes
                 print(finished_message(self.run_dir, result), flush=True)
                 return {**result, "finished_before": True}
+            self.resume()
+            if self.counters.frames >= cfg.collector.total_frames:  # stopped between its last save and end
+                return self._end_of_resumed_budget()
         else:
             problem = held_run_problem(self.run_dir, started=True)
             if problem:
@@ -315,9 +318,6 @@ class OffPolicyTrainer:
         evaluated_at, status = None, "stopped"
         try:
             timeit.mark_start("collect")
-            self.resume()
-            if self.counters.frames >= cfg.collector.total_frames:  # stopped between its last save and end
-                return self._end_of_resumed_budget()
             for data in self.parts.collection.batches():
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
@@ -362,6 +362,18 @@ class OffPolicyTrainer:
     def _result(self, status: str) -> dict[str, Any]:
         return {"status": status, "frames": self.counters.frames, "eval_return": self.last_eval_return}
 
+    def _end_of_resumed_budget(self) -> dict[str, Any]:
+        """What is left of a run resumed at its budget: the evaluation of its end (unless its logs
+        hold it), a checkpoint and the finished marker."""
+        self._clock = time.perf_counter()
+        evaluated = last_logged(self.run_dir / METRICS, "eval/return")
+        if evaluated is None or evaluated[0] != self.counters.frames:
+            self._final_evaluation()
+        self._save()
+        result = self._result("done")
+        write_finished(self.run_dir, {**result, "checkpoint": self.last_good_checkpoint.name})
+        return result
+
     def _final_evaluation(self) -> None:
         """The evaluation at the end of the budget, logged at its frame as the periodic ones are."""
         self.counters.train_seconds += time.perf_counter() - self._clock
@@ -388,18 +400,6 @@ class OffPolicyTrainer:
         finished = None if data is None else data["next", "done"].squeeze(-1)
         if finished is not None and finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
-    def _end_of_resumed_budget(self) -> dict[str, Any]:
-        """What is left of a run resumed at its budget: the evaluation of its end (unless its logs
-        hold it), a checkpoint and the finished marker."""
-        self._clock = time.perf_counter()
-        evaluated = last_logged(self.run_dir / METRICS, "eval/return")
-        if evaluated is None or evaluated[0] != self.counters.frames:
-            self._final_evaluation()
-        self._save()
-        result = self._result("done")
-        write_finished(self.run_dir, {**result, "checkpoint": self.last_good_checkpoint.name})
-        return result
-
             logs["train/episode_return"] = self.last_train_return
         if self._due("log", cfg.logger.every_frames):
             logs.update(self._periodic_metrics())
