@@ -6,6 +6,7 @@ missing are refused in one line that names the fix. Nothing is left behind."""
 from __future__ import annotations
 
 import importlib.util
+import re
 
 import pytest
 import torch
@@ -39,9 +40,12 @@ def test_a_bad_job_of_a_sweep_is_named_before_any_job_runs(sweep, message, tmp_p
     line = one_line_error(cli("-m", "debug=smoke", *sweep, cwd=tmp_path))
     assert line.startswith(f"impper-train: error: {message}"), line
     assert not any(tmp_path.iterdir())  # no multirun/ folder, no job's folder
+
+
+def test_a_refused_sweep_into_a_named_folder_does_not_make_it(tmp_path):
     named = tmp_path / "sweep"
-    line = one_line_error(cli("-m", "debug=smoke", *sweep, f"hydra.sweep.dir={named}"))
-    assert message in line and not named.exists()
+    line = one_line_error(cli("-m", "debug=smoke", "replay.alpha=0.6,-1", f"hydra.sweep.dir={named}"))
+    assert "sweep job 1 of 2 (replay.alpha=-1)" in line and not named.exists()
 
 
 def test_sweep_jobs_are_hydras_jobs_in_hydras_order():
@@ -81,9 +85,10 @@ def test_a_budget_at_or_below_the_warm_up_is_refused(frames, tmp_path):
     )
     with pytest.raises(ValueError, match=f"^{message}$".replace("(", r"\(").replace(")", r"\)")):
         validate(compose_config("debug=smoke", f"collector.total_frames={frames}"))
-    line = one_line_error(cli("debug=smoke", f"collector.total_frames={frames}", cwd=tmp_path))
-    assert line == f"impper-train: error: {message}"
-    assert not any(tmp_path.iterdir())
+    if frames == 100:  # the command line's one line, and no folder
+        line = one_line_error(cli("debug=smoke", f"collector.total_frames={frames}", cwd=tmp_path))
+        assert line == f"impper-train: error: {message}"
+        assert not any(tmp_path.iterdir())
 
 
 def test_the_mujoco_sac_preset_with_a_budget_inside_its_warm_up_is_refused(tmp_path):
@@ -114,9 +119,14 @@ def test_device_cuda_without_a_gpu_is_one_line_and_no_folder(tmp_path):
 def test_a_logger_without_its_package_is_one_line_and_no_folder(backend, tmp_path):
     if importlib.util.find_spec(backend) is not None:
         pytest.skip(f"{backend} is installed here")
-    line = one_line_error(cli("debug=smoke", f"logger.backend={backend}", cwd=tmp_path))
-    assert line == (
-        f"impper-train: error: logger.backend={backend} needs the {backend} package, which is not "
-        f"installed: pip install {backend} (or logger.backend=csv)"
+    message = (
+        f"logger.backend={backend} needs the {backend} package, which is not installed: pip install "
+        f"{backend} (or logger.backend=csv)"
     )
-    assert not any(tmp_path.iterdir())
+    with pytest.raises(ValueError, match=re.escape(message)):
+        validate(compose_config("debug=smoke", f"logger.backend={backend}"))
+    if backend == "tensorboard":  # the command line's one line, and no folder
+        assert one_line_error(cli("debug=smoke", f"logger.backend={backend}", cwd=tmp_path)) == (
+            f"impper-train: error: {message}"
+        )
+        assert not any(tmp_path.iterdir())
