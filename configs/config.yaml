@@ -15,8 +15,9 @@ num_threads: 1           # torch threads (two made small-network runs slower her
 resume: false            # continue from the newest checkpoint in the run folder (docs/training.md)
 progress: true           # tqdm progress bar
 
-compile:                   # TorchRL's sota-implementations keys (trainers/update.py)
-  compile: true            # torch.compile the learner's loss and backward (false: eager)
+compile:                   # TorchRL's sota-implementations keys and default (trainers/update.py)
+  compile: false           # true: torch.compile the learner's loss and backward (the MuJoCo presets;
+                           # the first steps compile, seconds to a minute on a CPU: docs/training.md)
   compile_mode: null       # torch.compile's mode (null: its default)
 
 collector:

@@ -298,17 +298,7 @@ class ProjectRunner:
 
     def __init__(self, cfg: Any, run_dir: Path) -> None:
         self.trainer = trainer = OffPolicyTrainer(cfg, run_dir)
-        # what train() sets before its loop (loop.py), which _iteration reads
-        trainer._rate_from, trainer._estimated = None, False
-        trainer._next = {
-            name: _next_multiple(trainer.counters.frames, every)
-            for name, every in (
-                ("log", cfg.logger.every_frames),
-                ("eval", cfg.eval.every_frames),
-                ("checkpoint", cfg.checkpoint.every_frames),
-            )
-        }
-        trainer._clock = time.perf_counter()
+        trainer.start_cadence()  # what train() sets before its loop, which _iteration reads
         self.batches = trainer.parts.collection.batches()
 
     @property
@@ -838,6 +828,30 @@ def replay_markdown(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def summary_markdown(paths: list[Path]) -> str:
+    """One row per results file and project runner: the commit measured, its steps/s and the
+    median (range) of its per-round ratios to SB3 and to the plain loop, measured in that file's
+    process (each file one process: a project scheme beside SB3 and the plain loop)."""
+    lines = [
+        "| task | commit | runner | steps/s | SB3 | plain | runner / SB3 | runner / plain | load (1 min) |",
+        "|---|---|---|---:|---:|---:|---|---|---|",
+    ]
+    for path in paths:
+        results = json.loads(path.read_text())
+        commit = results["commit"][:7] + ("+" if results["modified"] else "")
+        for case, result in results["cases"].items():
+            runners, ratios = result["runners"], result["ratios"]
+            loads = [load[0] for load in result["load_average_after_rounds"]]
+            for label in (label for label in runners if label.startswith("project_")):
+                cells = [f"{runners[name]['steps_per_s']['median']:.0f}" for name in (label, "sb3", "plain")]
+                for base in ("sb3", "plain"):
+                    r = ratios[f"{label}/{base}"]
+                    cells.append(f"{r['median']:.2f} ({r['min']:.2f}-{r['max']:.2f})")
+                load = f"{min(loads):.2f}-{max(loads):.2f}"
+                lines.append(f"| {case} | {commit} | {label} | " + " | ".join(cells) + f" | {load} |")
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------------------ main
 def modified_paths() -> list[str]:
     """The package and config files that differ from the commit (the code measured is the tree's)."""
@@ -868,6 +882,9 @@ def main() -> None:
         "--project-overrides", nargs="*", default=[], help="extra Hydra overrides for the project runners"
     )
     parser.add_argument("--replay", action="store_true", help="run the replay micro-benchmark instead")
+    parser.add_argument(
+        "--summarize", nargs="+", type=Path, default=None, help="results files: print a table, run nothing"
+    )
     parser.add_argument("--replay-sizes", nargs="+", type=int, default=[100_000, 1_000_000])
     parser.add_argument("--replay-batches", nargs="+", type=int, default=[32, 256])
     parser.add_argument("--replay-calls", type=int, default=300, help="sample + update calls per timed block")
@@ -876,6 +893,9 @@ def main() -> None:
         "--out", type=Path, default=None, help="default docs/results/bench_speed[_replay].json"
     )
     args = parser.parse_args()
+    if args.summarize:
+        print(summary_markdown(args.summarize))
+        return
     args.rounds = args.rounds or (21 if args.replay else 5)
     out = args.out or ROOT / "docs" / "results" / (
         "bench_speed_replay.json" if args.replay else "bench_speed.json"

@@ -37,6 +37,13 @@ one fixed batch each, in interleaved blocks.
 
     python scripts/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
     python scripts/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
+
+``--compile`` runs every candidate's forward + backward through ``torch.compile``, as the trainers'
+``compile.compile=true`` does (compiled before the timed rounds), so the wrapper's overhead is taken
+against TorchRL's loss compiled the same way:
+
+    python scripts/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
+        --out docs/results/native_cost_compiled.json
 """
 
 from __future__ import annotations
@@ -90,13 +97,14 @@ class Loop:
     grad_clip: float
     updates_per_batch: int
     device: torch.device
+    backward: Any  # batch -> loss(batch)["loss"].backward(), eager or compiled
     steps: int = 0
 
     def iteration(self) -> None:
         if self.schedule is not None:
             self.schedule.step()
         batch = self.rb.sample().to(self.device)
-        self.loss(batch)["loss"].backward()
+        self.backward(batch)
         torch.nn.utils.clip_grad_norm_(self.loss.parameters(), self.grad_clip)
         self.optimizer.step()
         self.optimizer.zero_grad(set_to_none=True)
@@ -129,7 +137,9 @@ def collect(cfg: Any, frames: int) -> list[TensorDictBase]:
     return batches
 
 
-def build(name: str, cfg: Any, fill: list[TensorDictBase], pool: list[TensorDictBase]) -> Loop:
+def build(
+    name: str, cfg: Any, fill: list[TensorDictBase], pool: list[TensorDictBase], compiled: bool = False
+) -> Loop:
     rc, device = cfg.replay, torch.device(cfg.device)
     torch.manual_seed(cfg.seed)  # the same initial network for every candidate
     env = make_env(cfg.env, seed=cfg.seed)
@@ -166,6 +176,10 @@ def build(name: str, cfg: Any, fill: list[TensorDictBase], pool: list[TensorDict
             raise TypeError(f"replay.schedule built {type(schedule).__name__}, not ImpPERSchedule")
         schedule.refit_every = NEVER  # the first step sweeps; later sweeps are timed apart (module doc)
     beta = LinearScheduler(sampler, "beta", final_value=rc.beta_end, num_steps=10**6)
+
+    def backward(batch: TensorDictBase) -> None:
+        loss(batch)["loss"].backward()
+
     loop = Loop(
         name,
         rb,
@@ -178,8 +192,9 @@ def build(name: str, cfg: Any, fill: list[TensorDictBase], pool: list[TensorDict
         agent.grad_clip,
         cfg.collector.updates_per_batch,
         device,
+        torch.compile(backward) if compiled else backward,
     )
-    loop.iteration()  # untimed: Imp-PER's first schedule step is its first sweep
+    loop.iteration()  # untimed: Imp-PER's first schedule step is its first sweep (and compiles)
     return loop
 
 
@@ -249,14 +264,14 @@ def measure_loop(loops: dict[str, Loop], rounds: int, updates: int, refit_every:
     return summary
 
 
-def measure_loss(loops: dict[str, Loop], rounds: int, calls: int) -> dict[str, Any]:
+def measure_loss(loops: dict[str, Loop], rounds: int, calls: int, compiled: bool = False) -> dict[str, Any]:
     """Forward + backward of each candidate's loss on one fixed batch of its own buffer."""
     fns = {}
     for name, loop in loops.items():
         batch = loop.rb.sample().to(loop.device)
 
-        def step(loss=loop.loss, batch=batch, optimizer=loop.optimizer) -> None:
-            loss(batch)["loss"].backward()
+        def step(backward=loop.backward, batch=batch, optimizer=loop.optimizer) -> None:
+            backward(batch)
             optimizer.zero_grad(set_to_none=True)
 
         fns[name] = step
@@ -267,8 +282,13 @@ def measure_loss(loops: dict[str, Loop], rounds: int, calls: int) -> dict[str, A
         )
         optimizer = loops["impper"].optimizer
 
-        def unweighted() -> None:
+        def inner_backward(batch: TensorDictBase) -> None:
             inner(batch)["loss"].mean().backward()
+
+        inner_backward = torch.compile(inner_backward) if compiled else inner_backward
+
+        def unweighted() -> None:
+            inner_backward(batch)
             optimizer.zero_grad(set_to_none=True)
 
         fns["inner_none_mean"] = unweighted
@@ -337,6 +357,7 @@ def main() -> None:
     parser.add_argument("--loss", action="store_true", help="also time the loss forward + backward alone")
     parser.add_argument("--loss-calls", type=int, default=300)
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
+    parser.add_argument("--compile", action="store_true", help="torch.compile each forward + backward")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "native_cost.json")
     args = parser.parse_args()
     if "native_per" not in args.candidates:
@@ -346,6 +367,7 @@ def main() -> None:
         "command": shlex.join(["python", *sys.argv]),
         "environment": environment(),
         "torch_threads": torch.get_num_threads(),
+        "compiled": args.compile,
         "cases": {},
     }
     for case in args.cases:
@@ -357,10 +379,10 @@ def main() -> None:
         ) * cfg.collector.frames_per_batch
         frames = collect(cfg, fill + pool_frames)
         cut = -(-fill // cfg.collector.frames_per_batch)
-        loops = {name: build(name, cfg, frames[:cut], frames[cut:]) for name in args.candidates}
+        loops = {name: build(name, cfg, frames[:cut], frames[cut:], args.compile) for name in args.candidates}
         summary = {"loop": measure_loop(loops, args.rounds, args.updates, cfg.replay.refit_every)}
         if args.loss:
-            summary["loss"] = measure_loss(loops, args.rounds, args.loss_calls)
+            summary["loss"] = measure_loss(loops, args.rounds, args.loss_calls, args.compile)
         results["cases"][case] = summary
         print(markdown({"cases": {case: summary}}), flush=True)
     results["load_average_after"] = os.getloadavg()

@@ -22,4 +22,5 @@ checkpoint:
   every_frames: 200
 progress: false
 compile:
-  compile: false           # a few hundred steps: compiling would take longer than the run
+  compile: false           # a few hundred steps: compiling would take longer than the run (and the
+                           # MuJoCo presets turn it on)

@@ -18,3 +18,5 @@ eval:
   episodes: 10
   max_steps: 1_000
   stop_return: null
+compile:
+  compile: true             # the learner's loss and backward through torch.compile (docs/training.md)

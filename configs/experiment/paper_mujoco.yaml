@@ -40,3 +40,5 @@ logger:
   every_frames: 5_000
 checkpoint:
   every_frames: 100_000
+compile:
+  compile: true             # not in the paper: the learner's loss and backward through torch.compile (docs/training.md)

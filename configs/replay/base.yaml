@@ -33,3 +33,6 @@ storage:                  # every non-image env, and image envs with memory=floa
   _target_: torchrl_impper.GatherStorage  # TorchRL's LazyTensorStorage, one gather a tensor on reads
   _partial_: true         # storage, sampler and writer are built by the buffer (here or in the Ray actor)
   max_size: ${..capacity}
+  # not stored: bookkeeping no loss reads (RewardSum, StepCounter, InitTracker, the collector's
+  # trajectory ids, DQN's Q-values); exclude=[] keeps every entry (api.md, GatherStorage)
+  exclude: [episode_reward, step_count, is_init, collector, action_value, chosen_action_value]

@@ -22,6 +22,7 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer
 RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
 # 2,000 CartPole frames, 900 updates: enough for the greedy policy to beat random play
 LEARN = [
+    "compile.compile=false",  # the compiled learner is tested apart (test_compiled_update.py)
     "collector.total_frames=2000",
     "collector.frames_per_batch=20",
     "collector.init_random_frames=200",

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 import ray
 import torch
-from torchrl.data import LazyTensorStorage
 
 from tests.integration.helpers import MEASURED, REPLAY_SCHEMES, compose_config, scalars
 from tests.integration.test_resume import train_in_process
+from torchrl_impper import GatherStorage
 from torchrl_impper.train import run
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -65,7 +65,7 @@ def test_a_stopped_minatar_run_resumes_exactly(tmp_path):
 def test_the_float_path_stays_selectable_and_its_checkpoint_is_larger(tmp_path):
     frames = train(tmp_path / "frames", *ENVS["minatar_breakout"])
     floats = train(tmp_path / "float", *ENVS["minatar_breakout"], "replay.memory=float")
-    assert type(floats.replay.storage) is LazyTensorStorage
+    assert type(floats.replay.storage) is GatherStorage  # replay.storage's node, not the frame memory
     index = torch.arange(len(frames.replay))
     want, got = floats.replay.storage.get(index), frames.replay.storage.get(index)
     for key in ("observation", ("next", "observation")):

@@ -85,3 +85,28 @@ def test_reads_follow_a_loaded_state(frames: TensorDict) -> None:
     target.storage.get(slots)  # caches the storage's tensors
     target.storage.load_state_dict(source.storage.state_dict())
     assert (target.storage.get(slots) == frames[:10]).all()
+
+
+def test_excluded_entries_are_not_stored(frames: TensorDict) -> None:
+    storage = GatherStorage(CAPACITY, exclude=["step_count", "episode_reward", "collector"])
+    rb = TensorDictReplayBuffer(storage=storage, writer=RoundRobinWriter())
+    data = frames[:30]
+    rb.extend(data)
+    kept = set(storage.get(torch.arange(30)).keys(True, True))
+    dropped = {
+        key
+        for key in data.keys(True, True)
+        if (key[-1] if isinstance(key, tuple) else key) in ("step_count", "episode_reward")
+        or (isinstance(key, tuple) and key[0] == "collector")
+    }
+    assert dropped >= {"step_count", ("next", "step_count"), "episode_reward", ("next", "episode_reward")}
+    assert kept == set(data.keys(True, True)) - dropped
+    for key in kept:
+        assert torch.equal(storage.get(torch.arange(30))[key], data[key])
+    rb.extend(frames[30:40])  # later writes drop the same entries
+    assert set(storage.get(torch.arange(40)).keys(True, True)) == kept
+
+
+def test_exclude_refuses_what_is_not_a_name() -> None:
+    with pytest.raises(ValueError, match="exclude takes entry names"):
+        GatherStorage(CAPACITY, exclude=["step_count", 3])

@@ -322,11 +322,6 @@ def test_the_torchrl_prioritized_schemes_refuse_a_nan_priority(kind):
     assert_same(before, state(rb))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="replay/laber.py: LaBERSampler.sample draws its large batch from the generator before "
-    "it refuses a bad priority_fn result, so a refused draw moves the generator (reported, issue #33)",
-)
 @pytest.mark.parametrize("bad", [math.nan, -1.0], ids=["nan", "negative"])
 def test_a_refused_laber_draw_leaves_the_generator_as_it_was(bad):
     generator = torch.Generator().manual_seed(0)

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from torchrl_impper import make_replay_buffer
+from torchrl_impper import GatherStorage, make_replay_buffer
 
 CAPACITY = 7
 
@@ -138,7 +138,9 @@ def test_a_batch_of_several_envs_is_stamped_in_time_order():
     env = TransformedEnv(SerialEnv(3, lambda: GymEnv("CartPole-v1")), StepCounter())
     env.set_seed(0)
     collector = Collector(env, None, frames_per_batch=12, total_frames=24)
-    rb = make_replay_buffer("impper", 50, batch_size=4, generator=torch.Generator().manual_seed(0))
+    rb = make_replay_buffer(  # every entry kept: step_count shows the order
+        "impper", 50, batch_size=4, storage=GatherStorage(50), generator=torch.Generator().manual_seed(0)
+    )
     for data in collector:
         assert data.batch_size == (3, 4)
         index = rb.extend(data)

@@ -68,9 +68,15 @@ class LaBERSampler(Sampler):
                 "once, or pass priority_fn= (slots -> fresh |td_error|)."
             )
         size = sampleable_size(storage, "LaBERSampler")
-        large = torch.randint(size, (self.factor * batch_size,), generator=self._rng)
+        rng = self._rng  # a refused draw puts it back (the global one where the buffer has none)
+        before = torch.random.get_rng_state() if rng is None else rng.get_state()
+        large = torch.randint(size, (self.factor * batch_size,), generator=rng)
         priority = self.priority_fn(large).double() + self.eps
         if priority.shape != large.shape or not ((priority > 0) & torch.isfinite(priority)).all():
+            if rng is None:
+                torch.random.set_rng_state(before)
+            else:
+                rng.set_state(before)
             raise ValueError(
                 f"LaBERSampler: priority_fn returned {tuple(priority.shape)} values for "
                 f"{large.numel()} slots, or a |td_error| that is negative or non-finite (nan, inf): "

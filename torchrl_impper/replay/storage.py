@@ -1,4 +1,5 @@
-"""``GatherStorage``: TorchRL's ``LazyTensorStorage`` with one gather per stored tensor on reads.
+"""``GatherStorage``: TorchRL's ``LazyTensorStorage`` with one gather per stored tensor on reads,
+keeping only the entries a learner reads.
 
 A sampled batch is ``storage.get(index)`` for a 1-D tensor of slots. TorchRL's
 ``LazyTensorStorage.get`` first slices the whole TensorDict to its filled length (one view per
@@ -15,14 +16,26 @@ write, checkpoint and the layout to ``LazyTensorStorage``:
 * any other index (a slice, an int, a negative or out-of-range slot, a multi-dimensional storage,
   a storage holding non-tensor data): ``LazyTensorStorage.get``, which raises or wraps exactly as
   it does.
+
+``exclude`` names entries that are not stored: every key whose own name (its last part) or whose
+group (its first part) is listed, at the root and under ``"next"``. The trainers' default
+(``configs/replay/base.yaml``) drops what the environment's and the policy's bookkeeping add and
+no loss reads: ``episode_reward`` (``RewardSum``; the trainer logs it from the collector's batch
+before the write), ``step_count`` (``StepCounter``), ``is_init`` (``InitTracker``, read by the
+exploration noise in the environment's TensorDict), the collector's ``traj_ids`` and DQN's
+``action_value`` / ``chosen_action_value`` (the loss recomputes both). A loss that reads an
+excluded key fails on its first batch with TensorDict's ``KeyError`` naming it; ``exclude=[]``
+stores everything.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
+from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage
 
 from torchrl_impper._torchrl_compat import unchecked_tensordict
@@ -30,7 +43,36 @@ from torchrl_impper._torchrl_compat import unchecked_tensordict
 
 class GatherStorage(LazyTensorStorage):
     """:class:`~torchrl.data.LazyTensorStorage` whose reads by a slot tensor gather each stored
-    tensor once (module docstring). Takes ``LazyTensorStorage``'s arguments."""
+    tensor once, and which does not store the entries ``exclude`` names (module docstring).
+
+    Args:
+        max_size: the number of slots, and every other argument of ``LazyTensorStorage``.
+
+    Keyword Args:
+        exclude: entry names (a key's last part) or groups (its first part) not stored.
+    """
+
+    def __init__(self, max_size: int, *args: Any, exclude: Sequence[str] = (), **kwargs: Any) -> None:
+        names = list(exclude)
+        for name in names:
+            if not isinstance(name, str) or not name:
+                raise ValueError(f"exclude takes entry names (strings), got {name!r} in {names}.")
+        super().__init__(max_size, *args, **kwargs)
+        self.exclude = tuple(names)
+        self._excluded: tuple[NestedKey, ...] | None = None  # the keys dropped, found on the first write
+
+    def set(self, cursor: Any, data: Any, *, set_cursor: bool = True) -> None:
+        if self.exclude and is_tensor_collection(data):
+            if self._excluded is None:
+                self._excluded = tuple(
+                    key
+                    for key in data.keys(include_nested=True, leaves_only=True)
+                    if (key[-1] if isinstance(key, tuple) else key) in self.exclude
+                    or (key[0] if isinstance(key, tuple) else key) in self.exclude
+                )
+            if self._excluded:
+                data = data.exclude(*self._excluded)
+        return super().set(cursor, data, set_cursor=set_cursor)
 
     def get(self, index: Any) -> Any:
         leaves = self._leaves()

@@ -32,6 +32,7 @@ import signal
 import sys
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +82,32 @@ class TrainingError(RuntimeError):
     and the checkpoint that holds the last good state, or says that there is none."""
 
 
+@dataclass(frozen=True)
+class Cadence:
+    """The config values :meth:`OffPolicyTrainer._iteration` reads on every batch, read once: an
+    OmegaConf attribute read costs about 15 us, which a run of one frame per batch paid a dozen
+    times a frame."""
+
+    frames_per_batch: int
+    init_random_frames: int
+    updates_per_batch: int
+    log_every: int
+    eval_every: int
+    checkpoint_every: int  # 0: only at the end and on a signal
+
+    @classmethod
+    def of(cls, cfg: Any) -> Cadence:
+        col = cfg.collector
+        return cls(
+            frames_per_batch=int(col.frames_per_batch),
+            init_random_frames=int(col.init_random_frames),
+            updates_per_batch=int(col.updates_per_batch),
+            log_every=int(cfg.logger.every_frames),
+            eval_every=int(cfg.eval.every_frames),
+            checkpoint_every=int(cfg.checkpoint.every_frames),
+        )
+
+
 class Counters:
     def __init__(self) -> None:
         self.frames = 0
@@ -102,6 +129,7 @@ class OffPolicyTrainer:
 
     def __init__(self, cfg: Any, run_dir: Path, parts: Parts | None = None) -> None:
         self.cfg = cfg
+        self.cadence = Cadence.of(cfg)
         self.run_dir = Path(run_dir)
         self._use(build(cfg) if parts is None else parts)
         self.logger = get_logger(
@@ -139,7 +167,9 @@ class OffPolicyTrainer:
         with timeit("sum_model"):
             sweep = self.schedule.step()
         with timeit("sample"):
-            batch = self.replay.sample().to(self.device)
+            batch = self.replay.sample()
+            if self.device.type != "cpu":  # the memory is on the CPU; TensorDict.to walks every entry
+                batch = batch.to(self.device)
         with timeit("learner"):
             out = self.update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
             agent.target_updater.step()
@@ -304,18 +334,8 @@ class OffPolicyTrainer:
             dynamic_ncols=True,
             mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
         )
-        self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
-        self._estimated = False
-        self._next = {
-            name: _next_multiple(self.counters.frames, every)
-            for name, every in (
-                ("log", cfg.logger.every_frames),
-                ("eval", cfg.eval.every_frames),
-                ("checkpoint", cfg.checkpoint.every_frames),
-            )
-        }
-        self._clock = time.perf_counter()
-        evaluated_at, status = None, "stopped"
+        self.start_cadence()
+        evaluated_at, status, shown = None, "stopped", None
         try:
             timeit.mark_start("collect")
             for data in self.parts.collection.batches():
@@ -325,11 +345,9 @@ class OffPolicyTrainer:
                     evaluated_at = self.counters.frames
                 self._estimate()
                 bar.update(self.counters.frames - bar.n)
-                bar.set_postfix(
-                    train_return=self.last_train_return,
-                    eval_return=self.last_eval_return,
-                    refresh=False,
-                )
+                if (self.last_train_return, self.last_eval_return) != shown:  # formatting costs
+                    shown = (self.last_train_return, self.last_eval_return)
+                    bar.set_postfix(train_return=shown[0], eval_return=shown[1], refresh=False)
                 message = self._stop_message(logs)
                 if message:
                     self.say(message)
@@ -381,36 +399,54 @@ class OffPolicyTrainer:
         self._log({"time/train_seconds": self.counters.train_seconds, "eval/return": self.last_eval_return})
         self._clock = time.perf_counter()
 
+    def start_cadence(self) -> None:
+        """Sets the next log, evaluation and checkpoint frames from the counters and starts the
+        clocks, as :meth:`train` does before its first batch (a script that feeds batches to
+        :meth:`_iteration` itself, such as ``scripts/bench_speed.py``, calls it first)."""
+        c = self.cadence
+        self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
+        self._estimated = False
+        self._next = {
+            name: _next_multiple(self.counters.frames, every)
+            for name, every in (
+                ("log", c.log_every),
+                ("eval", c.eval_every),
+                ("checkpoint", c.checkpoint_every),
+            )
+        }
+        self._clock = time.perf_counter()
+
     def _iteration(self, data) -> dict[str, float]:
         """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence.
 
         ``data`` is ``None`` when Ray workers wrote the batch into the replay actor themselves.
         """
-        cfg, logs = self.cfg, {}
-        frames = cfg.collector.frames_per_batch if data is None else data.numel()
+        cadence, logs = self.cadence, {}
+        frames = cadence.frames_per_batch if data is None else data.numel()
         if data is not None:
             self.replay.extend(data)  # [T] or [num_envs, T]: the writer stores it time-major
         self.counters.frames += frames
         self.agent.exploration_step(frames)
-        if self.counters.frames > cfg.collector.init_random_frames:
+        if self.counters.frames > cadence.init_random_frames:
             log_due = self.counters.frames >= self._next["log"]
-            for step in range(cfg.collector.updates_per_batch):
-                self.agent.loss.report_diagnostics = log_due and step == cfg.collector.updates_per_batch - 1
+            last = cadence.updates_per_batch - 1
+            for step in range(cadence.updates_per_batch):
+                self.agent.loss.report_diagnostics = log_due and step == last
                 logs.update(self.train_step())
         finished = None if data is None else data["next", "done"].squeeze(-1)
         if finished is not None and finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
             logs["train/episode_return"] = self.last_train_return
-        if self._due("log", cfg.logger.every_frames):
+        if self._due("log", cadence.log_every):
             logs.update(self._periodic_metrics())
-        if self._due("eval", cfg.eval.every_frames):
+        if self._due("eval", cadence.eval_every):
             now = time.perf_counter()
             self.counters.train_seconds += now - self._clock
             logs["time/train_seconds"] = self.counters.train_seconds
             self.last_eval_return = logs["eval/return"] = self.evaluate()
             self._clock = time.perf_counter()
         self._log(logs)
-        if cfg.checkpoint.every_frames and self._due("checkpoint", cfg.checkpoint.every_frames):
+        if cadence.checkpoint_every and self._due("checkpoint", cadence.checkpoint_every):
             self._save()
         return logs
 
@@ -454,13 +490,13 @@ class OffPolicyTrainer:
 
     def _stop_message(self, logs: dict[str, float]) -> str | None:
         """Saves and explains a stop by signal or by reaching ``eval.stop_return``."""
-        threshold = self.cfg.eval.stop_return
         if self._stop_signal is not None:
             return (
                 f"stopped by signal {self._stop_signal} at {self.counters.frames} frames: checkpoint "
                 f"{self._save()}; resume with impper-train hydra.run.dir={self.run_dir} resume=true"
             )
-        if "eval/return" in logs and threshold is not None and logs["eval/return"] >= threshold:
+        threshold = self.cfg.eval.stop_return if "eval/return" in logs else None
+        if threshold is not None and logs["eval/return"] >= threshold:
             self._save()
             return (
                 f"solved: greedy return {logs['eval/return']:.1f} >= {threshold} "
