@@ -1,0 +1,9 @@
+- experiment=paper_mujoco
+- collector.total_frames=300000
+- replay.refresh_every=100
+- env=walker2d
+- replay=per
+- seed=4
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
