@@ -829,9 +829,10 @@ def replay_markdown(results: dict[str, Any]) -> str:
 
 
 def summary_markdown(paths: list[Path]) -> str:
-    """One row per results file and project runner: the commit measured, its steps/s and the
-    median (range) of its per-round ratios to SB3 and to the plain loop, measured in that file's
-    process (each file one process: a project scheme beside SB3 and the plain loop)."""
+    """One row per results file and project runner (with its ``--project-overrides``): the commit
+    measured, its steps/s and the median (range) of its per-round ratios to SB3 and to the plain
+    loop, measured in that file's process (each file one process: a project scheme beside SB3 and
+    the plain loop)."""
     lines = [
         "| task | commit | runner | steps/s | SB3 | plain | runner / SB3 | runner / plain | load (1 min) |",
         "|---|---|---|---:|---:|---:|---|---|---|",
@@ -839,6 +840,7 @@ def summary_markdown(paths: list[Path]) -> str:
     for path in paths:
         results = json.loads(path.read_text())
         commit = results["commit"][:7] + ("+" if results["modified"] else "")
+        extra = " ".join(results["settings"]["project_overrides"])
         for case, result in results["cases"].items():
             runners, ratios = result["runners"], result["ratios"]
             loads = [load[0] for load in result["load_average_after_rounds"]]
@@ -848,7 +850,8 @@ def summary_markdown(paths: list[Path]) -> str:
                     r = ratios[f"{label}/{base}"]
                     cells.append(f"{r['median']:.2f} ({r['min']:.2f}-{r['max']:.2f})")
                 load = f"{min(loads):.2f}-{max(loads):.2f}"
-                lines.append(f"| {case} | {commit} | {label} | " + " | ".join(cells) + f" | {load} |")
+                runner = f"{label} {extra}".strip()
+                lines.append(f"| {case} | {commit} | {runner} | " + " | ".join(cells) + f" | {load} |")
     return "\n".join(lines)
 
 
