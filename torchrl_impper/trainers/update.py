@@ -7,7 +7,7 @@
     clip_grad_norm_(params, grad_clip)
     optimizer.step(); optimizer.zero_grad(set_to_none=True)
 
-With ``compile.compile=true`` the first two lines run through ``torch.compile`` (TorchRL's
+With ``compile.compile=true`` the first three lines run through ``torch.compile`` (TorchRL's
 losses are written for it; TorchRL's ``sota-implementations`` compile their update under the
 same ``compile.compile`` / ``compile.compile_mode`` keys): the loss's forward and its backward
 become Inductor kernels. The optimiser stays eager, in PyTorch's fused Adam kernel
@@ -18,10 +18,12 @@ one graph per value of ``loss.report_diagnostics`` (the step before a log comput
 diagnostics).
 
 What compiling changes: the same arithmetic in fused kernels, so values differ from the eager
-step's by float rounding (docs/training.md "Compiled learner" gives the measured size); a run is
-as deterministic as an eager one, and a resumed compiled run matches an uninterrupted compiled
-one. The first steps trace and compile (seconds to a minute on a CPU; Inductor caches the
-result on disk for later runs).
+step's by float rounding (within ``rtol=1e-5`` after six steps,
+``tests/integration/test_compiled_update.py``); the noise TD3's and SAC's losses draw may differ
+from eager's (Inductor makes its own random numbers unless ``torch._inductor.config.fallback_random``).
+An exact resume of a compiled run is not tested.
+The first steps trace and compile (seconds to a minute on a CPU; Inductor caches the result on
+disk for later runs).
 """
 
 from __future__ import annotations
