@@ -95,6 +95,8 @@ def test_replay_base_is_not_a_scheme():
         ("replay.schedule.sweep_fraction=1.5", r"replay.schedule: .*sweep_fraction=1.5"),
         ("replay.schedule.sweep_fraction=nan", r"replay.schedule: .*sweep_fraction=nan"),
         ("algo.gamma=1.5", "algo.gamma=1.5"),
+        ("compile.compile_mode=fast", r"compile.compile_mode='fast' is not one of"),
+        ("compile.compile_mode=max-autotune", r"compile_mode=max-autotune is read only when compiling"),
     ],
 )
 def test_bad_values_fail_validation(override, match):

@@ -4,8 +4,8 @@ keeping only the entries a learner reads.
 A sampled batch is ``storage.get(index)`` for a 1-D tensor of slots. TorchRL's
 ``LazyTensorStorage.get`` first slices the whole TensorDict to its filled length (one view per
 stored tensor), then indexes that slice through TensorDict's general ``__getitem__`` (a batch-size
-computation and a validated ``set`` per tensor): about 2.3 us a stored tensor twice over, most of
-a ``rb.sample`` on a small network. This storage answers the same read with one
+computation and a validated ``set`` per tensor): two passes over every stored tensor, most of a
+``rb.sample`` on a small network. This storage answers the same read with one
 ``torch.index_select`` per stored tensor into a TensorDict built without re-validation (its
 tensors already passed TorchRL's checks when they were written), and leaves every other read,
 write, checkpoint and the layout to ``LazyTensorStorage``:
@@ -96,6 +96,9 @@ class GatherStorage(LazyTensorStorage):
         return leaves
 
 
+_SLOT_DTYPES = (torch.int64, torch.int32)
+
+
 def _slot_tensor(index: Any, size: int) -> bool:
     if not isinstance(index, torch.Tensor) or index.ndim != 1 or index.dtype not in _SLOT_DTYPES:
         return False
@@ -103,9 +106,6 @@ def _slot_tensor(index: Any, size: int) -> bool:
         return False
     low, high = torch.aminmax(index)
     return 0 <= int(low) and int(high) < size
-
-
-_SLOT_DTYPES = (torch.int64, torch.int32)
 
 
 def _tree(

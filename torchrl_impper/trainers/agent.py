@@ -15,10 +15,10 @@ LossWrapper = Callable[..., ImpPERLoss]  # the replay scheme's correction: wraps
 
 
 def adam(params: Iterable[torch.Tensor], *, lr: float, eps: float) -> torch.optim.Adam:
-    """The trainers' Adam: PyTorch's fused kernel (one call for every tensor; 0.14 ms a step on the
-    CartPole MLP and 0.30 ms on DDPG's two 256x256 MLPs, against 0.41 and 1.00 ms for the default
-    single-tensor loop, ``scripts/bench_speed.py``). The same update as the default, rounded
-    differently: the CHANGELOG names the change."""
+    """The trainers' Adam: PyTorch's fused kernel, one call for every tensor (issue #32 measured
+    258 us a step on DDPG's networks against 779 us for the default single-tensor loop; no script
+    here times it alone). The same update as the default, rounded differently: the CHANGELOG names
+    the change."""
     return torch.optim.Adam(params, lr=lr, eps=eps, fused=True)
 
 

@@ -265,6 +265,11 @@ def validate(cfg: Any) -> None:
     _choice("replay.backend", replay.backend, BACKENDS)
     _choice("replay.memory", replay.memory, MEMORIES)
     _choice("compile.compile_mode", cfg.compile.compile_mode, COMPILE_MODES)
+    _check(
+        cfg.compile.compile or cfg.compile.compile_mode is None,
+        f"compile.compile_mode={cfg.compile.compile_mode} is read only when compiling: add "
+        "compile.compile=true, or drop compile.compile_mode",
+    )
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     if "target_tau" in algo:
         _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")
