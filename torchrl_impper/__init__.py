@@ -30,6 +30,7 @@ from torchrl_impper.objectives import (
 from torchrl_impper.replay import (
     IMPPER_STATE_FIELDS,
     REPLAY_KINDS,
+    CheckedPrioritizedSampler,
     FrameStorage,
     GatherStorage,
     ImpPERSampler,
@@ -53,6 +54,7 @@ quiet_torchrl_logger()
 
 __all__ = [
     "REPLAY_KINDS",
+    "CheckedPrioritizedSampler",
     "FrameStorage",
     "GatherStorage",
     "ImpPERLoss",

@@ -1,4 +1,4 @@
-"""TorchRL's console logger, quiet unless asked (issue #33).
+"""The console: TorchRL's logger quiet unless asked, and the job label of a sweep (issue #33).
 
 TorchRL 0.14.1 sets up its logger (``logging.getLogger("torchrl")``, ``torchrl/_utils.py``) at
 import: level ``RL_LOGGING_LEVEL`` (default ``INFO``), one stream handler on stdout whose
@@ -12,6 +12,12 @@ imported, changes two things and nothing else:
 * the colour codes are written only to a terminal, and never under ``NO_COLOR``
   (https://no-color.org); elsewhere a line reads ``2026-12-21 00:12:22,419 [torchrl][INFO]
   Initialized ...``.
+
+In a ``-m`` sweep the jobs of a parallel launcher (joblib) print into one terminal at once, so
+every line a job prints (:func:`labelled`, and its progress bar) starts with ``[job N]``, Hydra's
+``hydra.job.num``, the number the sweep's own checks name a bad job by. A single run prints no
+label. The label is the process's, as a logging formatter is: a job sets it on start
+(:func:`set_job_label`) and clears it on exit, since joblib's workers run one job after another.
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from collections.abc import Mapping
 import torchrl  # noqa: F401  (sets its logger up first)
 
 TORCHRL_LOGGER = "torchrl"
+_job = {"label": ""}  # the running sweep job's "[job N] ", or "" outside a sweep
 PLAIN_FORMAT = "%(asctime)s [%(name)s][%(levelname)s]    %(message)s"
 
 
@@ -51,3 +58,14 @@ def quiet_torchrl_logger(environ: Mapping[str, str] = os.environ) -> logging.Log
         if isinstance(handler, logging.StreamHandler) and not isinstance(formatter, PlainUnlessTerminal):
             handler.setFormatter(PlainUnlessTerminal(handler, formatter or logging.Formatter()))
     return logger
+
+
+def set_job_label(num: int | None) -> None:
+    """Prefixes this process's console lines with ``[job num]`` (``None``: no prefix)."""
+    _job["label"] = "" if num is None else f"[job {num}] "
+
+
+def labelled(message: str) -> str:
+    """``message`` with the running sweep job's label in front of each line."""
+    label = _job["label"]
+    return "\n".join(label + line for line in message.split("\n")) if label else message

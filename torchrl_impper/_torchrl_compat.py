@@ -45,7 +45,13 @@ PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
         "_mark_update_entities": "method",
     },
     Storage: {"_attached_entities_iter": "method", "_bump_mutation_revision": "method"},
-    LazyTensorStorage: {"_storage": "tensordict", "_init": "method", "_len": "property", "_empty": "method"},
+    LazyTensorStorage: {
+        "_storage": "tensordict",
+        "_init": "method",
+        "_len": "property",
+        "_empty": "method",
+        "_last_cursor": "cursor or None",
+    },
     Transform: {"_call": "method", "_apply_transform": "method", "_reset": "method"},
     MultiStepTransform: {"_buffer": "tensordict or None"},
     Collector: {"_carrier": "tensordict", "_traj_pool": "property"},
@@ -165,6 +171,19 @@ def set_action_spec(loss: LossModule, value: Any) -> None:
 def storage_data(storage: LazyTensorStorage) -> TensorDictBase:
     """Every slot of a tensor storage, filled or not (indexing returns the filled ones only)."""
     return storage._storage
+
+
+def restore_last_cursor(storage: LazyTensorStorage, writer: RoundRobinWriter) -> None:
+    """Gives a storage filled by ``load_state_dict`` the last cursor its writes would have left.
+
+    TorchRL's storage records the slots of its latest ``set`` (``_last_cursor``), which its
+    checkpointer reads to shift save hooks, and its ``state_dict`` does not carry it: a buffer
+    rebuilt from a state (the learner's twin of a Ray replay actor) warned "last_cursor is None"
+    at every dump. The shift reads only the last slot, which is the one before the writer's
+    cursor. No public setter exists.
+    """
+    if len(storage):
+        storage._last_cursor = (writer._cursor - 1) % storage.max_size
 
 
 def unchecked_tensordict(tree: dict[str, Any], batch_size: torch.Size) -> TensorDict:

@@ -34,9 +34,11 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_impper._console import labelled, set_job_label
 from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
@@ -82,9 +84,17 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
 
 @hydra.main(config_path=CONFIG_DIR, config_name="config", version_base="1.3")
 def hydra_app(cfg: DictConfig) -> float:
+    hydra_cfg = HydraConfig.get()
+    set_job_label(hydra_cfg.job.num if hydra_cfg.mode == RunMode.MULTIRUN else None)
+    try:
+        return _hydra_job(cfg, hydra_cfg)
+    finally:  # joblib's workers run the next job in the same process
+        set_job_label(None)
+
+
+def _hydra_job(cfg: DictConfig, hydra_cfg: DictConfig) -> float:
     from torchrl_impper.trainers.loop import TrainingError, report
 
-    hydra_cfg = HydraConfig.get()
     run_dir = Path(hydra_cfg.runtime.output_dir)
     fresh = not cfg.resume and _fresh_run_folder(run_dir)
     if cfg.resume:
@@ -92,7 +102,7 @@ def hydra_app(cfg: DictConfig) -> float:
         try:  # the run's config with today's machine (a logger changed on resume): before any line
             validate(cfg)
         except ValueError as err:
-            sys.exit(f"impper-train: error: resume=true: {err}")
+            sys.exit(labelled(f"impper-train: error: resume=true: {err}"))
         report(
             run_dir,
             f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
@@ -102,12 +112,12 @@ def hydra_app(cfg: DictConfig) -> float:
         result = run(cfg, run_dir)
     except (TrainingError, CollectorWorkerError) as err:  # raised while training: keep the traceback
         traceback.print_exception(err)
-        sys.exit(f"impper-train: error: {err}")
+        sys.exit(labelled(f"impper-train: error: {err}"))
     except (ValueError, OSError) as err:  # the command line or the config: one line
         if fresh:
             named = any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra)
             _remove_start(run_dir, named=named)
-        sys.exit(f"impper-train: error: {err}")
+        sys.exit(labelled(f"impper-train: error: {err}"))
     if result["status"] == "done" and not result.get("finished_before"):  # a stop has its own line
         report(run_dir, end_line(result))
     return result["eval_return"]

@@ -5,7 +5,7 @@ defaults:
 
 name: per
 sampler:
-  _target_: torchrl.data.PrioritizedSampler
+  _target_: torchrl_impper.CheckedPrioritizedSampler  # TorchRL's PrioritizedSampler; refuses NaN/inf/negative priorities
   _partial_: true
   max_capacity: ${..capacity}
   alpha: ${..alpha}

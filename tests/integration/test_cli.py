@@ -71,6 +71,12 @@ def test_cli_sweep_two_by_two_with_the_project_joblib_preset(tmp_path):
     assert [p.name for p in runs] == ["0_per_s0", "1_per_s1", "2_impper_s0", "3_impper_s1"]
     for run_dir in runs:
         assert_finite_metrics(run_dir)
+    # two jobs print at once: each of a job's lines carries its number; its train.log does not
+    lines = proc.stdout.splitlines()
+    for num, run_dir in enumerate(runs):
+        own = [line.removeprefix(f"[job {num}] ") for line in lines if line.startswith(f"[job {num}] ")]
+        assert own == (run_dir / "train.log").read_text().splitlines()
+    assert not [line for line in lines if line.startswith(("budget:", "done:"))]
 
 
 def test_short_pong_run(tmp_path):

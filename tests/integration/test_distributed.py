@@ -212,3 +212,26 @@ def test_without_ray_the_backend_names_the_extra(option, monkeypatch):
     with pytest.raises(ValueError, match=f"^{option} needs Ray, which is not installed: ") as err:
         validate(compose_config(option))
     assert str(err.value).endswith(INSTALL_HINT) and "\n" not in str(err.value)
+
+
+def test_the_ray_actor_classes_have_one_line_reprs():
+    """Ray names an actor's log lines after the first line of its ``repr`` and prints the other
+    lines as log output: TorchRL's multi-line reprs of a buffer and a collector came out as
+    object dumps in every Ray-mode run (issue #33). The actor classes print one line each."""
+    from torchrl.collectors import Collector
+    from torchrl.envs import GymEnv
+
+    from torchrl_impper.distributed.collector import WorkerCollector
+    from torchrl_impper.distributed.replay import ReplayService
+
+    service = make_replay_buffer("impper", 16, batch_size=4, buffer_class=ReplayService)
+    assert repr(service) == "ReplayService(ImpPERSampler, capacity=16)"
+    assert "\n" in repr(make_replay_buffer("impper", 16, batch_size=4))  # TorchRL's own
+    collectors = [
+        cls(GymEnv("CartPole-v1"), None, frames_per_batch=4, total_frames=8)
+        for cls in (WorkerCollector, Collector)
+    ]
+    assert repr(collectors[0]) == "WorkerCollector(frames_per_batch=4)"
+    assert "\n" in repr(collectors[1])
+    for collector in collectors:
+        collector.shutdown()

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, RoundRobinWriter, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, RoundRobinWriter, TensorDictReplayBuffer
 
 from torchrl_impper import FrameStorage, ImpPERSampler, TimestampWriter, make_replay_buffer
 from torchrl_impper.replay import LaBERSampler
@@ -308,18 +308,40 @@ def test_a_refused_priority_update_changes_nothing_and_the_next_gives_the_twins_
     assert torch.equal(rb.sample()["index"], twin.sample()["index"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="TorchRL's PrioritizedSampler (replay=per, oracle) takes a NaN priority: the sum tree turns "
-    "NaN without a word (reported, issue #33); ImpPERSampler refuses it",
-)
 @pytest.mark.parametrize("kind", ["per", "oracle"])
-def test_the_torchrl_prioritized_schemes_refuse_a_nan_priority(kind):
+@pytest.mark.parametrize(
+    ("index", "priority", "message"), [pytest.param(*case[1:], id=case[0]) for case in PRIORITY_REFUSALS]
+)
+def test_the_torchrl_prioritized_schemes_refuse_bad_priorities_and_the_next_update_lands(
+    kind, index, priority, message
+):
+    """TorchRL's PrioritizedSampler alone writes a NaN into its sum-tree; CheckedPrioritizedSampler
+    refuses it, leaves the trees as they were, and the next valid update gives plain TorchRL's."""
     rb = filled(kind)
     before = state(rb)
-    with pytest.raises(ValueError):
-        rb.update_priority(torch.arange(3), torch.tensor([0.5, math.nan, 0.2]))
+    with pytest.raises(ValueError, match=message):
+        rb.update_priority(index, priority)
     assert_same(before, state(rb))
+    plain = TensorDictReplayBuffer(
+        storage=LazyTensorStorage(CAPACITY),
+        sampler=PrioritizedSampler(CAPACITY, alpha=0.6, beta=0.4, eps=rb.sampler._eps),
+        batch_size=4,
+    )
+    plain.extend(TensorDict(obs=torch.arange(36.0).view(12, 3), batch_size=[12]))
+    for buffer in (rb, plain):
+        buffer.update_priority(torch.arange(12), torch.linspace(0.1, 2.0, 12))
+        buffer.update_priority(torch.tensor([2, 5]), torch.tensor([3.0, 0.0]))
+    slots = np.arange(12)
+    assert np.array_equal(rb.sampler._sum_tree[slots], plain.sampler._sum_tree[slots])
+    assert np.array_equal(rb.sampler._min_tree[slots], plain.sampler._min_tree[slots])
+
+
+def test_torchrl_alone_takes_a_nan_priority():
+    """Why the checked sampler exists: TorchRL 0.14's PrioritizedSampler writes NaN silently (if
+    this starts failing, TorchRL checks by itself and the subclass can go)."""
+    plain = PrioritizedSampler(CAPACITY, alpha=0.6, beta=0.4)
+    plain.update_priority(torch.arange(3), torch.tensor([0.5, math.nan, 0.2]))
+    assert math.isnan(plain._sum_tree.query(0, CAPACITY))
 
 
 @pytest.mark.parametrize("bad", [math.nan, -1.0], ids=["nan", "negative"])

@@ -107,6 +107,7 @@ VALUE_KINDS: dict[str, Callable[[Any], bool]] = {
     "list": lambda value: isinstance(value, list),
     "dict": lambda value: isinstance(value, dict),
     "dataclass": dataclasses.is_dataclass,
+    "cursor or None": lambda value: value is None or isinstance(value, (int, slice, range, torch.Tensor)),
 }
 
 DECLARED = [
@@ -232,3 +233,29 @@ def test_direct_reads_name_declared_privates_of_existing_modules():
     declared = {name for names in compat.PRIVATE_ATTRIBUTES.values() for name in names}
     for module, name in compat.DIRECT_READS:
         assert (package / module).is_file() and name in declared, (module, name)
+
+
+@pytest.mark.parametrize("frames", [6, 11, 16])  # part full, wrapped, wrapped onto slot 0
+def test_restore_last_cursor_gives_a_rebuilt_buffer_the_last_slot_of_the_written_one(frames, tmp_path):
+    """A buffer rebuilt from another's state_dict has no last cursor (TorchRL's checkpointer warns
+    at dump); restored, its last written slot is the original's, and the dump is quiet."""
+    import warnings
+
+    def buffer() -> TensorDictReplayBuffer:
+        return TensorDictReplayBuffer(storage=LazyTensorStorage(8), writer=RoundRobinWriter(), batch_size=2)
+
+    def last_slot(cursor: Any) -> int:
+        return int(torch.as_tensor(cursor).reshape(-1)[-1])
+
+    written = buffer()
+    for start in range(0, frames, 5):
+        stop = min(start + 5, frames)
+        written.extend(TensorDict(obs=torch.arange(float(start), stop), batch_size=[stop - start]))
+    twin = buffer()
+    twin.load_state_dict(written.state_dict())
+    assert twin.storage._last_cursor is None
+    compat.restore_last_cursor(twin.storage, twin.writer)
+    assert last_slot(twin.storage._last_cursor) == last_slot(written.storage._last_cursor) == (frames - 1) % 8
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        twin.dump(tmp_path / "twin")

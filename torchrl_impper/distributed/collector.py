@@ -34,6 +34,15 @@ from torchrl_impper.distributed.runtime import CollectorWorkerError, ray_init_co
 from torchrl_impper.envs import make_env
 
 
+class WorkerCollector(Collector):
+    """TorchRL's ``Collector``, as each Ray worker runs it, with a one-line ``repr``: Ray names a
+    worker's log lines after the first line of its ``repr`` and prints the rest as log output, and
+    TorchRL's ``repr`` of a collector (its env, policy and settings) is a multi-line dump."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(frames_per_batch={self.frames_per_batch})"
+
+
 def make_ray_collector(cfg: Any, env: EnvBase, policy: Any, replay_service: Any = None) -> Any:
     """TorchRL's Ray collector for ``cfg.collector``; ``replay_service``: the
     :class:`~torchrl.data.RayReplayBuffer` the workers write into, or ``None`` to send their
@@ -51,6 +60,7 @@ def make_ray_collector(cfg: Any, env: EnvBase, policy: Any, replay_service: Any 
         storing_device="cpu",
         replay_buffer=replay_service,
         update_after_each_batch=True,
+        collector_class=WorkerCollector,
         collector_kwargs={"postproc": ExcludeTransform(*policy_outputs)},
         ray_init_config=ray_init_config(cfg.ray),
         remote_configs={"num_cpus": cfg.ray.worker_cpus},

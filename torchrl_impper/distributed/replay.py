@@ -33,10 +33,18 @@ from torchrl.data import ReplayBuffer, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.envs import Compose
 
+from torchrl_impper._torchrl_compat import restore_last_cursor
+
 
 class ReplayService(TensorDictReplayBuffer):
     """The buffer class the Ray actor hosts: a ``TensorDictReplayBuffer`` whose sampler can be
     called remotely."""
+
+    def __repr__(self) -> str:
+        """One line. Ray names an actor's log lines after the first line of its ``repr`` and prints
+        the other lines as log output: TorchRL's buffer ``repr`` (storage, sampler, writer) came
+        out as about 35 lines of object dump in every Ray-mode run."""
+        return f"{type(self).__name__}({type(self.sampler).__name__}, capacity={self.storage.max_size})"
 
     def sampler_call(self, name: str, *args: Any, **kwargs: Any) -> Any:
         """Returns ``getattr(self.sampler, name)(*args, **kwargs)``."""
@@ -161,6 +169,7 @@ class RemoteReplayBuffer:
         learner's disk, in the same format as a local run's, whichever node hosts the actor."""
         twin = self.make_local()
         twin.load_state_dict(self.service.state_dict())
+        restore_last_cursor(twin.storage, twin.writer)
         twin.dump(path)
 
     def load(self, path: str | Path) -> None:

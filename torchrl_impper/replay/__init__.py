@@ -5,6 +5,7 @@ from torchrl_impper.replay.baselines import REPLAY_KINDS, make_replay_buffer, ma
 from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
+from torchrl_impper.replay.prioritized import CheckedPrioritizedSampler
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
@@ -21,6 +22,7 @@ __all__ = [
     "REPLAY_KINDS",
     "TIMESTAMP_KEY",
     "IMPPER_STATE_FIELDS",
+    "CheckedPrioritizedSampler",
     "FrameStorage",
     "FreshSumEstimator",
     "GatherStorage",

@@ -6,6 +6,8 @@ from __future__ import annotations
 from numbers import Real
 from typing import Any
 
+import torch
+
 
 def check_positive_int(name: str, value: int) -> int:
     """``value`` as an ``int`` >= 1, else a ``ValueError`` naming it."""
@@ -42,6 +44,46 @@ def sampleable_size(storage: Any, sampler: str) -> int:
     if size == 0:
         raise RuntimeError("Cannot sample from an empty storage.")
     return size
+
+
+def check_priority(priority: torch.Tensor, count: int) -> float:
+    """Refuses a priority update whose ``priority`` has neither 1 nor ``count`` elements, or holds a
+    NaN, an inf or a negative value; returns the largest priority."""
+    if priority.numel() not in (1, count):
+        raise ValueError(
+            f"priority has {priority.numel()} elements for {count} indices: pass one "
+            "priority per index (or a single number)."
+        )
+    low, high = (float(v) for v in torch.aminmax(priority))
+    if not (low >= 0 and high < float("inf")):  # also False for NaN
+        flat = priority.reshape(-1)
+        bad = flat[~(torch.isfinite(flat) & (flat >= 0))][0]
+        raise ValueError(
+            f"priority must be finite and >= 0, got {float(bad)}: pass |td_error| (check the "
+            "loss for NaN/inf before updating priorities)."
+        )
+    return float(high)
+
+
+def check_slots(index: torch.Tensor, size: int, sampler: str, *, skip: int | None = None) -> None:
+    """Refuses a float, complex or N-d ``index``, or one outside ``0..size-1`` (entries equal to
+    ``skip`` pass: TorchRL's ``MaxValueWriter`` marks slots it did not write with -1)."""
+    if index.is_floating_point() or index.is_complex() or index.ndim > 1:
+        raise ValueError(
+            f"index must be a 0-d or 1-d integer tensor, got dtype={index.dtype} "
+            f"shape={tuple(index.shape)}; {sampler} needs a 1-D storage."
+        )
+    if skip is not None:
+        index = index[index != skip]
+    if index.numel() == 0:
+        return
+    low, high = (int(v) for v in torch.aminmax(index))
+    if low < 0 or high >= size:
+        bad = index[(index < 0) | (index >= size)].reshape(-1)[0]
+        raise ValueError(
+            f"index {int(bad)} is out of range: the memory holds {size} items (valid indices "
+            "0..size-1); use the 'index' entry of a sampled batch."
+        )
 
 
 def or_nan(value: float | None) -> float:

@@ -31,7 +31,13 @@ import torch
 from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.checks import check_positive_int, or_nan, sampleable_size
+from torchrl_impper.replay.checks import (
+    check_positive_int,
+    check_priority,
+    check_slots,
+    or_nan,
+    sampleable_size,
+)
 from torchrl_impper.replay.estimator import FreshSumEstimator, full_sweep, subsampled_sweep
 from torchrl_impper.replay.staleness import staleness
 from torchrl_impper.replay.timestamps import SlotTimestamps
@@ -324,8 +330,8 @@ class ImpPERSampler(PrioritizedSampler):
         index, priority = torch.as_tensor(index), torch.as_tensor(priority).detach().cpu()
         if index is not self._last_draw or index._version != self._last_draw_version:
             index = index.cpu()
-            self._check_index(index)
-        highest = self._check_priority(priority, index.numel())
+            check_slots(index, self._timestamps.size, "ImpPERSampler")
+        highest = check_priority(priority, index.numel())
         slots = index.reshape(-1).numpy()
         self._measured[slots] = self._write_priorities(slots, priority, highest)
         self._timestamps.touch(slots)
@@ -347,41 +353,6 @@ class ImpPERSampler(PrioritizedSampler):
             slot = slots[int(np.argmax(values))]
             self._max_priority = (torch.tensor(highest, dtype=self.dtype), torch.tensor(int(slot)))
         return values
-
-    def _check_index(self, index: torch.Tensor) -> None:
-        if index.is_floating_point() or index.is_complex() or index.ndim > 1:
-            raise ValueError(
-                f"index must be a 0-d or 1-d integer tensor, got dtype={index.dtype} "
-                f"shape={tuple(index.shape)}; ImpPERSampler needs a 1-D storage."
-            )
-        size = self._timestamps.size
-        if index.numel() == 0:
-            return
-        low, high = (int(v) for v in torch.aminmax(index))
-        if low < 0 or high >= size:
-            bad = index[(index < 0) | (index >= size)].reshape(-1)[0]
-            raise ValueError(
-                f"index {int(bad)} is out of range: the memory holds {size} items (valid indices "
-                "0..size-1); use the 'index' entry of a sampled batch."
-            )
-
-    @staticmethod
-    def _check_priority(priority: torch.Tensor, count: int) -> float:
-        """Refuses a wrong count, NaN, inf or negative values; returns the largest priority."""
-        if priority.numel() not in (1, count):
-            raise ValueError(
-                f"priority has {priority.numel()} elements for {count} indices: pass one "
-                "priority per index (or a single number)."
-            )
-        low, high = (float(v) for v in torch.aminmax(priority))
-        if not (low >= 0 and high < float("inf")):  # also False for NaN
-            flat = priority.reshape(-1)
-            bad = flat[~(torch.isfinite(flat) & (flat >= 0))][0]
-            raise ValueError(
-                f"priority must be finite and >= 0, got {float(bad)}: pass |td_error| (check the "
-                "loss for NaN/inf before updating priorities)."
-            )
-        return float(high)
 
     # ----------------------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:

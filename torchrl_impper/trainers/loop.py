@@ -43,6 +43,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
+from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
@@ -63,8 +64,9 @@ ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate
 
 
 def report(run_dir: Path, message: str) -> None:
-    """Prints ``message`` and appends it to ``<run_dir>/train.log`` (Hydra's log file of the run)."""
-    print(message, flush=True)
+    """Prints ``message`` (after a sweep job's ``[job N]`` label) and appends it to
+    ``<run_dir>/train.log`` (Hydra's log file of the run)."""
+    print(labelled(message), flush=True)
     with (Path(run_dir) / RUN_LOG).open("a") as log:
         log.write(message + "\n")
 
@@ -330,6 +332,7 @@ class OffPolicyTrainer:
             total=cfg.collector.total_frames,
             initial=self.counters.frames,
             disable=not cfg.progress,
+            desc=labelled("").strip() or None,  # a sweep job's [job N]
             unit="frames",
             dynamic_ncols=True,
             mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
