@@ -49,6 +49,9 @@ of B plus a priority update, at N = 1e5 and 1e6 items, B = 32 and 256, for
   priority``, ``rb.update_tensordict_priority(batch)``;
 * ``impper``: ``make_replay_buffer("impper", N)`` (``ImpPERSampler``, ``TimestampWriter``), the same
   calls;
+* ``impper_parts``: that buffer's sampler and storage called directly (``sampler.sample``,
+  ``storage.get``, the info merged into the batch, ``sampler.update_priority``), to split the cost
+  of the components from that of TorchRL's ``ReplayBuffer`` around them;
 * ``cpprb``: ``PrioritizedReplayBuffer(N, env_dict, alpha=0.6)``: ``sample(B, beta=0.4)``, then
   ``update_priorities(indexes, priorities)``;
 
@@ -145,9 +148,9 @@ MISMATCHES: dict[str, dict[str, dict[str, str]]] = {
         "ddpg": {
             "grad_clip": "SB3's DDPG (TD3 with policy_delay=1) has no gradient clipping; the project clips "
             "the global norm of both networks' gradients at algo.grad_clip (5)",
-            "noise_annealing": "TorchRL's OU module scales its noise by eps, annealed linearly 1 -> 0.1 over "
-            "algo.noise_frames (1e6) env steps; SB3's OrnsteinUhlenbeckActionNoise is not annealed "
-            "(the scale differs by 1% at 1e4 steps)",
+            "noise_annealing": "none since issue #34: experiment=paper_mujoco sets algo.noise_frames=null "
+            "(TorchRL's OU scale eps stays 1), as SB3's OrnsteinUhlenbeckActionNoise; results files "
+            "from before annealed eps linearly 1 -> 0.1 over 1e6 env steps (1% less at 1e4 steps)",
             "update_order": "SB3 steps the critic, then the actor against the updated critic; the project "
             "backpropagates both losses of one batch in one summed backward and steps both optimizers",
             "observation_dtype": "SB3 stores Walker2d's float64 observations as float64 and casts them in "
@@ -505,11 +508,13 @@ class PlainDDPG(PlainLoop):
         s = self.s
         with torch.no_grad():
             action = self.actor(torch.as_tensor(self.obs, dtype=torch.float32)) * self.scale + self.bias
-        # TorchRL's OU process, its scale eps annealed over noise_frames env steps
+        # TorchRL's OU process, its scale eps annealed over noise_frames env steps (None: never)
         self.noise += s.ou_theta * -self.noise * OU_DT + s.ou_sigma * math.sqrt(
             OU_DT
         ) * self.rng.standard_normal(self.noise.shape)
-        eps = max(OU_EPS_END, OU_EPS_INIT - (OU_EPS_INIT - OU_EPS_END) * self.steps / s.noise_frames)
+        eps = OU_EPS_INIT
+        if s.noise_frames is not None:
+            eps = max(OU_EPS_END, OU_EPS_INIT - (OU_EPS_INIT - OU_EPS_END) * self.steps / s.noise_frames)
         return np.clip(action.numpy() + eps * self.noise, self.low, self.high).astype(np.float32)
 
     def on_episode_end(self) -> None:
@@ -706,7 +711,7 @@ def training_markdown(results: dict[str, Any]) -> str:
 
 
 # ----------------------------------------------------------------------- replay micro-benchmark
-REPLAY_CANDIDATES = ("torchrl_per", "impper", "cpprb")
+REPLAY_CANDIDATES = ("torchrl_per", "impper", "impper_parts", "cpprb")
 ALPHA, BETA = 0.6, 0.4  # configs/replay/base.yaml's
 REPLAY_NOTES = {
     "eps": "each memory keeps its own priority offset default: TorchRL's PrioritizedSampler and "
@@ -776,6 +781,21 @@ def replay_buffers(arrays: dict[str, np.ndarray], size: int, seed: int) -> dict[
     return {"torchrl_per": per, "impper": impper, "cpprb": fast}
 
 
+def parts_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor):
+    """The Imp-PER buffer's own components called directly, without TorchRL's ``ReplayBuffer``
+    around them: what its sample + update costs apart from the buffer's Python path (locks,
+    transforms, the info merge, ``update_tensordict_priority``'s reads)."""
+    sampler, storage = rb.sampler, rb.storage
+
+    def step() -> None:
+        index, info = sampler.sample(storage, batch_size)
+        batch = storage.get(index)
+        batch.update(info)
+        sampler.update_priority(index, priority)
+
+    return step
+
+
 def cpprb_step(rb: cpprb.PrioritizedReplayBuffer, batch_size: int, priority: torch.Tensor):
     values = priority.numpy().astype(np.float64)
 
@@ -797,6 +817,7 @@ def run_replay(args: argparse.Namespace) -> list[dict[str, Any]]:
             groups[name] = {
                 "torchrl_per": buffer_step(buffers["torchrl_per"], batch_size, priority),
                 "impper": buffer_step(buffers["impper"], batch_size, priority),
+                "impper_parts": parts_step(buffers["impper"], batch_size, priority),
                 "cpprb": cpprb_step(buffers["cpprb"], batch_size, priority),
             }
             keys[name] = {"N": size, "B": batch_size}
@@ -806,7 +827,7 @@ def run_replay(args: argparse.Namespace) -> list[dict[str, Any]]:
         row = {**keys[name]}
         for candidate in REPLAY_CANDIDATES:
             row[f"{candidate}_us"] = spread(times[candidate])
-        for candidate in REPLAY_CANDIDATES[:2]:
+        for candidate in REPLAY_CANDIDATES[:-1]:
             ratios = [a / b for a, b in zip(times[candidate], times["cpprb"], strict=True)]
             row[f"{candidate}/cpprb"] = spread(ratios)
         rows.append(row)
@@ -815,13 +836,18 @@ def run_replay(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 def replay_markdown(results: dict[str, Any]) -> str:
     lines = [
-        "| N | B | TorchRL PER (µs) | ImpPERSampler (µs) | cpprb (µs) | PER / cpprb | Imp-PER / cpprb |",
-        "|---:|---:|---:|---:|---:|---|---|",
+        "| N | B | TorchRL PER (µs) | ImpPERSampler (µs) | its parts, no buffer (µs) | cpprb (µs) "
+        "| PER / cpprb | Imp-PER / cpprb | parts / cpprb |",
+        "|---:|---:|---:|---:|---:|---:|---|---|---|",
     ]
     for row in results["replay"]:
-        cells = [f"{row[f'{c}_us']['median']:.1f}" for c in REPLAY_CANDIDATES]
+        candidates = [c for c in REPLAY_CANDIDATES if f"{c}_us" in row]  # older files: no parts
+        cells = [f"{row[f'{c}_us']['median']:.1f}" if c in candidates else "" for c in REPLAY_CANDIDATES]
         ratios = []
-        for candidate in REPLAY_CANDIDATES[:2]:
+        for candidate in REPLAY_CANDIDATES[:-1]:
+            if candidate not in candidates:
+                ratios.append("")
+                continue
             ratio = row[f"{candidate}/cpprb"]
             ratios.append(f"{ratio['median']:.2f} ({ratio['min']:.2f}-{ratio['max']:.2f})")
         lines.append(f"| {row['N']:.0e} | {row['B']} | " + " | ".join(cells + ratios) + " |")
@@ -837,8 +863,12 @@ def summary_markdown(paths: list[Path]) -> str:
         "| task | commit | runner | steps/s | SB3 | plain | runner / SB3 | runner / plain | load (1 min) |",
         "|---|---|---|---:|---:|---:|---|---|---|",
     ]
+    replay_tables = []
     for path in paths:
         results = json.loads(path.read_text())
+        if "replay" in results:  # a --replay file: its own table, after the training one
+            replay_tables.append(f"{path.name}:\n\n{replay_markdown(results)}")
+            continue
         commit = results["commit"][:7] + ("+" if results["modified"] else "")
         extra = " ".join(results["settings"]["project_overrides"])
         for case, result in results["cases"].items():
@@ -852,7 +882,7 @@ def summary_markdown(paths: list[Path]) -> str:
                 load = f"{min(loads):.2f}-{max(loads):.2f}"
                 runner = f"{label} {extra}".strip()
                 lines.append(f"| {case} | {commit} | {runner} | " + " | ".join(cells) + f" | {load} |")
-    return "\n".join(lines)
+    return "\n\n".join(["\n".join(lines), *replay_tables])
 
 
 # ------------------------------------------------------------------------------------------ main

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import trim_mean
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.curves import first_reach, normalized_auc, value_at
@@ -85,6 +86,7 @@ class Cell:
     replays: tuple[str, ...]
     threshold: float
     paper: dict[str, float] | None = None  # the paper's best score per scheme (Table 8)
+    verdict_metric: str = "best_return"  # the metric the verdict rule reads, fixed before the runs
 
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
@@ -182,7 +184,12 @@ CELLS["minatar_breakout"] = Cell(
 # priority every R = 100 steps (a memory of 1e4: one pass over 1e4 items). Each cell's threshold
 # is Org-PER's best score in Table 8 (frames to reach it: the paper's data utilization), and
 # ``paper`` holds Table 8's best scores (Vanilla-ER, Org-PER, Imp-PER), fixed before any run.
-_PAPER_MUJOCO = ("experiment=paper_mujoco", "collector.total_frames=300000", "replay.refresh_every=100")
+_PAPER_MUJOCO = (
+    "experiment=paper_mujoco",
+    "collector.total_frames=300000",
+    "replay.refresh_every=100",
+    "algo.noise_frames=1000000",  # as the runs were made: paper_mujoco annealed then (issue #34)
+)
 MUJOCO_REPLAYS = ("uniform", "per", "impper", "oracle")
 for _task, _env, _table8 in (
     ("walker2d", "walker2d", {"uniform": 500.0, "per": 800.0, "impper": 1360.0}),
@@ -192,6 +199,44 @@ for _task, _env, _table8 in (
     CELLS[f"paper_{_task}"] = Cell(
         f"paper_{_task}", (*_PAPER_MUJOCO, f"env={_env}"), MUJOCO_REPLAYS, _table8["per"], _table8
     )
+
+# Issue #34 (docs/results.md section 8): the rest of Table 8 at experiment=paper_mujoco as it
+# stands since #34 (the OU noise not annealed, Table 2) on the fast loop (#32: compiled), the
+# oracle refreshing every stored priority every R = 10 steps, 20 greedy episodes per evaluation
+# every 1e4 frames. The verdict reads the mean of the last 5 evaluations (``last5_return``); the
+# paper's best score is reported beside it, marked as biased upward. Thresholds: Org-PER's Table 8
+# score, as in section 7. ``table8_inverted_pendulum_eps8`` is the pre-registered weight-scale
+# check: PER and Imp-PER with Adam eps = 1e-8 instead of the DDQN preset's 1e-4.
+_TABLE8 = (
+    "experiment=paper_mujoco",
+    "replay.refresh_every=10",
+    "eval.episodes=20",
+    "eval.every_frames=10000",
+)
+for _task, _frames, _table8 in (
+    ("inverted_pendulum", 100_000, {"uniform": 120.0, "per": 105.0, "impper": 275.0}),
+    ("inverted_double_pendulum", 100_000, {"uniform": 300.0, "per": 275.0, "impper": 312.0}),
+    ("reacher", 100_000, {"uniform": -9.0, "per": -10.0, "impper": -10.0}),
+    ("hopper", 300_000, {"uniform": 650.0, "per": 800.0, "impper": 950.0}),
+    ("humanoid", 1_000_000, {"uniform": 284.0, "per": 195.0, "impper": 271.0}),  # piloted, not run
+):
+    CELLS[f"table8_{_task}"] = Cell(
+        f"table8_{_task}",
+        (*_TABLE8, f"env={_task}", f"collector.total_frames={_frames}"),
+        MUJOCO_REPLAYS,
+        _table8["per"],
+        _table8,
+        verdict_metric="last5_return",
+    )
+_IP = CELLS["table8_inverted_pendulum"]
+CELLS["table8_inverted_pendulum_eps8"] = Cell(
+    "table8_inverted_pendulum_eps8",
+    (*_IP.overrides, "algo.adam_eps=1e-8"),
+    ("per", "impper"),
+    _IP.threshold,
+    _IP.paper,
+    verdict_metric="last5_return",
+)
 
 
 @contextmanager
@@ -277,6 +322,7 @@ def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
     metrics.update(
         auc=normalized_auc(frames, returns),
         final_return=float(returns[-1]),
+        last5_return=float(np.mean(returns[-5:])),  # issue #34's primary metric
         best_return=float(np.max(returns)),
         online_return=float(np.mean(run.curve("train/episode_return")[1])),
         frames_to_threshold=reach if reached else budget,
@@ -312,22 +358,36 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
                 )
     stale = {replay: staleness_of(group) for replay, group in runs.items()}
     out["staleness"] = {replay: values for replay, values in stale.items() if values}
-    out["verdict"] = verdict(out["metrics"])
+    out["verdict"] = verdict(out["metrics"], cell.verdict_metric, claimed_gain(cell))
     return out
 
 
-def verdict(metrics: dict, metric: str = "best_return") -> dict[str, str] | None:
-    """Issue #20's rule, fixed before the runs (docs/results.md section 7), on the paper's metric:
+def claimed_gain(cell: Cell) -> float | None:
+    """Table 8's gain of Imp-PER over Org-PER, (impper - per) / |per|, where the cell has it."""
+    if not cell.paper:
+        return None
+    return (cell.paper["impper"] - cell.paper["per"]) / abs(cell.paper["per"])
+
+
+def verdict(
+    metrics: dict, metric: str = "best_return", claimed_gain: float | None = None
+) -> dict[str, str] | None:
+    """Issue #20's rule, fixed before the runs (docs/results.md sections 7 and 8), on ``metric``:
     the claim reproduces if Imp-PER's IQM is above PER's and the CI of P(impper > per) lies above
-    0.5; otherwise it is refuted at this scale. Apart from that: whether the oracle beats PER (the
-    CI of P(oracle > per) above 0.5), or there was nothing for a correction to fix. ``seeds``
-    gives each scheme's number of runs: a scheme with few seeds (the oracle's, cut by the
-    budget rule) makes its interval wide and its clause weak."""
+    0.5; otherwise it is refuted at this scale. Where the paper claims no gain
+    (``claimed_gain == 0``, section 8's Reacher) it reproduces if that CI contains 0.5. Apart
+    from that: whether the oracle beats PER (the CI of P(oracle > per) above 0.5), or there was
+    nothing for a correction to fix. ``seeds`` gives each scheme's number of runs: a scheme with
+    few seeds (the oracle's, cut by the budget rule) makes its interval wide and its clause
+    weak."""
     row = metrics.get(metric, {})
     if "p_impper_better_than_per" not in row:
         return None
     p = row["p_impper_better_than_per"]
-    claim = row["impper"]["iqm"] > row["per"]["iqm"] and p["ci"][0] > 0.5
+    if claimed_gain == 0:  # Table 8 claims no difference (Reacher): the CI must contain 0.5
+        claim = p["ci"][0] <= 0.5 <= p["ci"][1]
+    else:
+        claim = row["impper"]["iqm"] > row["per"]["iqm"] and p["ci"][0] > 0.5
     out = {"metric": metric, "claim": "reproduces" if claim else "refuted at this scale"}
     if "p_oracle_better_than_per" in row:
         oracle = row["p_oracle_better_than_per"]["ci"][0] > 0.5
@@ -345,6 +405,40 @@ def staleness_of(runs: list[Run]) -> dict[str, float]:
         if means:
             out[metric.removeprefix("sweep/")] = float(np.median(means))
     return out
+
+
+def mean_gain(cells: dict[str, dict], metric: str, reps: int = 2000, seed: int = 0) -> dict | None:
+    """The paper's summary statistic ("+51% (mujoco)", the plain mean of Table 8's gains) over the
+    summarised ``cells`` that ran both PER and Imp-PER: the mean over tasks of
+    (IQM_impper - IQM_per) / |IQM_per| on ``metric``,
+    with a 95% CI from a stratified bootstrap (each task's and scheme's seeds resampled with
+    replacement, ``reps`` times). The IQM is the 25%-trimmed mean, rliable's."""
+    scores = {
+        name: {s: np.array([row[metric] for row in cell["runs"][s]]) for s in ("per", "impper")}
+        for name, cell in cells.items()
+        if {"per", "impper"} <= set(cell["runs"])
+    }
+    if not scores:
+        return None
+
+    def gain(sample: dict[str, dict[str, np.ndarray]]) -> float:
+        per_task = []
+        for task in sample.values():
+            per, impper = (trim_mean(task[s], 0.25) for s in ("per", "impper"))
+            per_task.append((impper - per) / abs(per))
+        return float(np.mean(per_task))
+
+    rng = np.random.default_rng(seed)
+    boot = [
+        gain({t: {s: rng.choice(x, size=x.size) for s, x in task.items()} for t, task in scores.items()})
+        for _ in range(reps)
+    ]
+    return {
+        "metric": metric,
+        "tasks": sorted(scores),
+        "mean_gain": gain(scores),
+        "ci": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+    }
 
 
 def report(args: argparse.Namespace) -> None:
@@ -368,6 +462,12 @@ def report(args: argparse.Namespace) -> None:
         ax.axhline(CELLS[name].threshold, color="grey", ls=":", lw=1)
         ax.set_title(f"{finished[0].get('env.name')} ({finished[0].get('algo.name')})")
         ax.set_xlabel("frames")
+    table8 = {
+        name: cell for name, cell in results["cells"].items() if CELLS[name].verdict_metric == "last5_return"
+    }
+    table8.pop("table8_inverted_pendulum_eps8", None)  # the weight-scale check is not a Table 8 task
+    if table8:  # issue #34: the paper's "+51%" summary, on its metric and on the primary one
+        results["mean_gain"] = [mean_gain(table8, m, args.reps) for m in ("best_return", "last5_return")]
     axes[0, 0].set_ylabel("greedy return (IQM, 95% CI)")
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -412,6 +512,12 @@ def markdown_tables(results: dict) -> str:
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""
         lines += ["", f"Seeds that reached the threshold: {reached}. Runs: {runs}{hours}.", ""]
+    for gain in results.get("mean_gain") or []:
+        lines.append(
+            f"Mean gain of Imp-PER over PER on {gain['metric']} over {', '.join(gain['tasks'])}: "
+            f"{100 * gain['mean_gain']:+.1f}% [{100 * gain['ci'][0]:+.1f}%, {100 * gain['ci'][1]:+.1f}%] "
+            "(the paper: +51% over six tasks, on best scores)."
+        )
     return "\n".join(lines)
 
 

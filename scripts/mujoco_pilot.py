@@ -1,20 +1,23 @@
-"""Issue #20's pilot: the cost of one training step of each scheme on the paper's MuJoCo cells, to
-size the study (docs/results.md section 7) before it runs.
+"""The MuJoCo pilots (issues #20, #34): the cost of one training step of each scheme on the paper's
+MuJoCo cells, to size a study (docs/results.md sections 7 and 8) before it runs.
 
 Each pilot run is the study cell's own command (``scripts/data_utilization.py``, cells
-``paper_*``) cut to ``init_random_frames + steps`` frames, with an evaluation (10 greedy episodes,
-as in the study) every ``steps`` frames. From ``time/train_seconds`` (evaluations excluded):
+``paper_*``, ``table8_*``) cut to ``init_random_frames + steps`` frames, with an evaluation (the
+cell's episodes) every ``steps / 2`` frames. From ``time/train_seconds`` (evaluations excluded):
 
 * ``ms_per_update``: one frame of the learning phase (collect a frame, store it, one update,
-  the scheme's sweeps or refreshes amortised), over the last ``steps`` frames;
+  the scheme's sweeps or refreshes amortised), over the last ``steps / 2`` frames, after the
+  compile of ``compile.compile=true`` and Imp-PER's first sweep, which fall in the first half;
 * ``ms_per_random_frame``: one frame of the random-action warm-up.
 
 The projected run is ``init_random_frames`` warm-up frames, the remaining frames at
-``ms_per_update``, and an upper bound on evaluation: every evaluation of 10 episodes at the
-1,000-step limit, each step costed as a warm-up frame (an env step and a small actor forward).
-Runs go ``--jobs`` at a time, as the study will.
+``ms_per_update``, and an upper bound on evaluation: every evaluation's episodes at the
+1,000-step limit (Reacher's episodes end at 50), each step costed as a warm-up frame (an env step
+and a small actor forward). Runs go ``--jobs`` at a time, as the study will.
 
-    python scripts/mujoco_pilot.py --jobs 2            # docs/results/mujoco_pilot.json
+    python scripts/mujoco_pilot.py --jobs 2 --steps 2500 \
+        --cells paper_walker2d paper_hopper paper_inverted_pendulum   # docs/results/mujoco_pilot.json
+    python scripts/mujoco_pilot.py --jobs 2 --out docs/results/table8_pilot.json   # issue #34's cells
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.trainers.config import register_configs
 
 ROOT = Path(__file__).resolve().parents[1]
+EPISODE_LIMIT = {"Reacher-v5": 50}  # gymnasium's TimeLimit where it is below eval.max_steps
 
 
 def cell_config(overrides: list[str]):
@@ -54,7 +58,7 @@ def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
         f"replay={replay}",
         "seed=0",
         f"collector.total_frames={init + steps}",
-        f"eval.every_frames={steps}",
+        f"eval.every_frames={steps // 2}",
         "eval.stop_return=null",
         "checkpoint.every_frames=0",
         "progress=false",
@@ -65,9 +69,11 @@ def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
     frames, seconds = read_scalars(run_dir)["time/train_seconds"]
     at = dict(zip(frames.tolist(), seconds.tolist(), strict=True))
     random_ms = 1e3 * at[init] / init
-    update_ms = 1e3 * (at[init + steps] - at[init]) / steps
+    half = steps // 2
+    update_ms = 1e3 * (at[init + steps] - at[init + half]) / (steps - half)
     evals = budget // study.eval.every_frames
-    eval_frames = evals * study.eval.episodes * study.eval.max_steps
+    episode_steps = min(study.eval.max_steps, EPISODE_LIMIT.get(study.env.name, study.eval.max_steps))
+    eval_frames = evals * study.eval.episodes * episode_steps
     projected = (init * random_ms + (budget - init) * update_ms + eval_frames * random_ms) / 1e3
     return {
         "cell": cell_name,
@@ -82,13 +88,21 @@ def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--cells", nargs="+", default=["paper_walker2d", "paper_hopper", "paper_inverted_pendulum"]
+        "--cells",
+        nargs="+",
+        default=[
+            "table8_inverted_pendulum",
+            "table8_inverted_double_pendulum",
+            "table8_reacher",
+            "table8_hopper",
+            "table8_humanoid",
+        ],
     )
     parser.add_argument("--replays", nargs="+", default=list(MUJOCO_REPLAYS))
     parser.add_argument("--steps", type=int, default=5_000, help="learning-phase frames per pilot run")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--seeds", type=int, default=5, help="seeds per scheme in the study")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "mujoco_pilot.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "table8_pilot.json")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
         jobs = [(cell, replay) for cell in args.cells for replay in args.replays]

@@ -9,7 +9,9 @@ algo:
   lr: 1e-4                  # Table 1
   adam_eps: 1e-4            # section 4.1
   grad_clip: 10.0           # section 4.1
-  target_update_every: 40_000   # Table 1 ("Target Q"), gradient steps
+  target_update_every: 10_000   # Table 1's "Target Q" 40,000, counted in agent steps as OpenAI baselines'
+                                # deepq (target_network_update_freq, checked against t, the env step):
+                                # 40,000 / 4 agent steps per gradient step (this key counts gradient steps)
   eps_start: 1.0
   eps_end: 0.01             # baselines' DDQN
   eps_frames: 1_000_000     # baselines' DDQN: 10% of 1e7 steps

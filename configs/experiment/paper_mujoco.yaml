@@ -14,9 +14,9 @@ algo:
   target_tau: 0.01          # section 4.1, "updated by momentum with 0.01"
   ou_sigma: 0.2             # Table 2, noise sigma
   ou_theta: 0.15            # Table 2, noise theta
+  noise_frames: null        # Table 2 gives OU theta and sigma and no annealing: the scale stays 1
   # hidden: algo/ddpg.yaml's 256x256; the paper's Figure 9 (after DDPG + PER [12]) has no legible
-  # sizes in the text; noise_frames: TorchRL's OU annealing over 1e6 steps, the paper does not
-  # anneal (docs/ddpg.md)
+  # sizes in the text (docs/ddpg.md)
 replay:
   capacity: 10_000          # Table 2, memory
   batch_size: 32            # Table 2

@@ -168,3 +168,27 @@ def test_each_env_group_carries_its_evaluation_defaults(env):
     spec = gym.spec(cfg.env.name)
     assert cfg.eval.stop_return == spec.reward_threshold
     assert cfg.eval.max_steps == spec.max_episode_steps
+
+
+@pytest.mark.parametrize(("noise_frames", "expected"), [(None, [1.0, 1.0, 1.0]), (200, [1.0, 0.55, 0.1])])
+def test_the_ou_scale_anneals_linearly_over_noise_frames_or_not_at_all(noise_frames, expected):
+    """TorchRL's OU scale eps falls linearly from 1 to 0.1 over algo.noise_frames env steps; null
+    keeps it at 1, the paper's OU process (Table 2 gives theta and sigma, no annealing), which
+    experiment=paper_mujoco sets."""
+    from torchrl_impper.envs import make_env
+    from torchrl_impper.trainers.ddpg import make_ddpg_agent
+
+    cfg = compose_config(
+        "experiment=paper_mujoco", "env=inverted_pendulum", f"algo.noise_frames={noise_frames or 'null'}"
+    )
+    assert compose_config("experiment=paper_mujoco").algo.noise_frames is None
+    validate(cfg)
+    env = make_env(cfg.env, seed=0)
+    agent = make_ddpg_agent(cfg, env, lambda loss, **_: loss)
+    env.close()
+    noise = agent.policy[-1]
+    scales = [float(noise.eps)]
+    for _ in range(2):
+        agent.exploration_step(100)
+        scales.append(float(noise.eps))
+    assert scales == pytest.approx(expected, abs=1e-5)  # float32 steps of (1 - 0.1) / noise_frames

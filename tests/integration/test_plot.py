@@ -85,6 +85,10 @@ def test_data_utilization_summary_on_the_sweep(sweep, study):
         finals = [study.run_metrics(run, cell)["final_return"] for run in groups[kind]]
         assert min(finals) <= final[kind]["iqm"] <= max(finals)
     assert 0.0 <= final["p_impper_better_than_per"]["p"] <= 1.0
+    for run in groups["per"]:  # issue #34's metric: the mean of the last five evaluations
+        rows = (run.path / "logs/metrics/scalars/eval/return.csv").read_text().split()  # frame,value
+        last = [float(row.split(",")[1]) for row in rows][-5:]
+        assert study.run_metrics(run, cell)["last5_return"] == pytest.approx(sum(last) / len(last))
     assert list(summary["staleness"]) == ["impper"]  # PER never sweeps; Imp-PER logs at its sweeps
     assert 0.0 <= summary["staleness"]["impper"]["tv_distance"] <= 1.0
     table = study.markdown_tables({"cells": {"smoke": summary}})
@@ -154,3 +158,52 @@ def test_study_verdict_is_none_without_both_schemes(study):
     row = _best_scores(1360.0, (0.6, 0.9), (0.6, 0.9))["best_return"]
     del row["p_impper_better_than_per"]
     assert study.verdict({"best_return": row}) is None
+
+
+@pytest.mark.parametrize(
+    ("impper_ci", "claim"),
+    [
+        ((0.3, 0.7), "reproduces"),  # no difference detected, as Table 8's 0% says
+        ((0.5, 0.9), "reproduces"),  # 0.5 is in the CI
+        ((0.6, 0.9), "refuted at this scale"),  # Imp-PER better: not Table 8's 0%
+        ((0.1, 0.4), "refuted at this scale"),  # Imp-PER worse
+    ],
+)
+def test_study_verdict_where_the_paper_claims_no_gain(study, impper_ci, claim):
+    """Section 8's Reacher: Table 8 gives Imp-PER and Org-PER -10 each, a gain of 0."""
+    row = _best_scores(1000.0, impper_ci, (0.3, 0.7))["best_return"]
+    verdict = study.verdict({"last5_return": row}, "last5_return", claimed_gain=0.0)
+    assert (verdict["metric"], verdict["claim"]) == ("last5_return", claim)
+
+
+def test_the_table8_cells_read_the_mean_of_the_last_five_evaluations(study):
+    """Issue #34's cells: the verdict metric, the gains the paper claims, the settings the design
+    fixes (20 episodes, oracle R = 10, 1e5 or 3e5 steps)."""
+    cells = {name: cell for name, cell in study.CELLS.items() if name.startswith("table8_")}
+    assert {cell.verdict_metric for cell in cells.values()} == {"last5_return"}
+    gains = {name: study.claimed_gain(cell) for name, cell in cells.items()}
+    assert gains["table8_reacher"] == 0.0
+    assert gains["table8_inverted_pendulum"] == pytest.approx((275 - 105) / 105)  # +162%
+    assert gains["table8_hopper"] == pytest.approx(950 / 800 - 1)  # +18.8%
+    for cell in cells.values():
+        assert {"eval.episodes=20", "replay.refresh_every=10", "experiment=paper_mujoco"} <= set(
+            cell.overrides
+        )
+    assert "collector.total_frames=300000" in cells["table8_hopper"].overrides
+
+
+def test_mean_gain_is_the_mean_of_the_tasks_relative_gains(study):
+    """The paper's "+51%": the plain mean over tasks of (impper - per) / |per|. With constant
+    scores per scheme the IQMs are those constants and every bootstrap resample gives the same."""
+
+    def cell(per, impper):
+        return {"runs": {"per": [{"m": v} for v in per], "impper": [{"m": v} for v in impper]}}
+
+    cells = {"a": cell([1.0] * 4, [2.0] * 4), "b": cell([-10.0] * 5, [-5.0] * 5), "c": {"runs": {"per": []}}}
+    gain = study.mean_gain(cells, "m", reps=50)
+    assert gain["tasks"] == ["a", "b"]  # c lacks Imp-PER
+    assert gain["mean_gain"] == pytest.approx((1.0 + 0.5) / 2)
+    assert gain["ci"] == pytest.approx([0.75, 0.75])
+    spread = study.mean_gain({"a": cell([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], [9.0] * 8)}, "m", reps=200)
+    assert spread["mean_gain"] == pytest.approx(9.0 / 4.5 - 1)  # IQM of 1..8: the mean of 3..6
+    assert spread["ci"][0] < spread["mean_gain"] < spread["ci"][1]

@@ -82,7 +82,7 @@ class ActorCriticConfig(AlgoConfig):
 class DDPGConfig(ActorCriticConfig):
     ou_sigma: float = MISSING
     ou_theta: float = MISSING
-    noise_frames: int = MISSING  # env steps over which the OU noise scale anneals
+    noise_frames: int | None = MISSING  # env steps over which the OU noise scale anneals; null: never
 
 
 @dataclass
@@ -297,7 +297,7 @@ def validate(cfg: Any) -> None:
         **{
             f"algo.{name}": algo[name]
             for name in ("target_update_every", "eps_frames", "noise_frames", "num_critics", "policy_delay")
-            if name in algo
+            if algo.get(name) is not None
         },
         "collector.total_frames": col.total_frames,
         "collector.frames_per_batch": col.frames_per_batch,

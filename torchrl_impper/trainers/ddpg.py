@@ -21,8 +21,15 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     hidden, key = list(algo.hidden), env_kind(cfg.env).observation_key
     actor, critic = deterministic_actor(spec, hidden, key), q_critic(hidden, key)
     critic(actor(env.fake_tensordict()))  # materialise lazy layers
+    # TorchRL's OU scale eps falls linearly from 1 to 0.1 over noise_frames env steps; null keeps
+    # it at 1 (the paper's OU process, Table 2, is not annealed)
+    annealed = algo.noise_frames is not None
     noise = OrnsteinUhlenbeckProcessModule(
-        spec, sigma=algo.ou_sigma, theta=algo.ou_theta, annealing_num_steps=algo.noise_frames
+        spec,
+        sigma=algo.ou_sigma,
+        theta=algo.ou_theta,
+        eps_end=0.1 if annealed else 1.0,
+        annealing_num_steps=algo.noise_frames if annealed else 1,
     )
     inner = DDPGLoss(actor, critic, loss_function=algo.loss_function, delay_actor=True, delay_value=True)
     inner.make_value_estimator(gamma=algo.gamma)
