@@ -38,6 +38,14 @@ one fixed batch each, in interleaved blocks.
     python scripts/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
     python scripts/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
 
+A task names its config overrides (``TASKS``); the agent is the trainers' own for its
+``algo`` (``trainers/build.py:AGENTS``), so ``walker`` (``experiment=paper_mujoco``) times
+``DDPGLoss`` the same three ways, its ``loss_actor`` and ``loss_value`` summed for backward (the
+wrapper's Imp-PER weights on the critic only, as the preset has them):
+
+    python scripts/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
+        --loss-calls 150 --out docs/results/native_cost_ddpg.json
+
 ``--compile`` runs every candidate's forward + backward through ``torch.compile``, as the trainers'
 ``compile.compile=true`` does (compiled before the timed rounds), so the wrapper's overhead is taken
 against TorchRL's loss compiled the same way:
@@ -74,12 +82,16 @@ from torchrl_impper import ImpPERLoss, ImpPERSchedule, TimestampWriter
 from torchrl_impper.analysis import environment
 from torchrl_impper.envs import make_env
 from torchrl_impper.train import CONFIG_DIR
-from torchrl_impper.trainers.dqn import make_dqn_agent
+from torchrl_impper.trainers.build import AGENTS
 
 ROOT = Path(__file__).resolve().parents[1]
 CANDIDATES = ("native_per", "per_wrapper", "impper")
 NEVER = 10**15  # a refit period no measurement reaches
-TASKS = {"cartpole": [], "pong": ["env=pong"]}
+TASKS = {
+    "cartpole": [],
+    "pong": ["env=pong"],
+    "walker": ["experiment=paper_mujoco", "env=walker2d", "compile.compile=false"],  # DDPG
+}
 
 
 @dataclass
@@ -88,7 +100,8 @@ class Loop:
 
     name: str
     rb: TensorDictReplayBuffer
-    loss: Any  # DQNLoss (native) or ImpPERLoss
+    loss: Any  # the TorchRL loss (native) or ImpPERLoss
+    loss_keys: tuple[str, ...]  # the outputs summed for backward
     optimizer: torch.optim.Optimizer
     target_updater: Any
     beta: LinearScheduler
@@ -97,7 +110,7 @@ class Loop:
     grad_clip: float
     updates_per_batch: int
     device: torch.device
-    backward: Any  # batch -> loss(batch)["loss"].backward(), eager or compiled
+    backward: Any  # batch -> the sum of loss(batch)[loss_keys] .backward(), eager or compiled
     steps: int = 0
 
     def iteration(self) -> None:
@@ -144,11 +157,11 @@ def build(
     torch.manual_seed(cfg.seed)  # the same initial network for every candidate
     env = make_env(cfg.env, seed=cfg.seed)
     wrap = {
-        "native_per": lambda inner: inner,
+        "native_per": lambda inner, **_: inner,  # the wrapper's options (weight_actor) are its own
         "per_wrapper": partial(ImpPERLoss, correction="per"),
         "impper": partial(ImpPERLoss, correction="impper"),
     }[name]
-    agent = make_dqn_agent(cfg, env, wrap)
+    agent = AGENTS[cfg.algo.name](cfg, env, wrap)
     env.close()
     loss = agent.loss.to(device)
     if name == "native_per":  # TorchRL's own PER path: the loss reads priority_weight itself
@@ -178,12 +191,14 @@ def build(
     beta = LinearScheduler(sampler, "beta", final_value=rc.beta_end, num_steps=10**6)
 
     def backward(batch: TensorDictBase) -> None:
-        loss(batch)["loss"].backward()
+        out = loss(batch)
+        sum(out[key] for key in agent.loss_keys).backward()
 
     loop = Loop(
         name,
         rb,
         loss,
+        agent.loss_keys,
         agent.optimizer,
         agent.target_updater,
         beta,
@@ -282,8 +297,11 @@ def measure_loss(loops: dict[str, Loop], rounds: int, calls: int, compiled: bool
         )
         optimizer = loops["impper"].optimizer
 
+        keys = loops["impper"].loss_keys
+
         def inner_backward(batch: TensorDictBase) -> None:
-            inner(batch)["loss"].mean().backward()
+            out = inner(batch)
+            sum(out[key].mean() for key in keys).backward()
 
         inner_backward = torch.compile(inner_backward) if compiled else inner_backward
 
@@ -363,11 +381,18 @@ def main() -> None:
     if "native_per" not in args.candidates:
         parser.error("--candidates must include native_per: every ratio is taken against it")
     torch.set_num_threads(args.threads)
+    if args.compile:  # the candidates share build()'s backward code object, so dynamo keeps all their
+        # graphs (DDPG: about 4 each, DQN: 1) under one recompile limit (8); past it a candidate
+        # would run eager. Raised so that each compiles as it would alone.
+        torch._dynamo.config.recompile_limit = max(
+            torch._dynamo.config.recompile_limit, 8 * len(args.candidates) + 8
+        )
     results: dict[str, Any] = {
         "command": shlex.join(["python", *sys.argv]),
         "environment": environment(),
         "torch_threads": torch.get_num_threads(),
         "compiled": args.compile,
+        "dynamo_recompile_limit": torch._dynamo.config.recompile_limit,
         "cases": {},
     }
     for case in args.cases:
