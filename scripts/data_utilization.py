@@ -291,10 +291,10 @@ def make_run(cell: Cell, replay: str, seed: int, run_dir: Path) -> str:
 
 
 def run(args: argparse.Namespace) -> None:
-    jobs = [
+    jobs = [  # seed by seed across the cells, so that a partial study stays balanced
         (CELLS[name], r, seed)
-        for name in args.cells
         for seed in args.seeds
+        for name in args.cells
         for r in (args.replays or CELLS[name].replays)
     ]
 

@@ -17,7 +17,9 @@ and a small actor forward). Runs go ``--jobs`` at a time, as the study will.
 
     python scripts/mujoco_pilot.py --jobs 2 --steps 2500 \
         --cells paper_walker2d paper_hopper paper_inverted_pendulum   # docs/results/mujoco_pilot.json
-    python scripts/mujoco_pilot.py --jobs 2 --out docs/results/table8_pilot.json   # issue #34's cells
+    python scripts/mujoco_pilot.py --jobs 2 --steps 4000 --out docs/results/table8_pilot.json   # issue #34's
+    python scripts/mujoco_pilot.py --jobs 2 --steps 4000 --cells table8_humanoid --replays uniform impper \
+        --out docs/results/table8_pilot_humanoid.json     # what Humanoid would cost
 """
 
 from __future__ import annotations
@@ -30,29 +32,24 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from data_utilization import CELLS, MUJOCO_REPLAYS
-from hydra import compose, initialize_config_dir
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
-from torchrl_impper.config_nodes import CONFIG_DIR
-from torchrl_impper.trainers.config import register_configs
+from torchrl_impper.train import compose_job
 
 ROOT = Path(__file__).resolve().parents[1]
 EPISODE_LIMIT = {"Reacher-v5": 50}  # gymnasium's TimeLimit where it is below eval.max_steps
 
 
-def cell_config(overrides: list[str]):
-    """The config a study run of the cell composes (its warm-up, budget and evaluation cadence)."""
-    register_configs()
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
-
-
-def pilot(cell_name: str, replay: str, steps: int, workdir: Path) -> dict:
+def pilot(cell_name: str, replay: str, steps: int, workdir: Path, study) -> dict:
+    """One pilot run; ``study``: the config a study run of the cell composes (its warm-up, budget
+    and evaluation cadence), composed in the main thread (Hydra's global state is not
+    thread-safe)."""
     cell = CELLS[cell_name]
     run_dir = workdir / cell_name / replay
-    study = cell_config([*cell.overrides, f"replay={replay}"])
     init, budget = study.collector.init_random_frames, study.collector.total_frames
+    if init % (steps // 2):  # time/train_seconds is logged at the evaluations: one must fall at init
+        raise ValueError(f"--steps {steps}: steps / 2 must divide init_random_frames={init}")
     overrides = [
         *cell.overrides,
         f"replay={replay}",
@@ -95,7 +92,6 @@ def main() -> None:
             "table8_inverted_double_pendulum",
             "table8_reacher",
             "table8_hopper",
-            "table8_humanoid",
         ],
     )
     parser.add_argument("--replays", nargs="+", default=list(MUJOCO_REPLAYS))
@@ -104,9 +100,10 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=5, help="seeds per scheme in the study")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "table8_pilot.json")
     args = parser.parse_args()
+    jobs = [(cell, replay) for cell in args.cells for replay in args.replays]
+    studies = [compose_job([*CELLS[cell].overrides, f"replay={replay}"]) for cell, replay in jobs]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
-        jobs = [(cell, replay) for cell in args.cells for replay in args.replays]
-        rows = list(pool.map(lambda job: pilot(*job, args.steps, Path(tmp)), jobs))
+        rows = list(pool.map(lambda job, study: pilot(*job, args.steps, Path(tmp), study), jobs, studies))
     per_cell = {
         cell: args.seeds * sum(r["projected_run_hours"] for r in rows if r["cell"] == cell)
         for cell in args.cells
