@@ -1,15 +1,18 @@
 """The replay schemes compared, for code that builds them without the Hydra app.
 
-=========  ==========================  =========================  ==============================
-scheme     sampler                     schedule                   loss correction
-=========  ==========================  =========================  ==============================
-uniform    ``RandomSampler``           none                       ``"none"`` (Vanilla-ER)
-per        ``PrioritizedSampler``      none                       ``"per"`` (Org-PER)
-oracle     ``PrioritizedSampler``      refresh all every R steps  ``"per"`` (real-priority PER)
-impper     ``ImpPERSampler``           refit K / predict D        ``"impper"``
-impper_sn  ``ImpPERSampler``           none                       ``"impper_sn"`` (self-normalised)
-laber      ``LaBERSampler``            gives it ``td_error``      ``"per"`` (LaBER-mean weights)
-=========  ==========================  =========================  ==============================
+=========  =============================  =========================  ==============================
+scheme     sampler                        schedule                   loss correction
+=========  =============================  =========================  ==============================
+uniform    ``RandomSampler``              none                       ``"none"`` (Vanilla-ER)
+per        ``CheckedPrioritizedSampler``  none                       ``"per"`` (Org-PER)
+oracle     ``CheckedPrioritizedSampler``  refresh all every R steps  ``"per"`` (real-priority PER)
+impper     ``ImpPERSampler``              refit K / predict D        ``"impper"``
+impper_sn  ``ImpPERSampler``              none                       ``"impper_sn"`` (self-normalised)
+laber      ``LaBERSampler``               gives it ``td_error``      ``"per"`` (LaBER-mean weights)
+=========  =============================  =========================  ==============================
+
+``CheckedPrioritizedSampler`` is TorchRL's ``PrioritizedSampler`` with its priority updates
+checked (:mod:`torchrl_impper.replay.prioritized`).
 
 A scheme is one file, ``configs/replay/<name>.yaml`` on ``configs/replay/base.yaml``: ``_target_``
 nodes for its storage, sampler, writer, schedule and loss. The trainer composes it with Hydra;
