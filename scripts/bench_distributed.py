@@ -35,10 +35,9 @@ from pathlib import Path
 
 import ray
 import torch
-from hydra import compose, initialize_config_dir
 
 from torchrl_impper.analysis import environment
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,8 +58,7 @@ def config(mode: str, args: argparse.Namespace, *extra: str):
         f"collector.frames_per_batch={args.frames_per_batch}",
         *extra,
     ]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
+    return compose_job(overrides)
 
 
 def rotate(names: list[str], r: int) -> list[str]:

@@ -92,7 +92,6 @@ import cpprb
 import gymnasium as gym
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
 from stable_baselines3 import DDPG, DQN
 from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
 from tensordict import TensorDict
@@ -104,7 +103,7 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
 from torchrl_impper import make_replay_buffer
 from torchrl_impper.analysis import environment
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer, _next_multiple
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -264,8 +263,7 @@ def mismatches(s: Matched) -> dict[str, dict[str, str]]:
 
 
 def compose_config(task: Task, overrides: list[str]) -> Any:
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=[*task.overrides, *overrides])
+    return compose_job([*task.overrides, *overrides])
 
 
 def benchmark_overrides(args: argparse.Namespace, total_frames: int | None = None) -> list[str]:

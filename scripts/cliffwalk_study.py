@@ -31,13 +31,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
 from torchrl_impper.envs import blind_cliffwalk_memory, blind_cliffwalk_q_star
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -55,8 +54,7 @@ def config(scheme: str, n: int, seed: int, extra: list[str]):
         f"replay.capacity={2 ** (n + 1) - 2}",
         *extra,
     ]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=overrides), overrides
+    return compose_job(overrides), overrides
 
 
 def one_run(scheme: str, n: int, seed: int, args: argparse.Namespace) -> dict:

@@ -55,14 +55,13 @@ import types
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from torchrl_impper._torchrl_compat import storage_data
 from torchrl_impper.analysis.machine import environment, rss_bytes
 from torchrl_impper.analysis.runs import read_scalars
 from torchrl_impper.replay import FrameStorage
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.config import validate
 
@@ -87,8 +86,7 @@ MINATAR = ["experiment=minatar_small", "env=minatar_breakout", "replay=impper", 
 
 
 def compose_config_from(overrides: list[str]):
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
+    cfg = compose_job(overrides)
     validate(cfg)
     return cfg
 

@@ -39,11 +39,10 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from torchrl import timeit
 
 from torchrl_impper.analysis import environment
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,8 +63,7 @@ def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, devic
         "progress=false",
         f"collector.init_random_frames={fill}",
     ]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        trainer = OffPolicyTrainer(compose(config_name="config", overrides=overrides), run_dir)
+    trainer = OffPolicyTrainer(compose_job(overrides), run_dir)
     if kind == "native_per":  # TorchRL's own PER path: the inner loss reads priority_weight itself
         inner = trainer.agent.loss.loss_module
         inner.use_prioritized_weights, inner.reduction = True, "mean"

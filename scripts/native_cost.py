@@ -71,7 +71,6 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from hydra import compose, initialize_config_dir
 from hydra.utils import instantiate
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
@@ -81,7 +80,7 @@ from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl_impper import ImpPERLoss, ImpPERSchedule, TimestampWriter
 from torchrl_impper.analysis import environment
 from torchrl_impper.envs import make_env
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -135,8 +134,7 @@ class Loop:
 
 def config(task: str, batch_size: int, device: str, extra: list[str]) -> Any:
     overrides = [*TASKS[task], f"replay.batch_size={batch_size}", f"device={device}", *extra]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
+    return compose_job(overrides)
 
 
 def collect(cfg: Any, frames: int) -> list[TensorDictBase]:

@@ -43,11 +43,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from hydra import compose, initialize_config_dir
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -155,8 +154,7 @@ def run_task(
         *args.extra,
     ]
     overrides += ["eval.stop_return=null", "checkpoint.every_frames=0", "progress=false"]
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
+    cfg = compose_job(overrides)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = ProbedTrainer(cfg, Path(tmp), args.probe_every or probe_every, args.draws, args.batches)
         result = trainer.train()

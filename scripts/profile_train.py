@@ -27,10 +27,9 @@ from collections import Counter
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 
 from torchrl_impper.analysis import environment
-from torchrl_impper.train import CONFIG_DIR
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -102,8 +101,7 @@ def main() -> None:
     ]
     if args.learning_starts is not None:
         overrides.append(f"collector.init_random_frames={args.learning_starts}")
-    with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
-        cfg = compose(config_name="config", overrides=overrides)
+    cfg = compose_job(overrides)
     with tempfile.TemporaryDirectory() as tmp:
         trainer = OffPolicyTrainer(cfg, Path(tmp) / "run")
         trainer.start_cadence()
