@@ -320,3 +320,14 @@ def test_sub_sampled_sweeps_resume_exactly(tmp_path):
     rows = logged_rows(straight)
     assert rows["sweep/estimated_sum"] and "sweep/exact_sum" not in rows
     assert logged_rows(interrupted) == rows
+
+
+def test_a_compiled_run_resumes_exactly(tmp_path):
+    """compile.compile=true (issue #32): a run stopped at 400 frames and resumed in a fresh trainer,
+    which compiles its step again, logs every metric of the straight compiled run, value for value."""
+    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    train_in_process(straight, "compile.compile=true")
+    train_in_process(interrupted, "compile.compile=true", stop_at=400)
+    resumed = train_in_process(interrupted, "compile.compile=true", "resume=true")
+    assert resumed.update.compiled and resumed.counters.frames == 600
+    assert logged_rows(interrupted) == logged_rows(straight)

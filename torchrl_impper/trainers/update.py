@@ -21,7 +21,8 @@ What compiling changes: the same arithmetic in fused kernels, so values differ f
 step's by float rounding (within ``rtol=1e-5`` after six steps,
 ``tests/integration/test_compiled_update.py``); the noise TD3's and SAC's losses draw may differ
 from eager's (Inductor makes its own random numbers unless ``torch._inductor.config.fallback_random``).
-An exact resume of a compiled run is not tested.
+A compiled DQN run resumes exactly (``tests/integration/test_resume.py``); TD3's and SAC's are
+not tested that way.
 The first steps trace and compile (seconds to a minute on a CPU; Inductor caches the result on
 disk for later runs).
 """
