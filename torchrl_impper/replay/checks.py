@@ -73,13 +73,16 @@ def check_slots(index: torch.Tensor, size: int, sampler: str, *, skip: int | Non
             f"index must be a 0-d or 1-d integer tensor, got dtype={index.dtype} "
             f"shape={tuple(index.shape)}; {sampler} needs a 1-D storage."
         )
-    if skip is not None:
-        index = index[index != skip]
     if index.numel() == 0:
         return
     low, high = (int(v) for v in torch.aminmax(index))
-    if low < 0 or high >= size:
-        bad = index[(index < 0) | (index >= size)].reshape(-1)[0]
+    if low >= 0 and high < size:  # the every-step case: no mask built
+        return
+    outside = (index < 0) | (index >= size)
+    if skip is not None:
+        outside &= index != skip
+    if outside.any():
+        bad = index[outside].reshape(-1)[0]
         raise ValueError(
             f"index {int(bad)} is out of range: the memory holds {size} items (valid indices "
             "0..size-1); use the 'index' entry of a sampled batch."
