@@ -7,6 +7,8 @@ name           :math:`u_j`                             reads (``ImpPERLoss.tenso
 =============  ======================================  ==========================================
 ``impper``     :math:`w_j v_j` (eq. 12)                ``stored_probability``, ``impper_state``
 ``impper_sn``  :math:`w_j v_j / \\overline{w v}`        ``stored_probability``, ``impper_state``
+``impper_rank``  :math:`w_j v_j`, fresh ranks estimated    ``stored_probability``, ``impper_state``,
+               from a sweep (rank-based Imp-PER)       ``rank_sketch``
 ``per``        :math:`(p_j / p_{\\min})^{-\\beta}`        ``priority_weight``
 ``none``       1                                       nothing
 =============  ======================================  ==========================================
@@ -27,7 +29,13 @@ from dataclasses import dataclass
 import torch
 from tensordict import TensorDictBase
 
-from torchrl_impper.objectives.weights import self_normalised_terms, truncation, weight_terms
+from torchrl_impper.objectives.weights import (
+    rank_weight_terms,
+    self_normalised_terms,
+    truncation,
+    weight_terms,
+)
+from torchrl_impper.replay.rank_impper import sketch_ranks
 from torchrl_impper.replay.sampler import impper_state
 
 Parts = dict[str, torch.Tensor]
@@ -103,9 +111,30 @@ def _self_normalised(keys, batch, abs_td, tau_min, tau_max, parts):
     return weight.to(abs_td.dtype), _parts(ratio, w, v, tau_min, tau_max) if parts else None
 
 
+def _impper_rank(keys, batch, abs_td, tau_min, tau_max, parts):
+    """:math:`q_j` from the fresh rank the batch's sketch estimates for :math:`|\\tilde\\delta_j|`."""
+    stored = _stored_probability(keys, batch, "impper_rank")
+    sketch = batch.get(keys.rank_sketch, None)
+    if sketch is None:
+        raise KeyError(
+            f"ImpPERLoss(correction='impper_rank') needs {keys.rank_sketch!r} in the batch: sample "
+            "with torchrl_impper.RankImpPERSampler."
+        )
+    state = impper_state(batch, keys.impper_state)
+    tau_max = truncation(abs_td, tau_max)
+    rank = sketch_ranks(abs_td, sketch.reshape(-1, *sketch.shape[-2:])[0])  # one sketch per draw
+    _, ratio, w, v = rank_weight_terms(
+        rank, stored, state["predicted_sum"], state["min_q"], state["alpha"], state["beta"], tau_min, tau_max
+    )
+    return (w * v).to(abs_td.dtype), _parts(ratio, w, v, tau_min, tau_max) if parts else None
+
+
 CORRECTIONS: dict[str, Correction] = {
     "impper": Correction(("stored_probability", "impper_state"), _impper, IMPPER_DIAGNOSTICS),
     "impper_sn": Correction(("stored_probability", "impper_state"), _self_normalised, IMPPER_DIAGNOSTICS),
+    "impper_rank": Correction(
+        ("stored_probability", "impper_state", "rank_sketch"), _impper_rank, IMPPER_DIAGNOSTICS
+    ),
     "per": Correction(("priority_weight",), _per),
     "none": Correction((), _uniform),
 }

@@ -83,6 +83,7 @@ class ImpPERLoss(LossModule):
         priority_weight: NestedKey = "priority_weight"
         stored_probability: NestedKey = "stored_probability"
         impper_state: NestedKey = "impper_state"  # columns: replay.sampler.IMPPER_STATE_FIELDS
+        rank_sketch: NestedKey = "rank_sketch"  # replay.rank_impper: fresh errors and their ranks
 
     default_keys = _AcceptedKeys
 

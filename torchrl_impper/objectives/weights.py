@@ -93,6 +93,37 @@ def weight_terms(
     return q, ratio, ratio.clamp(tau_min, tau_max), (q / min_q) ** (-beta)
 
 
+def rank_weight_terms(
+    rank: torch.Tensor,
+    stored_probability: torch.Tensor,
+    normaliser: torch.Tensor | float,
+    min_q: torch.Tensor | float,
+    alpha: torch.Tensor | float,
+    beta: torch.Tensor | float,
+    tau_min: float,
+    tau_max: float,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Rank-based Imp-PER's :math:`(q, q/p, w, v)` from each item's (estimated) fresh rank:
+
+    .. math::  q_j = \\frac{\\operatorname{rank}_j^{-\\alpha}}{Z_N}, \\qquad
+               w_j = \\operatorname{clip}(q_j / p_j, \\tau_{\\min}, \\tau_{\\max}), \\qquad
+               v_j = (q_j / \\min_q)^{-\\beta},
+
+    with :math:`Z_N = \\sum_{k \\le N} k^{-\\alpha}` and :math:`\\min_q = N^{-\\alpha} / Z_N`.
+
+    Examples:
+        >>> import torch
+        >>> z = 1 + 1 / 2 + 1 / 3  # N = 3, alpha = 1
+        >>> q, ratio, w, v = rank_weight_terms(torch.tensor([1.0, 3.0]), torch.tensor([1 / z, 1 / (3 * z)]),
+        ...                                    z, 1 / (3 * z), 1.0, 1.0, 0.0, 2.0)
+        >>> w.tolist(), [round(x, 4) for x in v.tolist()]
+        ([1.0, 1.0], [0.3333, 1.0])
+    """
+    q = rank ** (-alpha) / normaliser
+    ratio = q / stored_probability
+    return q, ratio, ratio.clamp(tau_min, tau_max), (q / min_q) ** (-beta)
+
+
 def self_normalised_terms(
     abs_td_error: torch.Tensor,
     stored_probability: torch.Tensor,

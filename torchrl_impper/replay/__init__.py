@@ -6,6 +6,8 @@ from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
 from torchrl_impper.replay.prioritized import CheckedPrioritizedSampler
+from torchrl_impper.replay.rank import RankBasedSampler
+from torchrl_impper.replay.rank_impper import RankImpPERSampler
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
@@ -30,6 +32,8 @@ __all__ = [
     "ImpPERSchedule",
     "LaBERSampler",
     "LaBERSchedule",
+    "RankBasedSampler",
+    "RankImpPERSampler",
     "RealPrioritySchedule",
     "ReplaySchedule",
     "SlotTimestamps",

@@ -11,6 +11,16 @@ impper_sn  ``ImpPERSampler``              none                       ``"impper_s
 laber      ``LaBERSampler``               gives it ``td_error``      ``"per"`` (LaBER-mean weights)
 =========  =============================  =========================  ==============================
 
+and the rank-based schemes (issue #36; docs/method.md section 6):
+
+===========  =====================  ==========================  =============================
+scheme       sampler                schedule                    loss correction
+===========  =====================  ==========================  =============================
+per_rank     ``RankBasedSampler``   none                        ``"per"`` (rank-based PER)
+impper_rank  ``RankImpPERSampler``  sketch refit every K        ``"impper_rank"``
+oracle_rank  ``RankBasedSampler``   fresh ranks every R steps   ``"per"`` (rank oracle)
+===========  =====================  ==========================  =============================
+
 ``CheckedPrioritizedSampler`` is TorchRL's ``PrioritizedSampler`` with its priority updates
 checked (:mod:`torchrl_impper.replay.prioritized`).
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from numbers import Real
 from typing import Any
 
+import numpy as np
 import torch
 
 
@@ -14,6 +15,27 @@ def check_positive_int(name: str, value: int) -> int:
     if isinstance(value, bool) or int(value) != value or value < 1:
         raise ValueError(f"{name} must be an integer >= 1, got {name}={value!r}.")
     return int(value)
+
+
+def check_alpha(alpha: float) -> float:
+    """A priority (or rank) exponent: finite and >= 0, else a ``ValueError`` that repeats it."""
+    if not (alpha >= 0 and np.isfinite(alpha)):  # also False for NaN
+        raise ValueError(f"alpha must be a finite number >= 0, got alpha={alpha}.")
+    return float(alpha)
+
+
+def check_beta(beta: float) -> float:
+    """An importance exponent in [0, 1], else a ``ValueError`` that repeats it."""
+    if not 0.0 <= beta <= 1.0:  # also False for NaN
+        raise ValueError(f"beta must be in [0, 1], got beta={beta}.")
+    return float(beta)
+
+
+def check_eps(eps: float) -> float:
+    """A priority offset: finite and > 0, else a ``ValueError`` that repeats it."""
+    if not (eps > 0 and np.isfinite(eps)):
+        raise ValueError(f"eps must be a finite number > 0, got eps={eps}.")
+    return float(eps)
 
 
 def check_fraction(name: str, value: float) -> float:

@@ -24,13 +24,12 @@ from collections.abc import Callable
 from functools import partial
 from typing import Any
 
-import numpy as np
 import torch
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.checks import check_positive_int, sampleable_size
+from torchrl_impper.replay.checks import check_eps, check_positive_int, sampleable_size
 from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn, sweep_td_error
 
 PriorityFn = Callable[[torch.Tensor], torch.Tensor]  # slots -> fresh |td_error| of those slots
@@ -56,9 +55,7 @@ class LaBERSampler(Sampler):
 
     def __init__(self, factor: int = 4, eps: float = 1e-6, *, priority_fn: PriorityFn | None = None) -> None:
         self.factor = check_positive_int("factor", factor)
-        if not (eps > 0 and np.isfinite(eps)):
-            raise ValueError(f"eps must be a finite number > 0, got eps={eps}.")
-        self.eps = float(eps)
+        self.eps = check_eps(eps)
         self.priority_fn = priority_fn
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:

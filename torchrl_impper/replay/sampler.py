@@ -32,6 +32,9 @@ from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
 from torchrl_impper.replay.checks import (
+    check_alpha,
+    check_beta,
+    check_eps,
     check_positive_int,
     check_priority,
     check_slots,
@@ -76,12 +79,6 @@ def impper_state(batch, key: str = "impper_state") -> dict[str, torch.Tensor]:
     ([10.0, 10.0, 10.0], [0.4, 0.4, 0.4])
     """
     return dict(zip(IMPPER_STATE_FIELDS, batch[key].unbind(-1), strict=True))
-
-
-def _check_alpha(alpha: float) -> float:
-    if not (alpha >= 0 and np.isfinite(alpha)):  # also False for NaN
-        raise ValueError(f"alpha must be a finite number >= 0, got alpha={alpha}.")
-    return float(alpha)
 
 
 class ImpPERSampler(PrioritizedSampler):
@@ -144,11 +141,7 @@ class ImpPERSampler(PrioritizedSampler):
         max_priority_within_buffer: bool = False,
     ) -> None:
         max_capacity = check_positive_int("max_capacity", max_capacity)
-        alpha = _check_alpha(alpha)
-        if not 0.0 <= beta <= 1.0:
-            raise ValueError(f"beta must be in [0, 1], got beta={beta}.")
-        if not (eps > 0 and np.isfinite(eps)):
-            raise ValueError(f"eps must be a finite number > 0, got eps={eps}.")
+        alpha, beta, eps = check_alpha(alpha), check_beta(beta), check_eps(eps)
         if feature not in FEATURES:
             raise ValueError(f"feature must be one of {tuple(FEATURES)}, got feature={feature!r}.")
         if stamp not in STAMP_SOURCES:
@@ -203,10 +196,7 @@ class ImpPERSampler(PrioritizedSampler):
 
     @beta.setter
     def beta(self, value: float) -> None:
-        value = float(value)
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"beta must be in [0, 1], got beta={value}.")
-        self._beta = value
+        self._beta = check_beta(float(value))
         self._publish()
 
     @property
@@ -220,7 +210,7 @@ class ImpPERSampler(PrioritizedSampler):
         Fitted rows live in the old exponent's units, so they are dropped; the next sweep refits.
         A NaN, infinite or negative value is refused before anything changes.
         """
-        PrioritizedSampler.alpha.fset(self, _check_alpha(value))
+        PrioritizedSampler.alpha.fset(self, check_alpha(value))
         self.estimator.reset()
         self._measured[: self._timestamps.size] = self.stored_priorities()  # the old units are gone
         self._publish()

@@ -30,6 +30,8 @@ from torchrl.data import ReplayBuffer
 
 from torchrl_impper._torchrl_compat import priority_eps, sum_tree
 from torchrl_impper.replay.checks import check_positive_int, check_sweep_fraction
+from torchrl_impper.replay.rank import RankBasedSampler
+from torchrl_impper.replay.rank_impper import RankImpPERSampler
 from torchrl_impper.replay.sampler import ImpPERSampler
 from torchrl_impper.replay.staleness import staleness
 
@@ -117,7 +119,9 @@ class ImpPERSchedule(_SweepingSchedule):
     """Refit every ``refit_every`` steps (K), predict every ``predict_every`` steps (D).
 
     Args:
-        replay_buffer: a buffer whose sampler is an :class:`ImpPERSampler`.
+        replay_buffer: a buffer whose sampler is an :class:`ImpPERSampler` or a
+            :class:`~torchrl_impper.RankImpPERSampler` (whose sweeps refit its rank sketch; it has
+            nothing to predict).
         td_error_fn: maps a batch to fresh ``|td_error|`` without gradient, e.g.
             :meth:`ImpPERLoss.td_error`.
 
@@ -154,9 +158,10 @@ class ImpPERSchedule(_SweepingSchedule):
         sampler = replay_buffer.sampler
         # a remote buffer's sampler handle names the class of the sampler it reaches
         sampler_type = getattr(sampler, "sampler_type", type(sampler))
-        if not issubclass(sampler_type, ImpPERSampler):
+        if not issubclass(sampler_type, (ImpPERSampler, RankImpPERSampler)):
             raise TypeError(
-                "ImpPERSchedule needs a buffer sampled by torchrl_impper.ImpPERSampler, got "
+                "ImpPERSchedule needs a buffer sampled by torchrl_impper.ImpPERSampler (or "
+                "RankImpPERSampler), got "
                 f"{sampler_type.__name__}."
             )
         options = self.check_options(
@@ -247,7 +252,9 @@ class RealPrioritySchedule(_SweepingSchedule):
     """Every ``refresh_every`` steps (R), overwrite every stored priority with its fresh value.
 
     Works with any :class:`~torchrl.data.PrioritizedSampler`. ``refresh_every=1`` samples from
-    the exact real distribution at O(memory) network evaluations per step.
+    the exact real distribution at O(memory) network evaluations per step. A
+    :class:`~torchrl_impper.RankBasedSampler` is re-sorted after each refresh, so its ranks are
+    then the exact fresh ones.
     """
 
     def __init__(
@@ -268,6 +275,11 @@ class RealPrioritySchedule(_SweepingSchedule):
         fresh = self.sweep()
         out = {"refreshed_items": float(fresh.numel())}
         sampler = self.replay_buffer.sampler
+        if isinstance(sampler, RankBasedSampler):  # fresh ranks: the refresh, then an exact sort
+            out |= sampler.rank_staleness(fresh)
+            self.replay_buffer.update_priority(torch.arange(fresh.numel()), fresh)
+            sampler.resort()
+            return out
         tree = sum_tree(sampler)  # None if remote
         if tree is not None:  # how stale the tree was, before the refresh replaces it
             stored = np.asarray(tree[np.arange(fresh.numel())], dtype=np.float64)
