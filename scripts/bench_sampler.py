@@ -26,9 +26,16 @@ Measured:
    against a bare no-grad forward pass of the same DQN loss over the same storage slices (same
    chunk size), and the value network's forward on the observations alone, for context.
 
+``--rank`` times rank-based PER instead (issue #36): ``sample_update`` and ``sampler_split`` for
+``per`` (TorchRL's proportional sampler), ``per_rank`` (``RankBasedSampler``) and ``impper_rank``
+(``RankImpPERSampler``, which also publishes its sketch), each against ``per``, with its
+amortised re-sorts inside the timed blocks; the sweep and schedule benchmarks are Imp-PER's and
+are skipped.
+
 The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
 
     python scripts/bench_sampler.py [--quick] [--out docs/results/bench_sampler.json]
+    python scripts/bench_sampler.py --rank --out docs/results/bench_rank_sampler.json
 """
 
 from __future__ import annotations
@@ -60,11 +67,13 @@ from torchrl_impper import ImpPERLoss, make_replay_buffer, make_schedule, sweep_
 from torchrl_impper.analysis import environment
 
 SAMPLERS = ("per", "impper")
+RANK_SAMPLERS = ("per", "per_rank", "impper_rank")  # --rank
 LEVELS = ("sampler", "buffer")  # the sample + update levels the sampler-ratio target applies to
 SPLIT_LEVELS = ("sample", "update_priority")  # the sampler level's two calls, timed alone
 INDEX_POOL = 64  # index batches each sampler draws beforehand for timing update_priority alone
 NEVER = 10**15  # a refit/predict period that no benchmark reaches
 SAMPLER_RATIO_TARGET = 1.05
+RANK_RATIO_TARGET = 1.2  # issue #36: rank-based sample + update against the proportional sampler
 SWEEP_RATIO_TARGET = 1.25
 # "Independent of N": the per-step cost at the largest memory is within this factor of the cost at
 # the smallest one (median of per-round ratios). Repeated runs on a shared machine move by ~10-20%.
@@ -161,19 +170,24 @@ def cartpole_dqn_loss(env: GymEnv) -> tuple[ImpPERLoss, nn.Module]:
     return ImpPERLoss(dqn), mlp
 
 
-def filled_buffers(transitions: TensorDictBase, size: int) -> dict[str, TensorDictReplayBuffer]:
-    """A PER and an Imp-PER buffer of ``size`` items, with identical data and stored priorities.
+def filled_buffers(
+    transitions: TensorDictBase, size: int, samplers: tuple[str, ...]
+) -> dict[str, TensorDictReplayBuffer]:
+    """A buffer of each scheme in ``samplers`` with ``size`` items, identical data and stored
+    priorities.
 
-    Each sampler draws from its own generator with the same seed, so both draw the same indices
-    while they see the same priority updates.
+    Each sampler draws from its own generator with the same seed, so PER and Imp-PER draw the same
+    indices while they see the same priority updates.
     """
     data = transitions[torch.arange(size) % len(transitions)]
     priorities = torch.rand(size, generator=torch.Generator().manual_seed(1))
     buffers = {}
-    for kind in SAMPLERS:
+    for kind in samplers:
         rb = make_replay_buffer(kind, size, batch_size=32, generator=torch.Generator().manual_seed(0))
         rb.extend(data)
         rb.update_priority(torch.arange(size), priorities)
+        if kind == "impper_rank":  # the sketch of a sweep, as after the schedule's first step
+            rb.sampler.refit(torch.rand(size, generator=torch.Generator().manual_seed(3)))
         buffers[kind] = rb
     return buffers
 
@@ -234,7 +248,7 @@ STEPS = {
 
 # ---------------------------------------------------------------------------------- benchmarks
 def bench_sample_update(
-    buffers: dict[int, dict[str, TensorDictReplayBuffer]], settings: Settings
+    buffers: dict[int, dict[str, TensorDictReplayBuffer]], settings: Settings, samplers: tuple[str, ...]
 ) -> dict[str, list[dict[str, object]]]:
     """Rows of ``sample_update`` (levels ``LEVELS``) and ``sampler_split`` (``SPLIT_LEVELS``),
     all timed in the same rounds."""
@@ -244,14 +258,18 @@ def bench_sample_update(
             priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
             for level in (*LEVELS, *SPLIT_LEVELS):
                 name = f"{level} N={size} B={batch_size}"
-                groups[name] = {kind: STEPS[level](pair[kind], batch_size, priority) for kind in SAMPLERS}
+                groups[name] = {kind: STEPS[level](pair[kind], batch_size, priority) for kind in samplers}
                 keys[name] = {"level": level, "N": size, "B": batch_size}
     timings = interleave(groups, settings.rounds, settings.calls)
     rows = [
         {
             **keys[name],
             **summarize(times),
-            "ratio_impper_over_per": median_ratio(times["impper"], times["per"]),
+            **{
+                f"ratio_{kind}_over_per": median_ratio(times[kind], times["per"])
+                for kind in samplers
+                if kind != "per"
+            },
         }
         for name, times in timings.items()
     ]
@@ -341,51 +359,50 @@ def bench_schedule_steps(
 # ------------------------------------------------------------------------------------- report
 def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
     """The worst measured value of each target's quantity, its limit, and whether it was met."""
-    worst = {
-        "sampler_ratio": max(row["ratio_impper_over_per"] for row in results["sample_update"]),
-        "schedule_spread": max(
-            max(row["count_ratio_to_smallest_N"], row["predict_ratio_to_smallest_N"])
-            for row in results["schedule_step"]
-        ),
-        "sweep_ratio": max(row["ratio_sweep_refit_over_bare"] for row in results["sweep"]),
-    }
-    limits = {
-        "sampler_ratio": SAMPLER_RATIO_TARGET,
-        "schedule_spread": SCHEDULE_SPREAD_TARGET,
-        "sweep_ratio": SWEEP_RATIO_TARGET,
-    }
+    rows = results["sample_update"]
+    if "ratio_impper_over_per" not in rows[0]:  # --rank
+        worst = {
+            f"{kind}_ratio": max(row[f"ratio_{kind}_over_per"] for row in rows) for kind in RANK_SAMPLERS[1:]
+        }
+        limits = dict.fromkeys(worst, RANK_RATIO_TARGET)
+    else:
+        worst = {
+            "sampler_ratio": max(row["ratio_impper_over_per"] for row in rows),
+            "schedule_spread": max(
+                max(row["count_ratio_to_smallest_N"], row["predict_ratio_to_smallest_N"])
+                for row in results["schedule_step"]
+            ),
+            "sweep_ratio": max(row["ratio_sweep_refit_over_bare"] for row in results["sweep"]),
+        }
+        limits = {
+            "sampler_ratio": SAMPLER_RATIO_TARGET,
+            "schedule_spread": SCHEDULE_SPREAD_TARGET,
+            "sweep_ratio": SWEEP_RATIO_TARGET,
+        }
     return {
         name: {"target": limits[name], "worst": value, "met": bool(value <= limits[name])}
         for name, value in worst.items()
     }
 
 
+def ratio_table(rows: list[dict[str, object]], label: str, kinds: list[str]) -> list[str]:
+    """One row per (level, N, B): each candidate's median time and its ratio to PER's."""
+    others = [kind for kind in kinds if kind != "per"]
+    head = [f"{kind} (µs)" for kind in kinds] + [f"{kind} / per" for kind in others]
+    lines = [f"| {label} | N | B | " + " | ".join(head) + " |", "|---|---:|---:|" + "---:|" * len(head)]
+    for row in rows:
+        cells = [f"{row[f'{kind}_us']:.1f}" for kind in kinds]
+        cells += [f"{row[f'ratio_{kind}_over_per']:.3f}" for kind in others]
+        lines.append(f"| {row['level']} | {row['N']:.0e} | {row['B']} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def markdown_tables(results: dict[str, object]) -> str:
-    lines = [
-        "| level | N | B | PER (µs) | Imp-PER (µs) | Imp-PER / PER |",
-        "|---|---:|---:|---:|---:|---:|",
-    ]
-    for row in results["sample_update"]:
-        lines.append(
-            f"| {row['level']} | {row['N']:.0e} | {row['B']} | {row['per_us']:.1f} | {row['impper_us']:.1f} "
-            f"| {row['ratio_impper_over_per']:.3f} |"
-        )
-    split = {(row["level"], row["N"], row["B"]): row for row in results["sampler_split"]}
-    lines += [
-        "",
-        "| N | B | sample PER (µs) | sample Imp-PER (µs) | ratio | update PER (µs) "
-        "| update Imp-PER (µs) | ratio |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    for row in results["sample_update"]:
-        if row["level"] != "sampler":
-            continue
-        cells = []
-        for level in SPLIT_LEVELS:
-            part = split[(level, row["N"], row["B"])]
-            ratio = part["ratio_impper_over_per"]
-            cells.append(f"{part['per_us']:.1f} | {part['impper_us']:.1f} | {ratio:.3f}")
-        lines.append(f"| {row['N']:.0e} | {row['B']} | " + " | ".join(cells) + " |")
+    kinds = list(results["sample_update"][0]["rounds_us"])
+    lines = ratio_table(results["sample_update"], "level", kinds)
+    lines += ["", *ratio_table(results["sampler_split"], "call", kinds)]
+    if "schedule_step" not in results:  # --rank
+        return "\n".join(lines)
     lines += [
         "",
         "| N | count step (µs) | vs smallest N | predict step (µs) | vs smallest N |",
@@ -416,7 +433,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N up to 1e5 and few rounds (about a minute)")
     parser.add_argument("--out", type=Path, default=Path("docs/results/bench_sampler.json"))
+    parser.add_argument("--rank", action="store_true", help="rank-based PER against PER (issue #36)")
     args = parser.parse_args()
+    samplers = RANK_SAMPLERS if args.rank else SAMPLERS
     settings = QUICK if args.quick else FULL
 
     torch.set_num_threads(1)
@@ -428,18 +447,19 @@ def main() -> None:
         "environment": environment(),
         "torch_threads": torch.get_num_threads(),
         "command": shlex.join(["python", *sys.argv]),
-        "mode": "quick" if args.quick else "full",
+        "mode": ("quick" if args.quick else "full") + (" rank" if args.rank else ""),
         "settings": asdict(settings),
     }
     started = time.perf_counter()
     env = GymEnv("CartPole-v1")
     transitions = cartpole_transitions(settings.real_transitions, env)
     loss, mlp = cartpole_dqn_loss(env)
-    buffers = {size: filled_buffers(transitions, size) for size in settings.sizes}
-    impper = {size: pair["impper"] for size, pair in buffers.items()}
-    results: dict[str, object] = dict(bench_sample_update(buffers, settings))
-    results["sweep"] = [bench_sweep(rb, loss, mlp, settings) for rb in impper.values()]
-    results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
+    buffers = {size: filled_buffers(transitions, size, samplers) for size in settings.sizes}
+    results: dict[str, object] = dict(bench_sample_update(buffers, settings, samplers))
+    if not args.rank:
+        impper = {size: pair["impper"] for size, pair in buffers.items()}
+        results["sweep"] = [bench_sweep(rb, loss, mlp, settings) for rb in impper.values()]
+        results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
     results["targets"] = targets(results)
 
     report["load_average_at_end"] = os.getloadavg()

@@ -18,6 +18,8 @@ stopped: a (scheme, n, seed) already in it is not run again. The summary (bootst
 written at the end; ``--seeds`` with no new work only rewrites it.
 
     python scripts/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
+    python scripts/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
+        --out docs/results/rank_study/cliffwalk.json          # issue #36
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
+RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank")  # issue #36 (docs/results.md section 9)
 
 
 def config(scheme: str, n: int, seed: int, extra: list[str]):
@@ -98,7 +101,7 @@ def summary(runs: list[dict]) -> dict:
     out = {}
     for n in sorted({r["n"] for r in runs}):
         cells = {}
-        for scheme in SCHEMES:
+        for scheme in (*SCHEMES, *RANK_SCHEMES):
             updates = [r["updates"] for r in runs if r["n"] == n and r["scheme"] == scheme]
             if updates:
                 cells[scheme] = np.log2(np.asarray(updates, dtype=float))[:, None]
@@ -115,6 +118,10 @@ def summary(runs: list[dict]) -> dict:
             }
             if "per" in cells and scheme != "per":  # fewer updates is better: P(-X > -Y)
                 row[scheme]["p_fewer_updates_than_per"] = probability_of_improvement(-logs, -cells["per"])
+            if "per_rank" in cells and scheme in ("impper_rank", "oracle_rank"):
+                row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
+                    -logs, -cells["per_rank"]
+                )
         if {"uniform", "per", "oracle"} <= set(cells):
             row["oracle_per_gap_log2"] = stats["per"]["iqm"] - stats["oracle"]["iqm"]
         out[str(n)] = row
@@ -125,7 +132,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, nargs="+", default=[6, 8, 10, 12])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-    parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=SCHEMES)
+    parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=(*SCHEMES, *RANK_SCHEMES))
     parser.add_argument("--threshold", type=float, default=1e-3, help="MSE / mean(Q*^2) counted as learnt")
     parser.add_argument("--check-every", type=int, default=10)
     parser.add_argument("--max-updates", type=int, default=40_000)

@@ -53,7 +53,18 @@ BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
 ALL_REPLAYS = ("uniform", "per", "oracle", "impper", "laber", "impper_sn")
-COLORS = {"uniform": "C0", "per": "C1", "oracle": "C2", "impper": "C3", "laber": "C4", "impper_sn": "C5"}
+RANK_REPLAYS = ("uniform", "per_rank", "impper_rank", "oracle_rank")  # issue #36
+COLORS = {
+    "uniform": "C0",
+    "per": "C1",
+    "oracle": "C2",
+    "impper": "C3",
+    "laber": "C4",
+    "impper_sn": "C5",
+    "per_rank": "C6",
+    "impper_rank": "C7",
+    "oracle_rank": "C8",
+}
 # (better, worse): the comparisons the report makes where both ran, P(first > second)
 PAIRS = (
     ("per", "uniform"),
@@ -62,6 +73,9 @@ PAIRS = (
     ("laber", "per"),
     ("impper_sn", "per"),
     ("impper", "impper_sn"),
+    ("per_rank", "uniform"),
+    ("impper_rank", "per_rank"),
+    ("oracle_rank", "per_rank"),
 )
 # the staleness metrics an Imp-PER or oracle run logs at each sweep (docs/training.md, Metrics)
 STALENESS = (
@@ -228,6 +242,15 @@ for _task, _frames, _table8 in (
         _table8,
         verdict_metric="last5_return",
     )
+# issue #36's study (docs/results.md section 9, designed before its runs): the `cartpole` cell's
+# learner under rank-based PER, its Imp-PER correction and its oracle (R = 10)
+CELLS["rank_cartpole"] = Cell(
+    "rank_cartpole",
+    (*CELLS["cartpole"].overrides, "replay.refresh_every=10"),
+    RANK_REPLAYS,
+    CELLS["cartpole"].threshold,
+    verdict_metric="auc",  # section 4's CartPole metric
+)
 _IP = CELLS["table8_inverted_pendulum"]
 CELLS["table8_inverted_pendulum_eps8"] = Cell(
     "table8_inverted_pendulum_eps8",
