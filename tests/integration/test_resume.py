@@ -331,3 +331,20 @@ def test_a_compiled_run_resumes_exactly(tmp_path):
     resumed = train_in_process(interrupted, "compile.compile=true", "resume=true")
     assert resumed.update.compiled and resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)
+
+
+@pytest.mark.parametrize("replay", ["per_rank", "impper_rank"])
+def test_rank_based_runs_resume_exactly(replay, tmp_path):
+    """Rank-based PER (issue #36): a run stopped at 400 frames and resumed from its checkpoint
+    (the ranks, the last sort, the sketch and the generator in the sampler's dump) logs every
+    metric of the straight run, value for value, its re-sorts and sweeps included."""
+    args = (f"replay={replay}", "replay.refit_every=15")
+    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    train_in_process(straight, *args)
+    train_in_process(interrupted, *args, stop_at=400)
+    resumed = train_in_process(interrupted, *args, "resume=true")
+    assert resumed.counters.frames == 600
+    assert type(resumed.replay.sampler).__name__ == {"per_rank": "RankBasedSampler"}.get(
+        replay, "RankImpPERSampler"
+    )
+    assert logged_rows(interrupted) == logged_rows(straight)
