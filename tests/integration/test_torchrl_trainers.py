@@ -21,7 +21,7 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 from omegaconf.errors import MissingMandatoryValue
 
-from torchrl_impper import ImpPERSampler, TimestampWriter, impper_state
+from torchrl_impper import ImpPERSampler, RankImpPERSampler, TimestampWriter, impper_state
 from torchrl_impper.integrations import ImpPERScheduleHook
 from torchrl_impper.integrations.configs import register_impper_configs
 
@@ -311,6 +311,28 @@ def test_sac_trainer_trains_with_impper(one_thread):
     trainer, hook, probe = _train("torchrl_user_sac", SAC_OVERRIDES, "sac")
     assert type(trainer).__name__ == "SACTrainer"
     _check_trained_with_impper(trainer, hook, probe)
+
+
+def test_dqn_trainer_trains_with_rank_based_impper(one_thread):
+    """The same override set with the rank sampler and its correction (issue #36): the hook
+    sweeps the rank sketch at step 1 and every K steps, every batch carries what the correction
+    reads, and the loss is weighted."""
+    overrides = [o.replace("sampler=impper", "sampler=impper_rank") for o in DQN_OVERRIDES]
+    cfg = _compose("torchrl_user_dqn", [*overrides, "impper_loss.correction=impper_rank"])
+    torch.manual_seed(0)
+    trainer = instantiate(cfg.trainer)
+    drawn = []
+    trainer.register_op("process_optim_batch", lambda batch: drawn.append(batch.clone()) or batch)
+    trainer.train()
+    sampler, hook = trainer.replay_buffer.sampler, trainer._modules["impper_schedule"]
+    assert isinstance(sampler, RankImpPERSampler) and sampler.fallback is None
+    assert hook.sweeps == 1 + hook.schedule.steps // REFIT_EVERY and hook.sweeps >= 3
+    assert trainer._log_dict["impper/sweeps"][-1] == hook.sweeps
+    assert all({"rank_sketch", "impper_state", "stored_probability"} <= set(b.keys()) for b in drawn)
+    assert {"w_mean", "v_mean", "weight_mean"} <= set(trainer._log_dict)
+    assert any(w != pytest.approx(1.0) for w in trainer._log_dict["weight_mean"])
+    # the priority updates reached the sampler: ranks were re-sorted from the loss's |d|
+    assert sampler.stored_keys().max() < 1.0 or sampler.stored_keys().min() != sampler.stored_keys().max()
 
 
 def test_the_user_configs_train_without_impper(one_thread):

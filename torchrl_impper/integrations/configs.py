@@ -10,6 +10,8 @@ picks them in its defaults list, e.g. ``sampler@replay_buffer.sampler: prioritiz
 group                   name                 builds
 ======================  ===================  ===============================================
 ``sampler``             ``impper``           :class:`~torchrl_impper.ImpPERSampler`
+``sampler``             ``per_rank``         :class:`~torchrl_impper.RankBasedSampler`
+``sampler``             ``impper_rank``      :class:`~torchrl_impper.RankImpPERSampler`
 ``writer``              ``timestamp``        :class:`~torchrl_impper.TimestampWriter`
 ``loss``                ``impper``           :class:`.ImpPERTrainerLoss` around a loss config
 ``target_net_updater``  ``impper_hard``      ``HardUpdate`` on the loss inside the wrapper
@@ -40,7 +42,13 @@ from torchrl_impper.config_nodes import arguments, builds, builds_fields
 from torchrl_impper.integrations.hooks import ImpPERScheduleHook
 from torchrl_impper.integrations.loss import ImpPERTrainerLoss
 from torchrl_impper.objectives import ImpPERLoss
-from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, TimestampWriter
+from torchrl_impper.replay import (
+    ImpPERSampler,
+    ImpPERSchedule,
+    RankBasedSampler,
+    RankImpPERSampler,
+    TimestampWriter,
+)
 
 ImpPERSamplerConfig = builds(
     ImpPERSampler,
@@ -48,6 +56,21 @@ ImpPERSamplerConfig = builds(
     bases=(SamplerConfig,),
     target_path="torchrl_impper.ImpPERSampler",
     doc="Hydra configuration for :class:`~torchrl_impper.ImpPERSampler` (all but ``dtype``).",
+)
+
+RankBasedSamplerConfig = builds(
+    RankBasedSampler,
+    bases=(SamplerConfig,),
+    target_path="torchrl_impper.RankBasedSampler",
+    doc="Hydra configuration for :class:`~torchrl_impper.RankBasedSampler` (rank-based PER).",
+)
+
+RankImpPERSamplerConfig = builds(
+    RankImpPERSampler,
+    bases=(SamplerConfig,),
+    target_path="torchrl_impper.RankImpPERSampler",
+    doc="Hydra configuration for :class:`~torchrl_impper.RankImpPERSampler` (with "
+    "``loss.correction=impper_rank`` and the ``impper_schedule`` hook).",
 )
 
 TimestampWriterConfig = builds(
@@ -139,6 +162,8 @@ the config holds the schedule's options and the hook's own.
 
 CONFIGS = (
     ("sampler", "impper", ImpPERSamplerConfig),
+    ("sampler", "per_rank", RankBasedSamplerConfig),
+    ("sampler", "impper_rank", RankImpPERSamplerConfig),
     ("writer", "timestamp", TimestampWriterConfig),
     ("loss", "impper", ImpPERLossConfig),
     ("target_net_updater", "impper_hard", ImpPERHardUpdateConfig),
@@ -156,8 +181,8 @@ def register_impper_configs(config_store: ConfigStore | None = None) -> None:
     Examples:
         >>> from hydra.core.config_store import ConfigStore
         >>> register_impper_configs()
-        >>> sorted(ConfigStore.instance().list("sampler"))[:3]
-        ['consuming.yaml', 'impper.yaml', 'prioritized.yaml']
+        >>> sorted(ConfigStore.instance().list("sampler"))[:5]
+        ['consuming.yaml', 'impper.yaml', 'impper_rank.yaml', 'per_rank.yaml', 'prioritized.yaml']
     """
     config_store = ConfigStore.instance() if config_store is None else config_store
     for group, name, node in CONFIGS:

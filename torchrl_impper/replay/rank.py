@@ -82,6 +82,8 @@ class RankBasedSampler(PrioritizedSampler):
     Keyword Args:
         resort_after: re-sort once the priority writes since the last sort number
             ``resort_after`` times the memory's size (default 1).
+        reduction: as :class:`~torchrl.data.PrioritizedSampler`: how TorchRL's buffer reduces an
+            item's several priorities (e.g. per time step) to one.
 
     Examples:
         >>> import torch
@@ -108,11 +110,12 @@ class RankBasedSampler(PrioritizedSampler):
         eps: float = 1e-8,
         *,
         resort_after: float = 1.0,
+        reduction: str = "max",
     ) -> None:
         max_capacity = check_positive_int("max_capacity", max_capacity)
         alpha, beta, eps = check_alpha(alpha), check_beta(beta), check_eps(eps)
         self.resort_after = _check_resort_after(resort_after)
-        super().__init__(max_capacity, alpha, beta, eps, dtype=torch.float64)
+        super().__init__(max_capacity, alpha, beta, eps, dtype=torch.float64, reduction=reduction)
         self._reset_ranks()
 
     # ----------------------------------------------------------------------------- state

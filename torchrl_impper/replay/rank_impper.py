@@ -91,7 +91,7 @@ class RankImpPERSampler(RankBasedSampler):
     (:meth:`predict` does nothing: :math:`Z_N` is exact).
 
     Args:
-        max_capacity, alpha, beta, eps, resort_after: as
+        max_capacity, alpha, beta, eps, resort_after, reduction: as
             :class:`~torchrl_impper.replay.rank.RankBasedSampler`.
 
     Keyword Args:
@@ -119,12 +119,13 @@ class RankImpPERSampler(RankBasedSampler):
         eps: float = 1e-8,
         *,
         resort_after: float = 1.0,
+        reduction: str = "max",
         sketch_size: int = 128,
     ) -> None:
         self.sketch_size = check_positive_int("sketch_size", sketch_size)
         if self.sketch_size < 2:
             raise ValueError(f"sketch_size must be >= 2, got sketch_size={sketch_size}.")
-        super().__init__(max_capacity, alpha, beta, eps, resort_after=resort_after)
+        super().__init__(max_capacity, alpha, beta, eps, resort_after=resort_after, reduction=reduction)
         self._harmonic = self._harmonic_numbers()
 
     def _harmonic_numbers(self) -> np.ndarray:
