@@ -27,10 +27,13 @@ Measured:
    chunk size), and the value network's forward on the observations alone, for context.
 
 ``--rank`` times rank-based PER instead (issue #36): ``sample_update`` and ``sampler_split`` for
-``per`` (TorchRL's proportional sampler), ``per_rank`` (``RankBasedSampler``) and ``impper_rank``
-(``RankImpPERSampler``, which also publishes its sketch), each against ``per``, with its
-amortised re-sorts inside the timed blocks; the sweep and schedule benchmarks are Imp-PER's and
-are skipped.
+``per`` (``CheckedPrioritizedSampler``: TorchRL's proportional sampler with checked updates),
+``per_rank`` (``RankBasedSampler``) and ``impper_rank`` (``RankImpPERSampler``, which also
+publishes its sketch), each against ``per``, with the re-sorts kept out of the timed blocks
+(``resort_after`` set past reach); ``resort`` times one ``resort()`` per N and adds its share per
+step at the default ``resort_after=1`` (one re-sort per N writes: ``B / N`` re-sorts a step) to
+each rank sampler's sampler-level time (``amortised``). The sweep and schedule benchmarks are
+Imp-PER's and are skipped.
 
 The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
 
@@ -188,6 +191,8 @@ def filled_buffers(
         rb.update_priority(torch.arange(size), priorities)
         if kind == "impper_rank":  # the sketch of a sweep, as after the schedule's first step
             rb.sampler.refit(torch.rand(size, generator=torch.Generator().manual_seed(3)))
+        if kind in RANK_SAMPLERS[1:]:  # no re-sort inside the timed blocks: bench_resort adds its share
+            rb.sampler.resort_after = NEVER
         buffers[kind] = rb
     return buffers
 
@@ -356,13 +361,46 @@ def bench_schedule_steps(
     return results
 
 
+def bench_resort(
+    buffers: dict[int, dict[str, TensorDictReplayBuffer]], settings: Settings, sample_update: list[dict]
+) -> list[dict[str, object]]:
+    """Per N: one ``resort()`` of each rank sampler (median over rounds), and per B the
+    sampler-level time with its share of re-sorts (``B / N`` per step at ``resort_after=1``)
+    against PER's."""
+    rows = []
+    for size, group in buffers.items():
+        kinds = [kind for kind in group if kind != "per"]
+        timings = interleave(
+            {"resort": {kind: group[kind].sampler.resort for kind in kinds}},
+            max(3, settings.sweep_rounds),
+            1,
+        )["resort"]
+        for batch_size in settings.batch_sizes:
+            measured = next(
+                r for r in sample_update if (r["level"], r["N"], r["B"]) == ("sampler", size, batch_size)
+            )
+            row = {"N": size, "B": batch_size, "per_us": measured["per_us"]}
+            for kind in kinds:
+                resort_us = median(timings[kind])
+                share = resort_us * batch_size / size
+                row[f"{kind}_resort_ms"] = resort_us / 1e3
+                row[f"{kind}_amortised_us"] = measured[f"{kind}_us"] + share
+                row[f"ratio_{kind}_amortised_over_per"] = row[f"{kind}_amortised_us"] / measured["per_us"]
+            rows.append(row)
+    return rows
+
+
 # ------------------------------------------------------------------------------------- report
 def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
     """The worst measured value of each target's quantity, its limit, and whether it was met."""
     rows = results["sample_update"]
     if "ratio_impper_over_per" not in rows[0]:  # --rank
         worst = {
-            f"{kind}_ratio": max(row[f"ratio_{kind}_over_per"] for row in rows) for kind in RANK_SAMPLERS[1:]
+            f"{kind}_ratio": max(
+                *(row[f"ratio_{kind}_over_per"] for row in rows),
+                *(row[f"ratio_{kind}_amortised_over_per"] for row in results["resort"]),
+            )
+            for kind in RANK_SAMPLERS[1:]
         }
         limits = dict.fromkeys(worst, RANK_RATIO_TARGET)
     else:
@@ -402,6 +440,20 @@ def markdown_tables(results: dict[str, object]) -> str:
     lines = ratio_table(results["sample_update"], "level", kinds)
     lines += ["", *ratio_table(results["sampler_split"], "call", kinds)]
     if "schedule_step" not in results:  # --rank
+        others = [kind for kind in kinds if kind != "per"]
+        head = [f"{kind}: re-sort (ms), sampler level with its share (µs), / per" for kind in others]
+        lines += [
+            "",
+            "| N | B | per (µs) | " + " | ".join(head) + " |",
+            "|---:|---:|---:|" + "---|" * len(head),
+        ]
+        for row in results["resort"]:
+            cells = [
+                f"{row[f'{k}_resort_ms']:.1f}, {row[f'{k}_amortised_us']:.1f}, "
+                f"{row[f'ratio_{k}_amortised_over_per']:.3f}"
+                for k in others
+            ]
+            lines.append(f"| {row['N']:.0e} | {row['B']} | {row['per_us']:.1f} | " + " | ".join(cells) + " |")
         return "\n".join(lines)
     lines += [
         "",
@@ -456,7 +508,9 @@ def main() -> None:
     loss, mlp = cartpole_dqn_loss(env)
     buffers = {size: filled_buffers(transitions, size, samplers) for size in settings.sizes}
     results: dict[str, object] = dict(bench_sample_update(buffers, settings, samplers))
-    if not args.rank:
+    if args.rank:
+        results["resort"] = bench_resort(buffers, settings, results["sample_update"])
+    else:
         impper = {size: pair["impper"] for size, pair in buffers.items()}
         results["sweep"] = [bench_sweep(rb, loss, mlp, settings) for rb in impper.values()]
         results["schedule_step"] = bench_schedule_steps(impper, loss, settings)
