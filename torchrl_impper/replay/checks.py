@@ -111,6 +111,21 @@ def check_slots(index: torch.Tensor, size: int, sampler: str, *, skip: int | Non
         )
 
 
+def check_sweep_index(index: np.ndarray, count: int, size: int) -> None:
+    """Refuses the slots of a sub-sampled sweep unless they are ``count`` distinct integers in
+    ``0..size-1`` (one per fresh ``|td_error|``)."""
+    if index.size != count or count == 0:
+        raise ValueError(f"refit got {count} |td_error| for {index.size} swept slots: pass one per index.")
+    if not np.issubdtype(index.dtype, np.integer):
+        raise ValueError(f"the swept index must hold integers, got dtype={index.dtype}.")
+    if index.min() < 0 or index.max() >= size:
+        raise ValueError(
+            f"the swept index must lie in 0..{size - 1} (the stored items), got {index.min()}..{index.max()}."
+        )
+    if np.unique(index).size != index.size:
+        raise ValueError("the swept index repeats slots: draw each fragment's subset without replacement.")
+
+
 def or_nan(value: float | None) -> float:
     """A diagnostic value, ``None`` (not computed) as NaN."""
     return float("nan") if value is None else float(value)

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.checks import check_positive_int
+from torchrl_impper.replay.checks import check_positive_int, check_sweep_index
 from torchrl_impper.replay.rank import RankBasedSampler
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS
 
@@ -164,9 +164,11 @@ class RankImpPERSampler(RankBasedSampler):
         n = self._leaves
         if self._published is not None and self._published[0] == (n, self._version):
             return self._published[1]
-        if self._swept is None:  # the stored errors (of the last re-sort, if it saw any)
-            stored = -self._sorted if self._sorted.size else self._key[:n]
-            values, above = survival_sketch(stored, self.sketch_size)
+        if self._swept is None and not self._sorted.size:  # no sort yet: the stored errors as
+            values, above = survival_sketch(self._key[:n], self.sketch_size)  # they are, not cached
+            return torch.from_numpy(np.stack([values, np.clip(1.0 + n * above, 1.0, n)]))
+        if self._swept is None:  # the stored errors of the last re-sort
+            values, above = survival_sketch(-self._sorted, self.sketch_size)
         else:
             values, above = self._swept
         ranks = np.clip(1.0 + n * above, 1.0, n)
@@ -201,13 +203,7 @@ class RankImpPERSampler(RankBasedSampler):
                     f"refit needs one |td_error| per stored item: got {fresh.size} for {n} items."
                 )
         else:
-            index = np.asarray(torch.as_tensor(index).reshape(-1).cpu())
-            if index.size != fresh.size or fresh.size == 0:
-                raise ValueError(f"refit got {fresh.size} |td_error| for {index.size} swept slots.")
-            if not np.issubdtype(index.dtype, np.integer) or index.min() < 0 or index.max() >= n:
-                raise ValueError(f"the swept index must hold integers in 0..{n - 1} (the stored items).")
-            if np.unique(index).size != index.size:
-                raise ValueError("the swept index repeats slots: draw the subset without replacement.")
+            check_sweep_index(np.asarray(torch.as_tensor(index).reshape(-1).cpu()), fresh.size, n)
         if not (fresh.min() >= 0 and fresh.max() < np.inf):
             raise ValueError("refit got a NaN, inf or negative |td_error|; nothing was changed.")
         self._swept = survival_sketch(fresh, self.sketch_size)

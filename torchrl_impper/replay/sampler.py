@@ -38,6 +38,7 @@ from torchrl_impper.replay.checks import (
     check_positive_int,
     check_priority,
     check_slots,
+    check_sweep_index,
     or_nan,
     sampleable_size,
 )
@@ -420,7 +421,7 @@ class ImpPERSampler(PrioritizedSampler):
                 )
         else:
             index = np.asarray(torch.as_tensor(index).reshape(-1).cpu())
-            self._check_sweep_index(index, fresh.size)
+            check_sweep_index(index, fresh.size, self._timestamps.size)
         if not (fresh.min() >= 0 and fresh.max() < np.inf):
             raise ValueError("refit got a NaN, inf or negative |td_error|; nothing was changed.")
         fresh = (fresh + self._eps) ** self._alpha
@@ -441,24 +442,6 @@ class ImpPERSampler(PrioritizedSampler):
         self._measured[swept] = fresh  # the swept items' latest measurement; the rest keep theirs
         self._publish()
         return diagnostics
-
-    def _check_sweep_index(self, index: np.ndarray, count: int) -> None:
-        n = self._timestamps.size
-        if index.size != count or count == 0:
-            raise ValueError(
-                f"refit got {count} |td_error| for {index.size} swept slots: pass one per index."
-            )
-        if not np.issubdtype(index.dtype, np.integer):
-            raise ValueError(f"the swept index must hold integers, got dtype={index.dtype}.")
-        if index.min() < 0 or index.max() >= n:
-            raise ValueError(
-                f"the swept index must lie in 0..{n - 1} (the stored items), got "
-                f"{index.min()}..{index.max()}."
-            )
-        if np.unique(index).size != index.size:
-            raise ValueError(
-                "the swept index repeats slots: draw each fragment's subset without replacement."
-            )
 
     def diagnostics(self) -> dict[str, Any]:
         """The current smoothed state, the features and the fallback reason (``None`` if none)."""
