@@ -27,7 +27,8 @@ Measured:
    chunk size), and the value network's forward on the observations alone, for context.
 
 ``--rank`` times rank-based PER instead (issue #36): ``sample_update`` and ``sampler_split`` for
-``per`` (``CheckedPrioritizedSampler``: TorchRL's proportional sampler with checked updates),
+``per`` (here TorchRL alone, what a TorchRL user runs: its ``PrioritizedSampler`` in a
+``TensorDictReplayBuffer`` over a ``LazyTensorStorage`` with its round-robin writer),
 ``per_rank`` (``RankBasedSampler``) and ``impper_rank`` (``RankImpPERSampler``, which also
 publishes its sketch), each against ``per``, with the re-sorts kept out of the timed blocks
 (``resort_after`` set past reach); ``resort`` times one ``resort()`` per N and adds its share per
@@ -61,7 +62,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 from torch import nn
-from torchrl.data import TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 from torchrl.envs import GymEnv
 from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
@@ -186,7 +187,16 @@ def filled_buffers(
     priorities = torch.rand(size, generator=torch.Generator().manual_seed(1))
     buffers = {}
     for kind in samplers:
-        rb = make_replay_buffer(kind, size, batch_size=32, generator=torch.Generator().manual_seed(0))
+        generator = torch.Generator().manual_seed(0)
+        if samplers == RANK_SAMPLERS and kind == "per":  # what a TorchRL user runs: TorchRL alone
+            rb = TensorDictReplayBuffer(
+                storage=LazyTensorStorage(size),
+                sampler=PrioritizedSampler(size, alpha=0.6, beta=0.4, eps=1e-6),
+                batch_size=32,
+                generator=generator,
+            )
+        else:
+            rb = make_replay_buffer(kind, size, batch_size=32, generator=generator)
         rb.extend(data)
         rb.update_priority(torch.arange(size), priorities)
         if kind == "impper_rank":  # the sketch of a sweep, as after the schedule's first step
