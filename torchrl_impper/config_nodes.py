@@ -21,7 +21,7 @@ from __future__ import annotations
 import inspect
 from dataclasses import field, make_dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, cast
 
 from omegaconf import MISSING
 
@@ -44,7 +44,7 @@ _HYDRA_TYPES.update({f"{name} | None": Optional[kind] for name, kind in list(_HY
 def constructor_signature(target: Any) -> inspect.Signature:
     """The signature a ``_target_`` is called with (a class's ``__init__``: TorchRL's samplers
     define ``__new__(cls, *args, **kwargs)``, which ``inspect.signature(cls)`` would report)."""
-    return inspect.signature(target.__init__ if isinstance(target, type) else target)
+    return inspect.signature(cast(Any, target).__init__ if isinstance(target, type) else target)
 
 
 def arguments(target: Any, *, skip: int = 0) -> dict[str, inspect.Parameter]:

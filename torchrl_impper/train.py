@@ -27,10 +27,12 @@ import tempfile
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import hydra
 from hydra import compose, initialize_config_dir
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.conf import HydraConf
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
@@ -92,7 +94,7 @@ def hydra_app(cfg: DictConfig) -> float:
         set_job_label(None)
 
 
-def _hydra_job(cfg: DictConfig, hydra_cfg: DictConfig) -> float:
+def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
     from torchrl_impper.trainers.loop import TrainingError, report
 
     run_dir = Path(hydra_cfg.runtime.output_dir)
@@ -213,7 +215,9 @@ def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
     except (HydraException, OmegaConfBaseException):
         return None
     try:
-        shared = compose_job([o.input_line for o in parsed if not o.is_sweep_override()], with_hydra=True)
+        shared = compose_job(
+            [cast(str, o.input_line) for o in parsed if not o.is_sweep_override()], with_hydra=True
+        )
     except (HydraException, OmegaConfBaseException) as err:
         raise ValueError(_first_line(err)) from None
     if shared.hydra.sweeper._target_ != f"{BasicSweeper.__module__}.{BasicSweeper.__name__}":
@@ -281,7 +285,7 @@ def main() -> None:
         resume = any(is_resume(arg) for arg in argv)
         result = finished_run(run_dir) if run_dir is not None and resume else None
         if result is not None:  # before Hydra opens anything in the folder
-            print(finished_message(run_dir, result))
+            print(finished_message(cast(Path, run_dir), result))  # result is None without run_dir
             return
     hydra_app()
 

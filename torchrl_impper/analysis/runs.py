@@ -12,6 +12,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -59,7 +60,10 @@ def find_runs(*roots: Path) -> list[Run]:
     folders = sorted({p.parent for root in roots for p in Path(root).rglob(CONFIG_FILE)})
     if not folders:
         raise FileNotFoundError(f"no run folder ({CONFIG_FILE}) under {', '.join(map(str, roots))}")
-    return [Run(folder, OmegaConf.load(folder / CONFIG_FILE), read_scalars(folder)) for folder in folders]
+    return [
+        Run(folder, cast(DictConfig, OmegaConf.load(folder / CONFIG_FILE)), read_scalars(folder))  # a mapping
+        for folder in folders
+    ]
 
 
 def group_runs(runs: list[Run], *keys: str) -> dict[tuple, list[Run]]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDictBase
@@ -100,7 +100,7 @@ class ImpPERScheduleHook(TrainerHookBase):
 
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
         """One schedule step; hands the trainer's batch on unchanged."""
-        diagnostics = self.schedule.step()
+        diagnostics = cast(ImpPERSchedule, self.schedule).step()  # built at register()
         if diagnostics is not None:
             self.sweeps += 1
             self.last_sweep = diagnostics

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -133,7 +134,7 @@ def _refuse_cql_lagrange(loss: CQLLoss) -> None:
         )
 
 
-_ACTOR_AND_CRITICS = {"actor_keys": ("loss_actor",), "critics": "max over critics"}
+_ACTOR_AND_CRITICS: dict[str, Any] = {"actor_keys": ("loss_actor",), "critics": "max over critics"}
 
 #: The table: loss class -> adapter (TorchRL 0.14.1 source, objectives/*.py).
 _ADAPTERS: dict[type, LossAdapter] = {

@@ -265,7 +265,7 @@ class ImpPERLoss(LossModule):
 # LossModule's metaclass wraps every ``forward`` in TorchRL's exploration- and recurrent-mode
 # contexts. The inner loss's own ``forward`` enters them for everything that can sample; the
 # wrapper's arithmetic samples nothing, so its forward runs unwrapped (two contexts fewer a call).
-ImpPERLoss.forward = unwrapped_forward(ImpPERLoss)
+ImpPERLoss.forward = unwrapped_forward(ImpPERLoss)  # type: ignore[method-assign]  # a deliberate patch (above)
 
 
 @contextmanager

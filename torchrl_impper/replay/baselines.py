@@ -37,7 +37,7 @@ from __future__ import annotations
 import re
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from hydra.utils import instantiate
@@ -68,7 +68,7 @@ def scheme_config(kind: str, **fields: Any) -> DictConfig:
     """
     if kind not in REPLAY_KINDS:
         raise ValueError(f"replay kind must be one of {REPLAY_KINDS}, got {kind!r}.")
-    scheme = OmegaConf.load(SCHEMES_DIR / f"{kind}.yaml")
+    scheme = cast(DictConfig, OmegaConf.load(SCHEMES_DIR / f"{kind}.yaml"))  # a mapping
     defaults = [str(entry) for entry in scheme.pop("defaults")]
     if defaults[:1] != ["base"] or not all(_READ_DEFAULTS.fullmatch(entry) for entry in defaults[1:]):
         raise ValueError(
@@ -85,7 +85,7 @@ def scheme_config(kind: str, **fields: Any) -> DictConfig:
 
 def _interpolated(node: DictConfig, name: str) -> bool:
     """Whether ``node`` takes the shared field ``name`` (``key: ${..name}``)."""
-    raw = OmegaConf.to_container(node, resolve=False)
+    raw = cast("dict[str, Any]", OmegaConf.to_container(node, resolve=False))  # node: a DictConfig
     return f"${{..{name}}}" in raw.values()
 
 

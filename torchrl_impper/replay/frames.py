@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -179,8 +179,8 @@ class FrameStorage(LazyTensorStorage):
             references[b, :, r] = torch.tensor([0, self._own_side_frame(int(positions[b]), frame)])
         # through a slice where the write does not wrap: a row copy, cheaper than an index
         rows = slice(first, first + count) if first + count <= self.max_size else slots
-        self._frame_table[rows] = g
-        self._references[rows] = references.to(torch.int8)
+        cast(torch.Tensor, self._frame_table)[rows] = g  # both allocated above
+        cast(torch.Tensor, self._references)[rows] = references.to(torch.int8)
         super().set(rows, scalars)
 
     def _checked(self, cursor: Any, data: Any) -> tuple:
@@ -328,7 +328,7 @@ class FrameStorage(LazyTensorStorage):
         written, capacity = self._written, self.max_size
         oldest_needed = written + count - capacity - self.horizon * self.num_envs
         for position in range(max(0, written - capacity, oldest_needed), max(0, written + count - capacity)):
-            self._kept[position] = self._frame_table[position % capacity].clone()
+            self._kept[position] = cast(torch.Tensor, self._frame_table)[position % capacity].clone()
         for store in (self._kept, self._side):  # both are filled in position order
             while store and next(iter(store)) < oldest_needed:
                 del store[next(iter(store))]
@@ -349,7 +349,8 @@ class FrameStorage(LazyTensorStorage):
         """References ``[B, 2N]`` as ``[2, B, N]`` (obs, next): each stack then comes out of
         :meth:`_fetch` as one contiguous block."""
         n = self.frames_per_stack
-        return tuple(x.view(len(x), 2, n).transpose(0, 1) for x in (positions, which))
+        halves = tuple(x.view(len(x), 2, n).transpose(0, 1) for x in (positions, which))
+        return cast("tuple[torch.Tensor, torch.Tensor]", halves)
 
     def _fetch(
         self,
@@ -362,7 +363,7 @@ class FrameStorage(LazyTensorStorage):
         from ``self._written`` on belong to a write under way: ``new_g`` holds their ``g``,
         ``new_side`` their side frames."""
         written, table, capacity = self._written, self._frame_table, self.max_size
-        frame = table.shape[1:] if new_g is None else new_g.shape[1:]
+        frame = cast(torch.Tensor, table).shape[1:] if new_g is None else new_g.shape[1:]
         shape, flat = (*positions.shape, *frame), positions.reshape(-1)
         # index_select: a 1-D gather, several times faster than table[positions]
         out = (
@@ -401,7 +402,7 @@ class FrameStorage(LazyTensorStorage):
         slots = self._slots(index, len(data))
         last, capacity = self._written - 1, self.max_size  # slot s holds the last write w = s (mod C)
         positions = slots if last < capacity else last - (last - slots) % capacity
-        references = self._references.index_select(0, slots).long()
+        references = cast(torch.Tensor, self._references).index_select(0, slots).long()
         frames, found = self._fetch(
             *self._halves(positions[:, None] - references[:, 0] * self.num_envs, references[:, 1])
         )
@@ -482,15 +483,17 @@ class FrameStorage(LazyTensorStorage):
         self._empty()
         count = 0 if parts is None else parts["items"].shape[0]
         if count:
+            parts = cast("dict[str, Any]", parts)  # count > 0: parts is set
             if not self.initialized:
                 self._init(parts["items"][0])
             self._storage[:count] = parts["items"]
             frames = parts["frames"]
             self._allocate(frames.shape[1:])
+            table, references = cast(torch.Tensor, self._frame_table), cast(torch.Tensor, self._references)
             for start in range(0, count, 65_536):  # copied in chunks: a mmap'd file is never read whole
                 stop = min(count, start + 65_536)
-                self._frame_table[start:stop] = torch.as_tensor(np.array(frames[start:stop]))
-            self._references[:count] = torch.as_tensor(np.array(parts["references"]))
+                table[start:stop] = torch.as_tensor(np.array(frames[start:stop]))
+            references[:count] = torch.as_tensor(np.array(parts["references"]))
         self._len = count
         self._written = int(aside["written"])
         self._stack_dtype = getattr(torch, aside["dtype"])
@@ -502,8 +505,8 @@ class FrameStorage(LazyTensorStorage):
         if count:
             parts = {
                 "items": self._storage[:count].clone(),
-                "frames": self._frame_table[:count].clone(),
-                "references": self._references[:count].clone(),
+                "frames": cast(torch.Tensor, self._frame_table)[:count].clone(),  # count > 0: allocated
+                "references": cast(torch.Tensor, self._references)[:count].clone(),
             }
         return {"layout": {**self._layout(), "format": _FORMAT}, "aside": self._aside(), "parts": parts}
 
@@ -519,8 +522,8 @@ class FrameStorage(LazyTensorStorage):
         count = len(self)
         if count:
             self._storage[:count].memmap(path / "items")
-            np.save(path / "frames.npy", self._frame_table[:count].numpy())
-            np.save(path / "references.npy", self._references[:count].numpy())
+            np.save(path / "frames.npy", cast(torch.Tensor, self._frame_table)[:count].numpy())  # allocated
+            np.save(path / "references.npy", cast(torch.Tensor, self._references)[:count].numpy())
         torch.save(self._aside(), path / "aside.pt")
         layout = {**self._layout(), "format": _FORMAT, "len": count}
         (path / _LAYOUT_FILE).write_text(json.dumps(layout))

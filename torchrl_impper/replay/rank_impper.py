@@ -27,7 +27,7 @@ the sketch is built from the stored errors instead (:attr:`RankImpPERSampler.fal
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -142,9 +142,10 @@ class RankImpPERSampler(RankBasedSampler):
         super().resort()
         self._version += 1
 
-    @RankBasedSampler.alpha.setter
+    # mypy types a property taken off its class as a function (python/mypy#5936, #16426): false positives
+    @RankBasedSampler.alpha.setter  # type: ignore[attr-defined]
     def alpha(self, value: float) -> None:
-        RankBasedSampler.alpha.fset(self, value)
+        RankBasedSampler.alpha.fset(self, value)  # type: ignore[attr-defined]
         self._harmonic = self._harmonic_numbers()
 
     @property
@@ -237,7 +238,8 @@ class RankImpPERSampler(RankBasedSampler):
             )
         super()._load_rank_state(state)
         self._harmonic = self._harmonic_numbers()
-        self._swept = None if state["swept"] is None else tuple(np.array(a) for a in state["swept"])
+        swept = None if state["swept"] is None else tuple(np.array(a) for a in state["swept"])
+        self._swept = cast("tuple[np.ndarray, np.ndarray] | None", swept)  # the saved pair
         self._published, self._version = None, self._version + 1
 
     def __repr__(self) -> str:

@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -123,6 +123,8 @@ class ImpPERSampler(PrioritizedSampler):
     """
 
     _IMPPER_SCHEMA_VERSION = 2  # 2: each slot's latest measured fresh priority
+    # PrioritizedSampler's property (untyped here): (raw max priority, its slot), None before a write
+    _max_priority: tuple[Any, Any]
 
     def __init__(
         self,
@@ -281,13 +283,13 @@ class ImpPERSampler(PrioritizedSampler):
     # ----------------------------------------------------------------------------- writes
     def record_insertion(self, index: int | torch.Tensor, stamps: np.ndarray) -> None:
         """Called by :class:`TimestampWriter` with the slots it wrote and their stamps."""
-        index = np.asarray(torch.as_tensor(index).reshape(-1).cpu())
-        if index.size != stamps.size:
+        slots = np.asarray(torch.as_tensor(index).reshape(-1).cpu())
+        if slots.size != stamps.size:
             raise ValueError(
-                f"record_insertion got {index.size} indices and {stamps.size} stamps; "
+                f"record_insertion got {slots.size} indices and {stamps.size} stamps; "
                 "the storage must be 1-D (call data.reshape(-1) before extend)."
             )
-        self._timestamps.insert(index, stamps)
+        self._timestamps.insert(slots, stamps)
         self._insertion_recorded = True
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
@@ -368,7 +370,7 @@ class ImpPERSampler(PrioritizedSampler):
             stored = tree[index]
         info = {
             "stored_probability": torch.from_numpy(stored / x1),
-            "impper_state": self._state.expand(batch_size, len(IMPPER_STATE_FIELDS)),
+            "impper_state": cast(torch.Tensor, self._state).expand(batch_size, len(IMPPER_STATE_FIELDS)),
         }
         self._last_draw = torch.from_numpy(index)
         self._last_draw_version = self._last_draw._version

@@ -83,7 +83,7 @@ class GatherStorage(LazyTensorStorage):
     def _leaves(self) -> list[tuple[tuple[str, ...], torch.Tensor]] | None:
         """``(path, tensor)`` of every stored tensor, cached while the storage keeps its TensorDict
         (``load_state_dict`` and ``loads`` may replace it); ``None`` where the gather does not apply."""
-        storage = self._storage if self.initialized else None
+        storage: Any = self._storage if self.initialized else None
         cached = self.__dict__.get("_gather_leaves")
         if cached is not None and cached[0] is storage:
             return cached[1]

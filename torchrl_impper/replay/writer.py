@@ -49,6 +49,9 @@ class TimestampWriter(RoundRobinWriter):
         (6, [5, 6, 3, 4])
     """
 
+    _cursor: int  # RoundRobinWriter's properties (untyped): declared for the type checker only
+    _write_count: int
+
     def __init__(self, timestamp_key: str = TIMESTAMP_KEY, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.timestamp_key = timestamp_key
@@ -80,7 +83,7 @@ class TimestampWriter(RoundRobinWriter):
         self._stamp(data, len(data), batched=True)
         return self._unless_refused(super().extend, data)
 
-    def _unless_refused(self, write: Any, data: Any) -> int | torch.Tensor:
+    def _unless_refused(self, write: Any, data: Any) -> Any:
         """``write(data)``; if the storage refuses it, the cursor and the clock as they were.
 
         :class:`~torchrl.data.RoundRobinWriter` moves both before ``storage.set``; the entities

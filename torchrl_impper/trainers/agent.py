@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import torch
 from tensordict.nn import TensorDictModuleBase
@@ -12,6 +13,19 @@ from torchrl.objectives.utils import TargetNetUpdater
 from torchrl_impper.objectives import ImpPERLoss
 
 LossWrapper = Callable[..., ImpPERLoss]  # the replay scheme's correction: wraps a TorchRL loss
+
+
+class OptimizerLike(Protocol):
+    """What the loop and the checkpoint use of ``Agent.optimizer``: a ``torch.optim.Optimizer``,
+    or TD3's :class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates` (two of them)."""
+
+    def step(self) -> object: ...
+
+    def zero_grad(self, set_to_none: bool = True) -> None: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state_dict: dict[str, Any], /) -> None: ...
 
 
 def adam(params: Iterable[torch.Tensor], *, lr: float, eps: float) -> torch.optim.Adam:
@@ -42,6 +56,6 @@ class Agent:
     greedy_policy: TensorDictModuleBase
     exploration_step: Callable[[int], None]
     target_updater: TargetNetUpdater
-    optimizer: torch.optim.Optimizer
+    optimizer: OptimizerLike
     loss_keys: tuple[str, ...]
     grad_clip: float

@@ -351,8 +351,8 @@ def _validate_machine(cfg: Any) -> None:
         import torch  # imported here: validation of a CPU run does not need it
 
         count = torch.cuda.device_count() if torch.cuda.is_available() else 0
-        index = device.partition(":")[2]
-        index = int(index) if index.isdigit() else 0
+        suffix = device.partition(":")[2]
+        index = int(suffix) if suffix.isdigit() else 0
         _check(
             index < count,
             f"device={device} but this machine has "

@@ -34,7 +34,7 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 import tqdm
@@ -376,8 +376,8 @@ class OffPolicyTrainer:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
         result = self._result(status)
-        if status != "stopped":
-            write_finished(self.run_dir, {**result, "checkpoint": self.last_good_checkpoint.name})
+        if status != "stopped":  # done and solved have just saved: a checkpoint is set
+            write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
         return result
 
     def _result(self, status: str) -> dict[str, Any]:
@@ -392,7 +392,7 @@ class OffPolicyTrainer:
             self._final_evaluation()
         self._save()
         result = self._result("done")
-        write_finished(self.run_dir, {**result, "checkpoint": self.last_good_checkpoint.name})
+        write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
         return result
 
     def _final_evaluation(self) -> None:
@@ -540,5 +540,5 @@ def _scalar(value: Any) -> float:
     return float(value is not None) if value is None or isinstance(value, str) else float(value)
 
 
-def _next_multiple(frames: int, every: int) -> int:
+def _next_multiple(frames: int, every: int) -> float:
     return (frames // every + 1) * every if every else math.inf

@@ -20,10 +20,10 @@ import os
 import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from hydra.errors import HydraException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from torchrl_impper.trainers.checksums import CHECKSUMS
@@ -89,7 +89,8 @@ def _changes(before: DictConfig, after: DictConfig) -> list[tuple[str, Any, Any]
 def own_overrides(run_dir: Path) -> list[str]:
     """The overrides the run in ``run_dir`` was started with (a ``resume=`` among them dropped:
     runs resumed before this module kept it there)."""
-    return [o for o in OmegaConf.load(run_dir / SAVED_OVERRIDES) if override_key(o) != "resume"]
+    overrides = cast(ListConfig, OmegaConf.load(run_dir / SAVED_OVERRIDES))  # Hydra's overrides.yaml: a list
+    return [o for o in overrides if override_key(o) != "resume"]
 
 
 def _composed(compose: Callable[[Sequence[str]], DictConfig], overrides: Sequence[str]) -> DictConfig:
@@ -166,7 +167,7 @@ def restored_config(cfg: DictConfig, run_dir: Path, task: Sequence[str]) -> tupl
     """
     given = list(task)[len(own_overrides(run_dir)) :]
     saved = OmegaConf.load(run_dir / SAVED_CONFIG)
-    restored = OmegaConf.merge(cfg, saved)
+    restored = cast(DictConfig, OmegaConf.merge(cfg, saved))  # cfg is a DictConfig: so is the merge
     for name in REPLAY_COMPONENTS:
         restored.replay[name] = saved.replay[name]
     changed = []

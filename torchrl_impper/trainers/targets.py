@@ -18,12 +18,19 @@ new tensors; the lists are rebuilt when their first source is no longer the loss
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torchrl.objectives import HardUpdate, SoftUpdate
 
 
 class _CachedPairs:
     """The (source, target) storage lists of an initialised TorchRL ``TargetNetUpdater``."""
+
+    # what the mixin reads of TorchRL's TargetNetUpdater (untyped): declared for the type checker only
+    _sources: Any
+    _targets: Any
+    initialized: bool
 
     def _pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         first = next(iter(self._sources.values(True, True)))
@@ -57,6 +64,8 @@ class ForeachSoftUpdate(_CachedPairs, SoftUpdate):
 
 class ForeachHardUpdate(_CachedPairs, HardUpdate):
     """TorchRL's :class:`~torchrl.objectives.HardUpdate`; the steps between copies only count."""
+
+    counter: int  # HardUpdate's step counter (set in its __init__)
 
     def step(self) -> None:
         self._check_initialised()
