@@ -1,4 +1,4 @@
-"""``scripts/gpu_check.sh``: fails fast without CUDA; its CPU dry run writes the whole results file."""
+"""``benchmarks/gpu_check.sh``: fails fast without CUDA; its CPU dry run writes the whole results file."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "gpu_check.sh"
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "gpu_check.sh"
 
 
 def gpu_check(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

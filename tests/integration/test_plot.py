@@ -1,4 +1,4 @@
-"""``scripts/plot.py`` and the data-utilization summary on a user's own (tiny) Hydra sweep."""
+"""``studies/plot.py`` and the data-utilization summary on a user's own (tiny) Hydra sweep."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from tests.integration.helpers import cli
 from torchrl_impper.analysis.runs import find_runs, group_runs
 
-SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+STUDIES = Path(__file__).resolve().parents[2] / "studies"
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def sweep(tmp_path_factory) -> Path:
 def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_path):
     out = tmp_path / "figures" / "curves.png"
     proc = subprocess.run(
-        [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--out", str(out), "--reps", "50"],
+        [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--out", str(out), "--reps", "50"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -47,7 +47,7 @@ def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_pat
 
 def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path):
     out = tmp_path / "curves.png"
-    command = [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--out", str(out), "--reps", "20"]
+    command = [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--out", str(out), "--reps", "20"]
     proc = subprocess.run([*command, "--reference", "CartPole-v1:per=475"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(out.with_suffix(".json").read_text())["references"] == [["CartPole-v1", "per", 475.0]]
@@ -57,7 +57,7 @@ def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path)
 
 def test_plot_script_names_a_missing_metric(sweep):
     proc = subprocess.run(
-        [sys.executable, str(SCRIPTS / "plot.py"), str(sweep), "--metric", "eval/nope"],
+        [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--metric", "eval/nope"],
         capture_output=True,
         text=True,
         timeout=120,
@@ -68,7 +68,7 @@ def test_plot_script_names_a_missing_metric(sweep):
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("data_utilization", SCRIPTS / "data_utilization.py")
+    spec = importlib.util.spec_from_file_location("data_utilization", STUDIES / "data_utilization.py")
     module = sys.modules["data_utilization"] = importlib.util.module_from_spec(spec)  # dataclasses need it
     spec.loader.exec_module(module)
     return module

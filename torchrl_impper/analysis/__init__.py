@@ -1,4 +1,4 @@
-"""Reading run folders and aggregating results: the tools behind ``scripts/`` studies and plots."""
+"""Reading run folders and aggregating results: the tools behind ``studies/`` and plots."""
 
 from torchrl_impper.analysis.machine import environment, rss_bytes
 

@@ -405,7 +405,7 @@ class OffPolicyTrainer:
     def start_cadence(self) -> None:
         """Sets the next log, evaluation and checkpoint frames from the counters and starts the
         clocks, as :meth:`train` does before its first batch (a script that feeds batches to
-        :meth:`_iteration` itself, such as ``scripts/bench_speed.py``, calls it first)."""
+        :meth:`_iteration` itself, such as ``benchmarks/bench_speed.py``, calls it first)."""
         c = self.cadence
         self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
         self._estimated = False

@@ -3,9 +3,9 @@
 The venv gets this checkout (``pip install -e ".[dev]"``) together with the requirements given,
 resolved in one pip call, so the set is whatever pip picks within pyproject.toml's ranges:
 
-    python scripts/compat_check.py                                   # the newest set the ranges allow
-    python scripts/compat_check.py -c constraints.txt                # the pinned set (CI's)
-    python scripts/compat_check.py torch==2.15.0 torchrl==0.15.0 tensordict==0.15.7 torchvision==0.29.2
+    python tools/compat_check.py                                   # the newest set the ranges allow
+    python tools/compat_check.py -c constraints.txt                # the pinned set (CI's)
+    python tools/compat_check.py torch==2.15.0 torchrl==0.15.0 tensordict==0.15.7 torchvision==0.29.2
 
 It writes ``docs/results/compat/<name>.json``: the versions pip installed, pytest's counts, the
 date, the machine and the command, for the table in docs/compatibility.md. The machine's own pip

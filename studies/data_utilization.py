@@ -8,17 +8,17 @@ seed by seed so that a partial study stays balanced. ``--jobs`` runs that many a
 runners started later on the same runs directory share the remaining work (a lock per run). Each
 ``done.json`` records the run's wall-clock, command, machine, versions, commit and load average.
 
-    python scripts/data_utilization.py run --jobs 2                  # every cell, 10 seeds
-    python scripts/data_utilization.py run --cells cartpole --seeds 0 1
-    python scripts/data_utilization.py report                       # tables + figures
+    python studies/data_utilization.py run --jobs 2                  # every cell, 10 seeds
+    python studies/data_utilization.py run --cells cartpole --seeds 0 1
+    python studies/data_utilization.py report                       # tables + figures
 
 Issue #12's regime search (docs/results.md section 6B) keeps its runs in the repository, so these
 resume it and regenerate its report (``--replays oracle`` for stage B2):
 
-    python scripts/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
+    python studies/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
         acrobot_spl32 acrobot_spl8 acrobot_spl2 minatar_breakout --seeds 0 1 2 --jobs 2 \
         --runs-dir docs/results/regime_search_runs
-    python scripts/data_utilization.py report --runs-dir docs/results/regime_search_runs \
+    python studies/data_utilization.py report --runs-dir docs/results/regime_search_runs \
         --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 acrobot_spl32 acrobot_spl8 \
         acrobot_spl2 minatar_breakout --out docs/results/regime_search.json
 

@@ -30,13 +30,13 @@ load average included; see docs/benchmarks.md, "The frame memory"):
 
 ::
 
-    python scripts/frame_memory.py sizes --frames 1000
-    python scripts/frame_memory.py timing --capacity 20000 --repeats 5
-    python scripts/frame_memory.py write --capacity 4000 --before cb76908
-    python scripts/frame_memory.py peak --frames 6000
-    python scripts/frame_memory.py full --capacity 1000000
-    python scripts/frame_memory.py dumps --capacity 200000
-    python scripts/frame_memory.py shortened --run-dir runs/atari_shortened
+    python benchmarks/frame_memory.py sizes --frames 1000
+    python benchmarks/frame_memory.py timing --capacity 20000 --repeats 5
+    python benchmarks/frame_memory.py write --capacity 4000 --before cb76908
+    python benchmarks/frame_memory.py peak --frames 6000
+    python benchmarks/frame_memory.py full --capacity 1000000
+    python benchmarks/frame_memory.py dumps --capacity 200000
+    python benchmarks/frame_memory.py shortened --run-dir runs/atari_shortened
 """
 
 from __future__ import annotations

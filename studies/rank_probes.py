@@ -12,31 +12,31 @@ law :math:`p` it records
 * ``q_ape_stored``: :math:`|p_j - q_j| / q_j`, rank-based PER's own stale law, for contrast.
 
 Training is split into three equal stages (Table 3). The proportional estimator's error on the
-same tasks and stages is section 2a of docs/results.md (``scripts/priority_probes.py``, column
+same tasks and stages is section 2a of docs/results.md (``studies/priority_probes.py``, column
 "q_j (Imp-PER)"). The probe uses its own generator and only reads the buffer.
 
-    python scripts/rank_probes.py                  # cartpole and inverted_pendulum, seed 0
-    python scripts/rank_probes.py --report-only
+    python studies/rank_probes.py                  # cartpole and inverted_pendulum, seed 0
+    python studies/rank_probes.py --report-only
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import tempfile
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
+from probing import train_probed
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
 from torchrl_impper.replay.rank_impper import sketch_ranks
-from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
-TASKS = {  # the settings of scripts/priority_probes.py, so that the stages line up
+TASKS = {  # the settings of studies/priority_probes.py, so that the stages line up
     "cartpole": (["env=cartpole", "collector.total_frames=15000", "algo.eps_frames=5000"], 230),
     "inverted_pendulum": (
         ["experiment=small_ddpg", "env=inverted_pendulum", "collector.total_frames=10000"],
@@ -76,40 +76,18 @@ def probe(trainer: OffPolicyTrainer, rng: np.random.Generator, draws: int) -> di
     }
 
 
-class ProbedTrainer(OffPolicyTrainer):
-    """The real trainer, probed every ``probe_every`` gradient steps."""
-
-    def __init__(self, cfg, run_dir: Path, probe_every: int, draws: int) -> None:
-        super().__init__(cfg, run_dir)
-        self.probe_every, self.draws = probe_every, draws
-        self.probe_rng = np.random.default_rng(cfg.seed + 12345)
-        self.records: list[dict] = []
-
-    def train_step(self) -> dict[str, float]:
-        logs = super().train_step()
-        if self.counters.updates % self.probe_every == 0:
-            with torch.no_grad():
-                self.records.append(probe(self, self.probe_rng, self.draws))
-        return logs
-
-
 def run_task(task: str, seed: int, args: argparse.Namespace, out: Path) -> dict:
     overrides, probe_every = TASKS[task]
     overrides = [*overrides, "replay=impper_rank", f"seed={seed}", *args.extra]
     overrides += ["eval.stop_return=null", "checkpoint.every_frames=0", "progress=false"]
-    cfg = compose_job(overrides)
-    with tempfile.TemporaryDirectory() as tmp:
-        trainer = ProbedTrainer(cfg, Path(tmp), probe_every, args.draws)
-        result = trainer.train()
-    if trainer.stop_signal is not None:
-        raise SystemExit(f"{task}: stopped by signal {trainer.stop_signal}; nothing recorded")
+    _, result, records = train_probed(overrides, probe_every, partial(probe, draws=args.draws), label=task)
     record = {
         "task": task,
         "seed": seed,
         "overrides": overrides,
         "probe_every": probe_every,
         "final_eval_return": result["eval_return"],
-        "probes": trainer.records,
+        "probes": records,
     }
     out.write_text(json.dumps(record))
     return record

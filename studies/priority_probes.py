@@ -27,10 +27,10 @@ always sweeps everything, so the errors are against the exact values); a finishe
 is not redone. The third table compares the sum's MAPE over all probes at each :math:`f` with
 :math:`f = 1`.
 
-    python scripts/priority_probes.py                         # cartpole, inverted_pendulum, pong
-    python scripts/priority_probes.py --tasks cartpole --features timestamp
-    python scripts/priority_probes.py --features timestamp --sweep-fractions 1 0.3 0.1
-    python scripts/priority_probes.py --report-only
+    python studies/priority_probes.py                         # cartpole, inverted_pendulum, pong
+    python studies/priority_probes.py --tasks cartpole --features timestamp
+    python studies/priority_probes.py --features timestamp --sweep-fractions 1 0.3 0.1
+    python studies/priority_probes.py --report-only
 """
 
 from __future__ import annotations
@@ -38,15 +38,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import tempfile
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 import torch
+from probing import train_probed
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
-from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,23 +124,6 @@ def probe(trainer: OffPolicyTrainer, rng: np.random.Generator, draws: int, batch
     }
 
 
-class ProbedTrainer(OffPolicyTrainer):
-    """The real trainer, probed every ``probe_every`` gradient steps after the first sweep."""
-
-    def __init__(self, cfg, run_dir: Path, probe_every: int, draws: int, batches: int) -> None:
-        super().__init__(cfg, run_dir)
-        self.probe_every, self.draws, self.batches = probe_every, draws, batches
-        self.probe_rng = np.random.default_rng(cfg.seed + 12345)
-        self.records: list[dict] = []
-
-    def train_step(self) -> dict[str, float]:
-        logs = super().train_step()
-        if self.counters.updates % self.probe_every == 0:
-            with torch.no_grad():
-                self.records.append(probe(self, self.probe_rng, self.draws, self.batches))
-        return logs
-
-
 def run_task(
     task: str, feature: str, fraction: float, seed: int, args: argparse.Namespace, out: Path
 ) -> dict:
@@ -154,12 +137,12 @@ def run_task(
         *args.extra,
     ]
     overrides += ["eval.stop_return=null", "checkpoint.every_frames=0", "progress=false"]
-    cfg = compose_job(overrides)
-    with tempfile.TemporaryDirectory() as tmp:
-        trainer = ProbedTrainer(cfg, Path(tmp), args.probe_every or probe_every, args.draws, args.batches)
-        result = trainer.train()
-    if trainer.stop_signal is not None:  # stopped early: not a finished run, record nothing
-        raise SystemExit(f"{task} {feature}: stopped by signal {trainer.stop_signal}; nothing recorded")
+    cfg, result, records = train_probed(
+        overrides,
+        args.probe_every or probe_every,
+        partial(probe, draws=args.draws, batches=args.batches),
+        label=f"{task} {feature}",
+    )
     record = {
         "task": task,
         "feature": feature,
@@ -169,7 +152,7 @@ def run_task(
         "probe_every": probe_every,
         "batch_size": cfg.replay.batch_size,
         "final_eval_return": result["eval_return"],
-        "probes": trainer.records,
+        "probes": records,
     }
     out.write_text(json.dumps(record))
     return record

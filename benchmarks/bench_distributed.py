@@ -19,8 +19,8 @@ evenly among the workers; ``--train-rounds 0`` skips the training runs.
 
 Medians over rounds, and medians of per-round ratios to ``local``.
 
-    python scripts/bench_distributed.py
-    python scripts/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
+    python benchmarks/bench_distributed.py
+    python benchmarks/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
         --out docs/results/bench_distributed_fpb100.json
 """
 
@@ -167,7 +167,7 @@ def main() -> None:
         train_times = measure_training(args, Path(tmp)) if args.train_rounds else {}
     ray.shutdown()
     results = {
-        "command": "python scripts/bench_distributed.py "
+        "command": "python benchmarks/bench_distributed.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
         "environment": environment("ray"),
         "torch_threads": 1,

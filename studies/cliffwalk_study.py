@@ -17,8 +17,8 @@ The results file keeps every run and is rewritten after each one, so the study r
 stopped: a (scheme, n, seed) already in it is not run again. The summary (bootstrap CIs) is
 written at the end; ``--seeds`` with no new work only rewrites it.
 
-    python scripts/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
-    python scripts/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
+    python studies/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
+    python studies/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
         --out docs/results/rank_study/cliffwalk.json          # issue #36
 """
 

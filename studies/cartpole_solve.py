@@ -6,7 +6,7 @@ whether it solved, the final greedy return and the mean per-call timings the tra
 (sample / priority update / learner / sum model / collect). A run whose result is already in the
 results file is not redone. Writes ``docs/results/cartpole_solve.json``.
 
-    python scripts/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
+    python studies/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ median of per-round ratios to PER and to native PER.
 ``native_per`` is TorchRL's own PER path, the baseline a user of plain TorchRL compares with: the
 ``per`` trainer with its loss unwrapped, TorchRL's ``DQNLoss`` reading ``priority_weight`` itself
 (``use_prioritized_weights=True``, ``reduction="mean"``); ``per`` runs PER through
-``ImpPERLoss(correction="per")``. ``scripts/native_cost.py`` measures the same baseline in a plain
+``ImpPERLoss(correction="per")``. ``benchmarks/native_cost.py`` measures the same baseline in a plain
 TorchRL loop without the trainer.
 
 Imp-PER's sweeps: the first step (untimed, before the rounds) sweeps; inside the rounds the
@@ -20,10 +20,11 @@ runs) is timed apart, ``--sweep-repeats`` times per ``--sweep-fractions`` value.
 ``impper+sweep`` adds the median sweep / K (``replay.refit_every``) to every round: the sweep
 amortised per step. The oracle's refreshes (every R steps) stay inside its rounds.
 
-    python scripts/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
-    python scripts/loop_cost.py --rounds 9 --updates 50 --cases pong:32 --out docs/results/loop_cost_pong.json
-    python scripts/loop_cost.py --cases pong:32 --kinds per native_per impper --sweep-fractions 1 0.3 0.1
-    python scripts/loop_cost.py --device cuda --cases pong:32 --kinds per native_per impper  # on a GPU
+    python benchmarks/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
+    python benchmarks/loop_cost.py --rounds 9 --updates 50 --cases pong:32 \
+        --out docs/results/loop_cost_pong.json
+    python benchmarks/loop_cost.py --cases pong:32 --kinds per native_per impper --sweep-fractions 1 0.3 0.1
+    python benchmarks/loop_cost.py --device cuda --cases pong:32 --kinds per native_per impper  # on a GPU
 """
 
 from __future__ import annotations

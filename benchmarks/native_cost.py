@@ -9,7 +9,7 @@ hyperparameters (the Hydra config's, ``configs/``):
   default ``RoundRobinWriter``) and the bare ``DQNLoss`` reading ``priority_weight`` itself
   (``use_prioritized_weights=True``, ``reduction="mean"``);
 * ``per_wrapper``: the same buffer, the loss through ``ImpPERLoss(correction="per")`` (the ``per``
-  column of ``scripts/loop_cost.py``);
+  column of ``benchmarks/loop_cost.py``);
 * ``impper``: ``TensorDictReplayBuffer(LazyTensorStorage, ImpPERSampler, TimestampWriter)``,
   ``ImpPERLoss(DQNLoss)`` and ``ImpPERSchedule.step()`` every iteration.
 
@@ -35,22 +35,22 @@ from ``PrioritizedSampler``), of ``ImpPERLoss(DQNLoss)`` (an ``ImpPERSampler`` b
 inner loss with ``reduction="none"`` and a plain ``.mean()`` (what any wrapper pays at least), on
 one fixed batch each, in interleaved blocks.
 
-    python scripts/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
-    python scripts/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
+    python benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
+    python benchmarks/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
 
 A task names its config overrides (``TASKS``); the agent is the trainers' own for its
 ``algo`` (``trainers/build.py:AGENTS``), so ``walker`` (``experiment=paper_mujoco``) times
 ``DDPGLoss`` the same three ways, its ``loss_actor`` and ``loss_value`` summed for backward (the
 wrapper's Imp-PER weights on the critic only, as the preset has them):
 
-    python scripts/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
+    python benchmarks/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
         --loss-calls 150 --out docs/results/native_cost_ddpg.json
 
 ``--compile`` runs every candidate's forward + backward through ``torch.compile``, as the trainers'
 ``compile.compile=true`` does (compiled before the timed rounds), so the wrapper's overhead is taken
 against TorchRL's loss compiled the same way:
 
-    python scripts/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
+    python benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
         --out docs/results/native_cost_compiled.json
 """
 
