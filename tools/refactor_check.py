@@ -49,6 +49,7 @@ json.dump(out, open(sys.argv[1], "w"), sort_keys=True, default=str)
 """
 RUNS = [
     *([f"replay={r}"] for r in ("uniform", "per", "oracle", "impper", "impper_sn", "laber")),
+    *([f"replay={r}"] for r in ("per_rank", "impper_rank", "oracle_rank")),
     *(["algo=" + a, "env=inverted_pendulum", "replay=impper"] for a in ("ddpg", "td3", "sac")),
     ["env=minatar_breakout", "replay=impper"],
     ["replay=impper", "replay.n_steps=3"],

@@ -29,7 +29,6 @@ from torchrl_impper.objectives import (
 )
 from torchrl_impper.replay import (
     IMPPER_STATE_FIELDS,
-    REPLAY_KINDS,
     CheckedPrioritizedSampler,
     FrameStorage,
     GatherStorage,
@@ -44,10 +43,9 @@ from torchrl_impper.replay import (
     TDSumModel,
     TimestampWriter,
     impper_state,
-    make_replay_buffer,
-    make_schedule,
     sweep_td_error,
 )
+from torchrl_impper.schemes import REPLAY_KINDS, make_replay_buffer, make_schedule
 
 __version__ = _version("torchrl-impper")
 

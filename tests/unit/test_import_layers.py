@@ -44,3 +44,20 @@ def test_no_subpackage_imports_one_that_imports_it_back():
     cycles = sorted((a, b) for a, targets in edges.items() for b in targets if a in reachable(b))
     assert not cycles, f"import cycles between subpackages: {cycles}"
     assert "trainers" in edges and "envs" not in edges  # the scan sees the package
+
+
+def test_replay_reads_no_config_files():
+    """``replay/`` holds TorchRL components only: nothing in it imports Hydra, OmegaConf or the
+    config folder's location (``schemes.py``, above it, turns a scheme's config into its objects)."""
+
+    def reads_configs(module: str) -> bool:
+        return module == "torchrl_impper.config_nodes" or module.split(".")[0] in ("hydra", "omegaconf")
+
+    found = []
+    for path in (PACKAGE / "replay").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            names += [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            found += [(path.name, name) for name in names if reads_configs(name)]
+    assert not found, f"replay/ imports config machinery: {found}"
+    assert (PACKAGE / "schemes.py").is_file()

@@ -1,7 +1,6 @@
 """Replay: writer (clock, timestamps) -> storage (GatherStorage; FrameStorage: image frames once, uint8) ->
 sampler (PER; owns the estimator of Z~) -> schedule."""
 
-from torchrl_impper.replay.baselines import REPLAY_KINDS, make_replay_buffer, make_schedule, scheme_config
 from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
@@ -21,7 +20,6 @@ from torchrl_impper.replay.timestamps import SlotTimestamps
 from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
 
 __all__ = [
-    "REPLAY_KINDS",
     "TIMESTAMP_KEY",
     "IMPPER_STATE_FIELDS",
     "CheckedPrioritizedSampler",
@@ -40,8 +38,5 @@ __all__ = [
     "TDSumModel",
     "TimestampWriter",
     "impper_state",
-    "make_replay_buffer",
-    "make_schedule",
-    "scheme_config",
     "sweep_td_error",
 ]

@@ -13,8 +13,9 @@
     cfg.compile                          -> the learner's gradient step, eager or compiled (update.py)
     cfg.collector                        -> TorchRL Collector, here or on Ray workers
 
-The replay nodes are ``_target_`` configs (``configs/replay/<scheme>.yaml``) built with
-``hydra.utils.instantiate``: nothing here knows which scheme it builds. ``replay.backend`` and
+The replay nodes are ``_target_`` configs (``configs/replay/<scheme>.yaml``) built by
+:mod:`torchrl_impper.schemes`, the route ``make_replay_buffer`` takes too: nothing here knows
+which scheme it builds. ``replay.backend`` and
 ``collector.backend`` pick a builder from :data:`REPLAY_BUILDERS` and :data:`COLLECTOR_BUILDERS`,
 so the Ray mode is another way to build the same parts and the loop never asks which mode runs.
 """
@@ -28,7 +29,6 @@ from functools import partial
 from typing import Any
 
 import torch
-from hydra.utils import instantiate
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.checkpoint import GlobalRNGState
@@ -49,8 +49,8 @@ from torchrl_impper.distributed.runtime import ray_init_config
 from torchrl_impper.envs import env_kind, make_env
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.schedule import ReplaySchedule
+from torchrl_impper.schemes import buffer_components, build_component, build_schedule
 from torchrl_impper.trainers.agent import Agent
-from torchrl_impper.trainers.config import BUFFER_COMPONENTS
 from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.sac import make_sac_agent
@@ -176,11 +176,10 @@ def build(cfg: DictConfig) -> Parts:
     rc = cfg.replay
     env = make_env(cfg.env, seed=cfg.seed, num_envs=cfg.collector.num_envs)
     eval_env = make_env(cfg.env, seed=cfg.seed + cfg.eval.env_seed_offset, train=False)
-    agent = AGENTS[cfg.algo.name](cfg, env, _component(rc, "loss"))
+    agent = AGENTS[cfg.algo.name](cfg, env, build_component(rc, "loss"))
     agent.loss.to(device)
     replay, shutdown = REPLAY_BUILDERS[rc.backend](cfg, agent.loss.loss_module.tensor_keys.done)
-    made = _component(rc, "schedule")
-    schedule = made(replay, agent.loss.td_error) if isinstance(made, _Named) else made
+    schedule = build_schedule(rc, replay, agent.loss.td_error)
     beta_scheduler = None
     if hasattr(replay.sampler, "beta"):
         col = cfg.collector
@@ -196,26 +195,6 @@ def build(cfg: DictConfig) -> Parts:
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
 
-class _Named:
-    """A partial component (``_partial_: true``): calling it builds the object, and a bad value
-    raises a ``ValueError`` that names the config node."""
-
-    def __init__(self, path: str, made: partial) -> None:
-        self.path, self.made = path, made
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        try:
-            return self.made(*args, **kwargs)
-        except ValueError as err:
-            raise ValueError(f"{self.path}: {err}") from err
-
-
-def _component(replay_cfg: DictConfig, name: str) -> Any:
-    """``replay.<name>`` instantiated: an object, or (``_partial_: true``) a :class:`_Named`."""
-    made = instantiate(replay_cfg[name])
-    return _Named(f"replay.{name}", made) if isinstance(made, partial) else made
-
-
 # ----------------------------------------------------------------------------- replay builders
 def _buffer_arguments(cfg: DictConfig, done_key: Any) -> dict[str, Any]:
     """Storage, sampler and writer as constructors (the buffer calls them), the batch size, and
@@ -226,7 +205,7 @@ def _buffer_arguments(cfg: DictConfig, done_key: Any) -> dict[str, Any]:
     ``replay.capacity`` slots in place of ``replay.storage``: each frame once, as ``uint8``,
     the stacks rebuilt on every read."""
     rc = cfg.replay
-    arguments = {name: instantiate(rc[name]) for name in BUFFER_COMPONENTS}
+    arguments = buffer_components(rc)
     frames = env_kind(cfg.env).stored_frames
     if rc.memory == "frames" and frames is not None:
         arguments["storage"] = partial(

@@ -37,14 +37,12 @@ from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler
 from torchrl_impper.replay.checks import check_sweep_fraction
+from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 BACKENDS = ("local", "ray")
 MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
-# the replay nodes the trainer instantiates; the first three are built by the buffer itself
-REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
-BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The replay schemes compared, for code that builds them without the Hydra app.
+"""Replay schemes: the one route from a scheme's config to its buffer, its schedule and its loss.
 
 =========  =============================  =========================  ==============================
 scheme     sampler                        schedule                   loss correction
@@ -25,11 +25,14 @@ oracle_rank  ``RankBasedSampler``   fresh ranks every R steps   ``"per"`` (rank 
 checked (:mod:`torchrl_impper.replay.prioritized`).
 
 A scheme is one file, ``configs/replay/<name>.yaml`` on ``configs/replay/base.yaml``: ``_target_``
-nodes for its storage, sampler, writer, schedule and loss. The trainer composes it with Hydra;
-:func:`make_replay_buffer` and :func:`make_schedule` read the same file (:func:`scheme_config`)
-and build its nodes with ``hydra.utils.instantiate``, so a new scheme is one YAML file (and its
-classes) for both. Every scheme writes with :class:`TimestampWriter`, so every stored item carries
-its timestamp and the clock is checkpointed the same way whatever the scheme.
+nodes for its storage, sampler, writer, schedule and loss. Whatever composed the node (the
+trainer's Hydra app, or :func:`scheme_config` for :func:`make_replay_buffer` and
+:func:`make_schedule`), it reaches its objects here: :func:`buffer_components` (the constructors
+a TorchRL buffer calls), :func:`build_schedule` and :func:`build_component` (the loss), each with
+``hydra.utils.instantiate``, so a new scheme is one YAML file (and its classes) for every caller,
+and nothing below this module reads a config file. Every scheme writes with
+:class:`TimestampWriter`, so every stored item carries its timestamp and the clock is
+checkpointed the same way whatever the scheme.
 """
 
 from __future__ import annotations
@@ -46,6 +49,10 @@ from torchrl.data import Storage, TensorDictReplayBuffer
 
 from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn
+
+# a scheme's nodes; TorchRL's buffer builds the first three itself (they are ``_partial_``)
+REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
+BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
 
 SCHEMES_DIR = Path(CONFIG_DIR) / "replay"
 REPLAY_KINDS = tuple(sorted(path.stem for path in SCHEMES_DIR.glob("*.yaml") if path.stem != "base"))
@@ -87,6 +94,47 @@ def _interpolated(node: DictConfig, name: str) -> bool:
     """Whether ``node`` takes the shared field ``name`` (``key: ${..name}``)."""
     raw = cast("dict[str, Any]", OmegaConf.to_container(node, resolve=False))  # node: a DictConfig
     return f"${{..{name}}}" in raw.values()
+
+
+def buffer_components(replay: DictConfig, **sampler_options: Any) -> dict[str, Any]:
+    """The scheme node ``replay``'s storage, sampler and writer, as the constructors a TorchRL
+    buffer calls (each node is ``_partial_``); ``sampler_options`` go to the sampler."""
+    return {
+        "storage": instantiate(replay.storage),
+        "sampler": instantiate(replay.sampler, **sampler_options),
+        "writer": instantiate(replay.writer),
+    }
+
+
+class _Named:
+    """A partial component (``_partial_: true``): calling it builds the object, and a bad value
+    raises a ``ValueError`` that names the config node."""
+
+    def __init__(self, path: str, made: partial) -> None:
+        self.path, self.made = path, made
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return self.made(*args, **kwargs)
+        except ValueError as err:
+            raise ValueError(f"{self.path}: {err}") from err
+
+
+def build_component(replay: DictConfig, name: str, **options: Any) -> Any:
+    """``replay.<name>`` instantiated with ``options`` over the node's values: an object, or
+    (``_partial_: true``, e.g. the loss, which the algorithm calls with its TorchRL loss) a
+    constructor whose ``ValueError`` names the node."""
+    made = instantiate(replay[name], **options)
+    return _Named(f"replay.{name}", made) if isinstance(made, partial) else made
+
+
+def build_schedule(
+    replay: DictConfig, replay_buffer: Any, td_error_fn: TDErrorFn, **options: Any
+) -> ReplaySchedule:
+    """The scheme's per-step schedule, given its buffer and the loss's TD-error function;
+    ``options`` go to its class."""
+    made = build_component(replay, "schedule", **options)
+    return made(replay_buffer, td_error_fn) if isinstance(made, _Named) else made
 
 
 def make_replay_buffer(
@@ -131,10 +179,11 @@ def make_replay_buffer(
             raise ValueError(f"replay kind {kind!r}: its sampler ({sampler._target_}) takes no {name}")
     if eps is None and "eps" in sampler:
         del sampler["eps"]  # the sampler's own default
+    components = buffer_components(replay, **sampler_options)
+    if storage is not None:
+        components["storage"] = storage
     return buffer_class(
-        storage=storage if storage is not None else instantiate(replay.storage),
-        sampler=instantiate(sampler, **sampler_options),
-        writer=instantiate(replay.writer),
+        **components,
         batch_size=batch_size,
         generator=generator,
         **(buffer_options or {}),
@@ -154,5 +203,4 @@ def make_schedule(
         >>> type(make_schedule("oracle", rb, lambda batch: batch["td_error"], refresh_every=5)).__name__
         'RealPrioritySchedule'
     """
-    made = instantiate(scheme_config(kind).schedule, **options)
-    return made(replay_buffer, td_error_fn) if isinstance(made, partial) else made
+    return build_schedule(scheme_config(kind), replay_buffer, td_error_fn, **options)
