@@ -117,7 +117,7 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
         before = trainer.replay.state_dict()
         trainer.replay.empty()
         assert len(trainer.replay) == 0
-        replay_only(trainer).load(trainer.rotation.latest(), components=["replay"])
+        replay_only(trainer).load(trainer.checkpoints.rotation.latest(), components=["replay"])
         after = trainer.replay.state_dict()
         assert len(trainer.replay) == 2000
         assert torch.equal(
@@ -146,7 +146,7 @@ def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
         # the actor kept every frame written before the death (and the surviving worker's last)
         kept = len(trainer.replay)
         assert kept in (200, 205)
-        checkpoint = trainer.rotation.latest()
+        checkpoint = trainer.checkpoints.rotation.latest()
         assert int(checkpoint.name.split("-")[1]) == 200
         trainer.replay.empty()
         replay_only(trainer).load(checkpoint, components=["replay"])

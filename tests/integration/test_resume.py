@@ -277,7 +277,7 @@ def test_resume_skips_a_damaged_latest_checkpoint(part, how, straight_600, tmp_p
 def test_a_save_killed_halfway_never_becomes_the_latest(tmp_path, capsys, monkeypatch):
     train_in_process(tmp_path, stop_at=400)
     trainer = OffPolicyTrainer(compose_config(*SHORT), tmp_path)  # a live run at 400 frames
-    rotation = trainer.rotation
+    rotation = trainer.checkpoints.rotation
     saved = rotation.checkpoints()
     trainer.resume()
 

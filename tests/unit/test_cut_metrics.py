@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from torchrl_impper.trainers.resume import cut_metrics
+from torchrl_impper.trainers.checkpoints import cut_metrics
 
 
 def test_rows_after_the_checkpoint_and_a_torn_row_go(tmp_path):

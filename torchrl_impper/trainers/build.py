@@ -22,7 +22,6 @@ so the Ray mode is another way to build the same parts and the loop never asks w
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import partial
@@ -31,18 +30,11 @@ from typing import Any
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
-from torchrl.checkpoint import GlobalRNGState
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.envs import EnvBase, MultiStepTransform
 
-from torchrl_impper._torchrl_compat import (
-    collector_state,
-    load_collector_state,
-    multistep_frames,
-    set_multistep_frames,
-)
 from torchrl_impper.distributed.collector import collect, make_ray_collector
 from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
@@ -51,6 +43,7 @@ from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.replay.schedule import ReplaySchedule
 from torchrl_impper.schemes import buffer_components, build_component, build_schedule
 from torchrl_impper.trainers.agent import Agent
+from torchrl_impper.trainers.checkpoints import EnvState, checkpoint_components
 from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.sac import make_sac_agent
@@ -58,47 +51,6 @@ from torchrl_impper.trainers.td3 import make_td3_agent
 from torchrl_impper.trainers.update import GradientStep
 
 AGENTS = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent, "td3": make_td3_agent, "sac": make_sac_agent}
-
-
-class EnvState:
-    """The training environment's internal state and the collector's carried step, for an exact
-    resume. Gymnasium environments that pickle (classic control, MuJoCo) restore exactly; others
-    (ALE) restart their episode on resume, which the trainer reports."""
-
-    def __init__(self, collector: Collector) -> None:
-        self.collector = collector
-        self.restored: bool | None = None
-
-    def state_dict(self) -> dict[str, Any]:
-        try:
-            blob = pickle.dumps(collector_state(self.collector))
-        except (pickle.PicklingError, TypeError, AttributeError):
-            blob = None
-        return {"env_carrier_trajectories": blob}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restores the environment mid-episode. TorchRL's ``Collector.load_state_dict`` starts a
-        new trajectory id for a fresh episode; the episode continues here, so its counter is
-        restored as well."""
-        blob = state["env_carrier_trajectories"]
-        self.restored = blob is not None
-        if self.restored:
-            load_collector_state(self.collector, *pickle.loads(blob))
-
-
-class PendingFrames:
-    """The last ``n_steps`` frames TorchRL's ``MultiStepTransform`` holds back until their n-step
-    future arrives. Its ``state_dict`` does not keep them (a plain attribute), so a checkpoint
-    holds them here: a resumed run writes the same transitions as one that never stopped."""
-
-    def __init__(self, transform: MultiStepTransform) -> None:
-        self.transform = transform
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"frames": multistep_frames(self.transform)}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        set_multistep_frames(self.transform, state["frames"])
 
 
 @dataclass
@@ -141,24 +93,8 @@ class Parts:
         return getattr(self.replay.sampler, "diagnostics", None)
 
     def state(self) -> dict[str, Any]:
-        """The components a checkpoint holds (their names are the checkpoint's layout)."""
-        agent = self.agent
-        components = {
-            "loss": agent.loss,
-            "optimizer": agent.optimizer,
-            "policy": agent.policy,
-            "target_updater": agent.target_updater,
-            "replay": self.replay,
-            "schedule": self.schedule,
-            "rng": GlobalRNGState(),
-            **self.collection.state,
-        }
-        if self.beta_scheduler is not None:
-            components["beta_scheduler"] = self.beta_scheduler
-        n_step = [t for t in getattr(self.replay, "transform", ()) if isinstance(t, MultiStepTransform)]
-        if n_step:
-            components["n_step_frames"] = PendingFrames(n_step[0])
-        return components
+        """The components a checkpoint holds (:func:`~.checkpoints.checkpoint_components`)."""
+        return checkpoint_components(self)
 
     def close(self) -> None:
         """Stops the collector, then what the replay builder started (the Ray actor)."""

@@ -14,10 +14,10 @@ The loop is the same in every mode: with ``collector.backend=ray`` and ``replay.
 parts are TorchRL Ray workers and a replay actor (:mod:`torchrl_impper.distributed`), built by
 :mod:`.build`, and a batch the workers wrote into the actor themselves arrives as ``None``.
 
-Checkpoints: ``resume=true`` restores the newest checkpoint that loads, says which ones it
-skipped and why, and cuts the metric CSVs back to that checkpoint's frame. An error while
-training is re-raised as :class:`TrainingError`, whose message names the frame count and the
-last good checkpoint; its full traceback goes to ``<run_dir>/train.log``.
+Checkpoints (:mod:`.checkpoints`): ``resume=true`` restores the newest checkpoint that loads,
+says which ones it skipped and why, and cuts the metric CSVs back to that checkpoint's frame. An
+error while training is re-raised as :class:`TrainingError`, whose message names the frame count
+and the last good checkpoint; its full traceback goes to ``<run_dir>/train.log``.
 
 Timings per part come from TorchRL's ``timeit`` (``time/sample``, ``time/priority_update``,
 ``time/learner``, ``time/sum_model``, ``time/collect``: seconds per call).
@@ -26,8 +26,6 @@ Timings per part come from TorchRL's ``timeit`` (``time/sample``, ``time/priorit
 from __future__ import annotations
 
 import math
-import re
-import shutil
 import signal
 import sys
 import time
@@ -39,7 +37,7 @@ from typing import Any, cast
 import torch
 import tqdm
 from torchrl import timeit
-from torchrl.checkpoint import Checkpoint, CheckpointRotation
+from torchrl.checkpoint import Checkpoint
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
@@ -47,17 +45,14 @@ from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import Parts, build
-from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
+from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, last_logged
 from torchrl_impper.trainers.resume import (
-    cut_metrics,
     finished_message,
     finished_run,
     held_run_problem,
-    last_logged,
     write_finished,
 )
 
-METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
 # raised while training
 ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
@@ -140,7 +135,7 @@ class OffPolicyTrainer:
             experiment_name="metrics",
             **({"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}),
         )
-        self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=cfg.checkpoint.keep_last)
+        self.checkpoints = RunCheckpoints(self.run_dir, cfg.checkpoint.keep_last, self.say)
         self.last_good_checkpoint: Path | None = None  # the last one this run wrote or resumed from
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")
@@ -207,83 +202,34 @@ class OffPolicyTrainer:
                 self.logger.log_scalar(name, value, step=self.counters.frames)
 
     def _save(self) -> Path:
-        """Saves a checkpoint and then its ``checksums.json``, the last file written; only then is
-        the oldest beyond ``checkpoint.keep_last`` removed, so a save stopped before its checksums
-        still leaves ``keep_last`` verified checkpoints."""
-        rotation = self.rotation
-        saving = CheckpointRotation(
-            rotation.directory, keep_last=rotation.keep_last + 1, prefix=rotation.prefix
-        )
-        path = saving.save(self.checkpoint, step=self.counters.frames)
-        write_checksums(path)
-        rotation.prune()
+        """Saves a checkpoint (:meth:`~.checkpoints.RunCheckpoints.save`)."""
+        path = self.checkpoints.save(self.checkpoint, self.counters.frames)
         self.last_good_checkpoint = path
         return path
 
     def resume(self) -> Path:
-        """Restores the newest checkpoint in ``checkpoints/`` that loads and returns its path.
+        """Restores the newest checkpoint in ``checkpoints/`` that verifies and loads, and returns
+        its path (:meth:`~.checkpoints.RunCheckpoints.restore`: which ones are skipped and why,
+        fresh parts after a failed load, the metric CSVs cut back to its frame). The last logged
+        ``eval/return`` is the run's last greedy return until it evaluates again. Raises
+        ``FileNotFoundError`` when no checkpoint loads."""
+        path = self.checkpoints.restore(self._load, self._rebuild)
+        note = self.parts.collection.after_resume(self.counters.frames)
+        if note:
+            self.say(note)
+        evaluated = last_logged(self.run_dir / METRICS, "eval/return")
+        if evaluated is not None:  # the return the run last reported, until it evaluates again
+            self.last_eval_return = evaluated[1]
+        self.last_good_checkpoint = path
+        return path
 
-        Each checkpoint's files are first checked against its ``checksums.json`` (written last by
-        :meth:`_save`; :mod:`~torchrl_impper.trainers.checksums`): one with a missing, extra,
-        truncated or altered file, or without checksums, is skipped before anything of it loads,
-        with a printed reason naming the file. A checkpoint that verifies but does not load (a
-        manifest or payload this version cannot read) is also skipped, and the next older one is
-        tried on parts built afresh from the config: a failed load may have restored some
-        components already (and TorchRL's ``PrioritizedSampler.loads`` cannot load twice), so
-        nothing of it remains. TorchRL writes each checkpoint into a hidden staging folder and
-        renames it into place when complete, so a save killed halfway never becomes a
-        checkpoint; its staging folder is removed here. Every metric CSV is then cut back to the
-        loaded checkpoint's frame (:func:`~torchrl_impper.trainers.resume.cut_metrics`), and the
-        last logged ``eval/return`` is the run's last greedy return until it evaluates again.
-        Raises ``FileNotFoundError`` when no checkpoint loads.
-        """
-        directory, prefix = self.rotation.directory, self.rotation.prefix
-        for unfinished in sorted(directory.glob(f".{prefix}-*.stage-*")):
-            self.say(f"resume: removing {unfinished.name}, a save that never finished")
-            shutil.rmtree(unfinished, ignore_errors=True)
-        recognised = self.rotation.checkpoints()
-        failures = []
-        for path in sorted(directory.iterdir()) if directory.is_dir() else ():
-            if re.fullmatch(rf"{re.escape(prefix)}-\d+(\.torchrl)?", path.name) and path not in recognised:
-                problem = checksum_problem(path) if path.is_dir() else None
-                reason = "no readable checkpoint manifest" + (f"; {problem}" if problem else "")
-                self.say(f"resume: skipped {path} ({reason})")
-                failures.append(f"{path.name} ({reason})")
-        if not recognised:
-            found = f": {'; '.join(failures)}" if failures else ""
-            raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads{found}")
-        loaded_into = False  # whether a failed load may have restored some components already
-        for path in reversed(recognised):
-            problem = checksum_problem(path)
-            if problem:  # before anything of it loads
-                self.say(f"resume: skipped {path} ({problem})")
-                failures.append(f"{path.name} ({problem})")
-                continue
-            if loaded_into:
-                self.parts.close()
-                self._use(build(self.cfg))
-            try:
-                self.checkpoint.load(path)
-            except Exception as err:  # CheckpointError, or a payload that fails to parse
-                reason = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-                self.say(f"resume: skipped {path} ({reason})")
-                failures.append(f"{path.name} ({reason})")
-                loaded_into = True
-                continue
-            frames = self.counters.frames
-            self.say(f"resume: continuing from {path} ({frames} frames)")
-            files, rows = cut_metrics(self.run_dir / METRICS, frames)
-            if rows:
-                self.say(f"resume: cut {files} metric files back to frame {frames} ({rows} rows after it)")
-            note = self.parts.collection.after_resume(self.counters.frames)
-            if note:
-                self.say(note)
-            evaluated = last_logged(self.run_dir / METRICS, "eval/return")
-            if evaluated is not None:  # the return the run last reported, until it evaluates again
-                self.last_eval_return = evaluated[1]
-            self.last_good_checkpoint = path
-            return path
-        raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads: {'; '.join(failures)}")
+    def _load(self, path: Path) -> int:
+        self.checkpoint.load(path)
+        return self.counters.frames
+
+    def _rebuild(self) -> None:
+        self.parts.close()
+        self._use(build(self.cfg))
 
     def _failure(self, err: BaseException) -> str:
         """Appends ``err``'s traceback to ``train.log``; returns where training stands."""

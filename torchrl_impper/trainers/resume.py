@@ -8,8 +8,8 @@ that would change what the run computes is refused, naming the key, the run's va
 one; one that repeats the run's own value is accepted, as are the keys of
 :data:`ALLOWED_ON_RESUME`, which change how a run reports, not what it computes.
 
-On resume every metric CSV is cut back to the resumed checkpoint's frame (:func:`cut_metrics`),
-so the rows a killed run logged after its last checkpoint are not logged twice.
+What a checkpoint holds, and how the run continues from one (the newest that verifies, the metric
+CSVs cut back to its frame), is :mod:`~torchrl_impper.trainers.checkpoints`.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from torchrl_impper.trainers.checkpoints import METRICS, last_logged
 from torchrl_impper.trainers.checksums import CHECKSUMS
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS
 
@@ -42,7 +43,6 @@ SAVED_CONFIG = Path(".hydra") / "config.yaml"  # in the run folder, as Hydra wro
 SAVED_OVERRIDES = Path(".hydra") / "overrides.yaml"
 SAVED_HYDRA = Path(".hydra") / "hydra.yaml"
 FINISHED = "finished.json"  # in the run folder, written when the run has ended by its own rule
-SCALARS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 
 
 def override_key(override: str) -> str:
@@ -179,37 +179,6 @@ def restored_config(cfg: DictConfig, run_dir: Path, task: Sequence[str]) -> tupl
     return restored, changed
 
 
-def cut_metrics(scalars: Path, frames: int) -> tuple[int, int]:
-    """Cuts every metric CSV under ``scalars`` (``frame,value`` rows) back to its rows up to
-    ``frames``, the checkpoint a run resumes from: a run logs a frame's metrics before it saves
-    that frame's checkpoint, so what comes after was logged by the run that is being continued
-    and will be logged again. A torn last row (a kill while writing) goes too. Returns the files
-    cut and the rows dropped."""
-    files = rows = 0
-    for path in sorted(scalars.rglob("*.csv")) if scalars.is_dir() else ():
-        lines = path.read_text().splitlines(keepends=True)
-        kept = 0
-        for line in lines:
-            frame, comma, _ = line.partition(",")
-            if not (comma and line.endswith("\n") and frame.isdigit() and int(frame) <= frames):
-                break
-            kept += 1
-        if kept < len(lines):
-            staged = path.with_name(f".{path.name}.cut")
-            staged.write_text("".join(lines[:kept]))
-            os.replace(staged, path)
-            files, rows = files + 1, rows + len(lines) - kept
-    return files, rows
-
-
-def last_logged(scalars: Path, name: str) -> tuple[int, float] | None:
-    """The last ``(frame, value)`` row of the metric ``name`` (``eval/return``) under ``scalars``,
-    or ``None`` when it was never logged."""
-    path = scalars / f"{name}.csv"
-    rows = [line.split(",") for line in path.read_text().splitlines() if line] if path.is_file() else []
-    return (int(rows[-1][0]), float(rows[-1][1])) if rows else None
-
-
 def held_run(run_dir: Path, *, started: bool = False) -> list[str]:
     """What in ``run_dir`` shows that a run was made there: its checkpoints, metric logs and
     finished marker, and, unless this start has begun writing (``started``: Hydra's ``.hydra/``,
@@ -271,7 +240,7 @@ def finished_run(run_dir: Path) -> dict[str, Any] | None:
     }
     if budget is None or not steps or max(steps) < budget or (steps[max(steps)] / CHECKSUMS).exists():
         return None  # (a run of this version without its marker stopped before its end)
-    evaluated = last_logged(run_dir / SCALARS, "eval/return")
+    evaluated = last_logged(run_dir / METRICS, "eval/return")
     return {"status": "done", "frames": max(steps), "eval_return": evaluated[1] if evaluated else math.nan}
 
 

@@ -1,0 +1,216 @@
+"""A run's checkpoints, in one room: what one holds, how it is written, and how a run continues
+from one.
+
+* **What it holds** (:func:`checkpoint_components`): the learner (loss, optimizer, policy, target
+  updater), the memory and its schedule, the global RNG, the collector and the training
+  environment mid-episode (:class:`EnvState`), the frames TorchRL's ``MultiStepTransform`` holds
+  back (:class:`PendingFrames`), the beta annealing and the loop's counters, each under its name in
+  TorchRL's :class:`~torchrl.checkpoint.Checkpoint`.
+* **Writing** (:meth:`RunCheckpoints.save`): TorchRL's ``CheckpointRotation`` publishes the folder
+  by an atomic rename, then ``checksums.json`` is written last
+  (:mod:`~torchrl_impper.trainers.checksums`), and only then is the oldest beyond ``keep_last``
+  removed.
+* **Continuing** (:meth:`RunCheckpoints.restore`): the newest checkpoint that verifies and loads,
+  each one skipped with a printed reason, fresh parts after a failed load; then every metric CSV
+  is cut back to its frame (:func:`cut_metrics`), so nothing is logged twice.
+
+What the command line does with ``resume=true`` (the run's own config, the overrides it may
+change) is :mod:`~torchrl_impper.trainers.resume`.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import re
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
+from torchrl.collectors import Collector
+from torchrl.envs import MultiStepTransform
+
+from torchrl_impper._torchrl_compat import (
+    collector_state,
+    load_collector_state,
+    multistep_frames,
+    set_multistep_frames,
+)
+from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
+
+if TYPE_CHECKING:
+    from torchrl_impper.trainers.build import Parts
+
+METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
+
+
+class EnvState:
+    """The training environment's internal state and the collector's carried step, for an exact
+    resume. Gymnasium environments that pickle (classic control, MuJoCo) restore exactly; others
+    (ALE) restart their episode on resume, which the trainer reports."""
+
+    def __init__(self, collector: Collector) -> None:
+        self.collector = collector
+        self.restored: bool | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        try:
+            blob = pickle.dumps(collector_state(self.collector))
+        except (pickle.PicklingError, TypeError, AttributeError):
+            blob = None
+        return {"env_carrier_trajectories": blob}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores the environment mid-episode. TorchRL's ``Collector.load_state_dict`` starts a
+        new trajectory id for a fresh episode; the episode continues here, so its counter is
+        restored as well."""
+        blob = state["env_carrier_trajectories"]
+        self.restored = blob is not None
+        if self.restored:
+            load_collector_state(self.collector, *pickle.loads(blob))
+
+
+class PendingFrames:
+    """The last ``n_steps`` frames TorchRL's ``MultiStepTransform`` holds back until their n-step
+    future arrives. Its ``state_dict`` does not keep them (a plain attribute), so a checkpoint
+    holds them here: a resumed run writes the same transitions as one that never stopped."""
+
+    def __init__(self, transform: MultiStepTransform) -> None:
+        self.transform = transform
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"frames": multistep_frames(self.transform)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        set_multistep_frames(self.transform, state["frames"])
+
+
+def checkpoint_components(parts: Parts) -> dict[str, Any]:
+    """The components a checkpoint holds (their names are the checkpoint's layout)."""
+    agent = parts.agent
+    components = {
+        "loss": agent.loss,
+        "optimizer": agent.optimizer,
+        "policy": agent.policy,
+        "target_updater": agent.target_updater,
+        "replay": parts.replay,
+        "schedule": parts.schedule,
+        "rng": GlobalRNGState(),
+        **parts.collection.state,
+    }
+    if parts.beta_scheduler is not None:
+        components["beta_scheduler"] = parts.beta_scheduler
+    n_step = [t for t in getattr(parts.replay, "transform", ()) if isinstance(t, MultiStepTransform)]
+    if n_step:
+        components["n_step_frames"] = PendingFrames(n_step[0])
+    return components
+
+
+class RunCheckpoints:
+    """The checkpoints of the run in ``run_dir`` (``checkpoints/``), ``keep_last`` of them kept;
+    ``say`` prints (and logs) what :meth:`restore` skips."""
+
+    def __init__(self, run_dir: Path, keep_last: int, say: Callable[[str], None]) -> None:
+        self.run_dir, self.say = Path(run_dir), say
+        self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=keep_last)
+
+    def save(self, checkpoint: Checkpoint, frames: int) -> Path:
+        """Saves a checkpoint and then its ``checksums.json``, the last file written; only then is
+        the oldest beyond ``keep_last`` removed, so a save stopped before its checksums still
+        leaves ``keep_last`` verified checkpoints."""
+        rotation = self.rotation
+        saving = CheckpointRotation(
+            rotation.directory, keep_last=rotation.keep_last + 1, prefix=rotation.prefix
+        )
+        path = saving.save(checkpoint, step=frames)
+        write_checksums(path)
+        rotation.prune()
+        return path
+
+    def restore(self, load: Callable[[Path], int], rebuild: Callable[[], None]) -> Path:
+        """Restores the newest checkpoint that loads and returns its path. ``load(path)`` loads one
+        into the run's parts and returns its frame count; ``rebuild()`` gives the run fresh parts.
+
+        Each checkpoint's files are first checked against its ``checksums.json`` (written last by
+        :meth:`save`): one with a missing, extra, truncated or altered file, or without checksums,
+        is skipped before anything of it loads, with a printed reason naming the file. A
+        checkpoint that verifies but does not load (a manifest or payload this version cannot
+        read) is also skipped, and the next older one is tried on fresh parts: a failed load may
+        have restored some components already (and TorchRL's ``PrioritizedSampler.loads`` cannot
+        load twice), so nothing of it remains. TorchRL writes each checkpoint into a hidden
+        staging folder and renames it into place when complete, so a save killed halfway never
+        becomes a checkpoint; its staging folder is removed here. Every metric CSV is then cut
+        back to the loaded checkpoint's frame (:func:`cut_metrics`). Raises ``FileNotFoundError``
+        when no checkpoint loads.
+        """
+        directory, prefix = self.rotation.directory, self.rotation.prefix
+        for unfinished in sorted(directory.glob(f".{prefix}-*.stage-*")):
+            self.say(f"resume: removing {unfinished.name}, a save that never finished")
+            shutil.rmtree(unfinished, ignore_errors=True)
+        recognised = self.rotation.checkpoints()
+        failures = []
+        for path in sorted(directory.iterdir()) if directory.is_dir() else ():
+            if re.fullmatch(rf"{re.escape(prefix)}-\d+(\.torchrl)?", path.name) and path not in recognised:
+                problem = checksum_problem(path) if path.is_dir() else None
+                reason = "no readable checkpoint manifest" + (f"; {problem}" if problem else "")
+                self.say(f"resume: skipped {path} ({reason})")
+                failures.append(f"{path.name} ({reason})")
+        if not recognised:
+            found = f": {'; '.join(failures)}" if failures else ""
+            raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads{found}")
+        loaded_into = False  # whether a failed load may have restored some components already
+        for path in reversed(recognised):
+            problem = checksum_problem(path)
+            if problem:  # before anything of it loads
+                self.say(f"resume: skipped {path} ({problem})")
+                failures.append(f"{path.name} ({problem})")
+                continue
+            if loaded_into:
+                rebuild()
+            try:
+                frames = load(path)
+            except Exception as err:  # CheckpointError, or a payload that fails to parse
+                reason = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+                self.say(f"resume: skipped {path} ({reason})")
+                failures.append(f"{path.name} ({reason})")
+                loaded_into = True
+                continue
+            self.say(f"resume: continuing from {path} ({frames} frames)")
+            files, rows = cut_metrics(self.run_dir / METRICS, frames)
+            if rows:
+                self.say(f"resume: cut {files} metric files back to frame {frames} ({rows} rows after it)")
+            return path
+        raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads: {'; '.join(failures)}")
+
+
+def cut_metrics(scalars: Path, frames: int) -> tuple[int, int]:
+    """Cuts every metric CSV under ``scalars`` (``frame,value`` rows) back to its rows up to
+    ``frames``, the checkpoint a run resumes from: a run logs a frame's metrics before it saves
+    that frame's checkpoint, so what comes after was logged by the run that is being continued
+    and will be logged again. A torn last row (a kill while writing) goes too. Returns the files
+    cut and the rows dropped."""
+    files = rows = 0
+    for path in sorted(scalars.rglob("*.csv")) if scalars.is_dir() else ():
+        lines = path.read_text().splitlines(keepends=True)
+        kept = 0
+        for line in lines:
+            frame, comma, _ = line.partition(",")
+            if not (comma and line.endswith("\n") and frame.isdigit() and int(frame) <= frames):
+                break
+            kept += 1
+        if kept < len(lines):
+            staged = path.with_name(f".{path.name}.cut")
+            staged.write_text("".join(lines[:kept]))
+            os.replace(staged, path)
+            files, rows = files + 1, rows + len(lines) - kept
+    return files, rows
+
+
+def last_logged(scalars: Path, name: str) -> tuple[int, float] | None:
+    """The last ``(frame, value)`` row of the metric ``name`` (``eval/return``) under ``scalars``,
+    or ``None`` when it was never logged."""
+    path = scalars / f"{name}.csv"
+    rows = [line.split(",") for line in path.read_text().splitlines() if line] if path.is_file() else []
+    return (int(rows[-1][0]), float(rows[-1][1])) if rows else None
