@@ -348,3 +348,42 @@ def test_rank_based_runs_resume_exactly(replay, tmp_path):
         replay, "RankImpPERSampler"
     )
     assert logged_rows(interrupted) == logged_rows(straight)
+
+
+def test_n_step_runs_resume_exactly(tmp_path):
+    """n-step returns: the frames TorchRL's ``MultiStepTransform`` holds back for their future go
+    through the checkpoint on disk, which stores a TensorDict inside a ``state_dict`` as its nested
+    dict of tensors. A run stopped at 400 frames and resumed writes the same transitions and logs
+    every metric of the straight run, value for value."""
+    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    train_in_process(straight, "replay.n_steps=3")
+    train_in_process(interrupted, "replay.n_steps=3", stop_at=400)
+    resumed = train_in_process(interrupted, "replay.n_steps=3", "resume=true")
+    assert resumed.counters.frames == 600
+    assert logged_rows(interrupted) == logged_rows(straight)
+
+
+def test_n_step_frames_are_dropped_where_the_episodes_restart(tmp_path, capsys):
+    """Two envs (gymnasium's vector env does not pickle): the resumed run starts new episodes, so
+    the frames held back for their n-step future cannot be joined to the next batch (their windows
+    would run across the restart without a done flag). The resume drops them, says so, and the
+    first items it writes are the new batch's own, each window inside its env's new episode."""
+    args = ("replay.n_steps=3", "collector.num_envs=2")
+    train_in_process(tmp_path, *args, stop_at=400)
+    capsys.readouterr()
+    trainer = OffPolicyTrainer(compose_config(*SHORT, *args, "resume=true"), tmp_path)
+    try:
+        trainer.resume()
+        (transform,) = trainer.replay.transform
+        assert transform._buffer is None  # nothing held back from before the restart
+        out = capsys.readouterr().out
+        assert "its episode restarts; the frames held back for their 3-step future are dropped" in out
+        batch = next(iter(trainer.parts.collection.batches()))
+        written = trainer.replay.extend(batch.clone()).reshape(-1)
+        # every item written is one of the new batch's frames whose 3-step future is in it
+        expected = batch["observation"][:, :-3].reshape(-1, batch["observation"].shape[-1])
+        stored = trainer.replay.storage[written]["observation"]
+        assert len(written) == len(expected)
+        assert (stored[:, None, :] == expected[None]).all(-1).any(1).all()
+    finally:
+        trainer.close()

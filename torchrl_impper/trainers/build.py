@@ -216,11 +216,9 @@ def local_collection(
     env_state = EnvState(collector)
 
     def after_resume(frames: int) -> str | None:
-        return (
-            None
-            if env_state.restored
-            else "resume: this environment's state does not pickle; its episode restarts"
-        )
+        if env_state.restored:
+            return None
+        return "resume: this environment's state does not pickle; its episode restarts" + dropped_frames(cfg)
 
     return Collection(
         collector, lambda: iter(collector), {"collector": collector, "env_state": env_state}, after_resume
@@ -237,9 +235,16 @@ def ray_collection(
 
     def after_resume(frames: int) -> str:
         collector.collected_frames = frames
-        return "resume: the Ray collector workers start new episodes"
+        return "resume: the Ray collector workers start new episodes" + dropped_frames(cfg)
 
     return Collection(collector, lambda: collect(collector), {}, after_resume)
 
 
 COLLECTOR_BUILDERS = {"local": local_collection, "ray": ray_collection}
+
+
+def dropped_frames(cfg: DictConfig) -> str:
+    """What a resume that restarts the episodes says of the n-step frames it drops
+    (:class:`~.checkpoints.PendingFrames`)."""
+    n = cfg.replay.n_steps
+    return f"; the frames held back for their {n}-step future are dropped, not written" if n > 1 else ""

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from tensordict import TensorDict, TensorDictBase
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
 from torchrl.collectors import Collector
 from torchrl.envs import MultiStepTransform
@@ -75,16 +76,38 @@ class EnvState:
 class PendingFrames:
     """The last ``n_steps`` frames TorchRL's ``MultiStepTransform`` holds back until their n-step
     future arrives. Its ``state_dict`` does not keep them (a plain attribute), so a checkpoint
-    holds them here: a resumed run writes the same transitions as one that never stopped."""
+    holds them here: a resumed run writes the same transitions as one that never stopped.
 
-    def __init__(self, transform: MultiStepTransform) -> None:
-        self.transform = transform
+    TorchRL's checkpoint stores a TensorDict inside a ``state_dict`` as its nested dict of tensors
+    and gives the dict back, so the frames' batch size (``[T]``, or ``[num_envs, T]``) is kept
+    beside them and the TensorDict is rebuilt on load.
+
+    The frames are put back only where their episodes continue (``episodes_continue()``: the
+    environment's state, loaded before them, was restored). Where the episodes restart (an
+    environment that does not pickle, Ray workers), the next batch starts new episodes, and
+    joining the held frames to it would make n-step windows that run across the restart without
+    a done flag: they are dropped (``dropped``), and the resume line says so."""
+
+    def __init__(self, transform: MultiStepTransform, episodes_continue: Callable[[], bool]) -> None:
+        self.transform, self.episodes_continue = transform, episodes_continue
+        self.dropped = False
 
     def state_dict(self) -> dict[str, Any]:
-        return {"frames": multistep_frames(self.transform)}
+        frames = multistep_frames(self.transform)
+        return {"frames": frames, "batch_size": None if frames is None else list(frames.batch_size)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        set_multistep_frames(self.transform, state["frames"])
+        frames = state["frames"]
+        if frames is not None and not isinstance(frames, TensorDictBase):
+            if state.get("batch_size") is None:
+                raise ValueError(
+                    "n_step_frames: this checkpoint holds the pending n-step frames without their "
+                    "batch size (written before torchrl-impper kept it), so they cannot be put back "
+                    "exactly: start the run again in a new folder"
+                )
+            frames = TensorDict(frames, batch_size=state["batch_size"])
+        self.dropped = frames is not None and not self.episodes_continue()
+        set_multistep_frames(self.transform, None if self.dropped else frames)
 
 
 def checkpoint_components(parts: Parts) -> dict[str, Any]:
@@ -103,8 +126,11 @@ def checkpoint_components(parts: Parts) -> dict[str, Any]:
     if parts.beta_scheduler is not None:
         components["beta_scheduler"] = parts.beta_scheduler
     n_step = [t for t in getattr(parts.replay, "transform", ()) if isinstance(t, MultiStepTransform)]
-    if n_step:
-        components["n_step_frames"] = PendingFrames(n_step[0])
+    if n_step:  # after env_state, which the checkpoint loads first
+        env_state = parts.collection.state.get("env_state")
+        components["n_step_frames"] = PendingFrames(
+            n_step[0], episodes_continue=lambda: env_state is not None and env_state.restored is not False
+        )
     return components
 
 
