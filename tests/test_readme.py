@@ -159,6 +159,7 @@ def test_every_readme_command_is_run_by_a_test_or_said_to_need_a_cluster():
         assert (root / path).is_file()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", readme_commands())
 def test_every_readme_command_composes_and_each_job_validates_as_written(command, tmp_path):
     """As written: without ``debug=smoke``, so a budget, a batch or an env count that does not fit
@@ -171,6 +172,7 @@ def test_every_readme_command_composes_and_each_job_validates_as_written(command
         validate(compose_job(job))
 
 
+@pytest.mark.slow
 def test_the_n_step_line_trains_and_the_resume_line_continues_it(tmp_path):
     from tests.integration.helpers import cli
 

@@ -17,6 +17,7 @@ from torchrl_impper.train import sweep_jobs
 from torchrl_impper.trainers.config import validate
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("sweep", "message"),
     [
@@ -42,6 +43,7 @@ def test_a_bad_job_of_a_sweep_is_named_before_any_job_runs(sweep, message, tmp_p
     assert not any(tmp_path.iterdir())  # no multirun/ folder, no job's folder
 
 
+@pytest.mark.slow
 def test_a_refused_sweep_into_a_named_folder_does_not_make_it(tmp_path):
     named = tmp_path / "sweep"
     line = one_line_error(cli("-m", "debug=smoke", "replay.alpha=0.6,-1", f"hydra.sweep.dir={named}"))
@@ -63,6 +65,7 @@ def test_sweep_jobs_are_hydras_jobs_in_hydras_order():
     assert sweep_jobs(["-m", "--cfg", "job", "seed=0,1"]) is None  # other Hydra flags: Hydra's call
 
 
+@pytest.mark.slow
 def test_a_sweep_into_a_folder_that_holds_its_jobs_runs_is_refused(tmp_path):
     proc = cli("-m", "debug=smoke", "collector.total_frames=200", "seed=0", f"hydra.sweep.dir={tmp_path}")
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -76,6 +79,7 @@ def test_a_sweep_into_a_folder_that_holds_its_jobs_runs_is_refused(tmp_path):
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("frames", [100, 50])
 def test_a_budget_at_or_below_the_warm_up_is_refused(frames, tmp_path):
     message = (
@@ -91,6 +95,7 @@ def test_a_budget_at_or_below_the_warm_up_is_refused(frames, tmp_path):
         assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_the_mujoco_sac_preset_with_a_budget_inside_its_warm_up_is_refused(tmp_path):
     line = one_line_error(
         cli(
@@ -105,6 +110,7 @@ def test_the_mujoco_sac_preset_with_a_budget_inside_its_warm_up_is_refused(tmp_p
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this machine has a GPU")
 def test_device_cuda_without_a_gpu_is_one_line_and_no_folder(tmp_path):
     line = one_line_error(cli("debug=smoke", "device=cuda", cwd=tmp_path))
@@ -115,6 +121,7 @@ def test_device_cuda_without_a_gpu_is_one_line_and_no_folder(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["tensorboard", "wandb", "mlflow"])
 def test_a_logger_without_its_package_is_one_line_and_no_folder(backend, tmp_path):
     if importlib.util.find_spec(backend) is not None:

@@ -156,6 +156,7 @@ def test_a_missing_or_an_extra_file_is_caught(stopped_at_400, tmp_path, capsys):
     )
 
 
+@pytest.mark.slow
 def test_a_checkpoint_without_checksums_is_refused_until_vouched_for(stopped_at_400, tmp_path, capsys):
     """What torchrl-impper 0.2 wrote (no checksums.json) is not loaded unverified; the message names
     the command that vouches for it, after which it loads."""

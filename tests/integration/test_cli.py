@@ -28,6 +28,7 @@ def assert_finite_metrics(run_dir: Path) -> dict:
     return metrics
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("replay", REPLAY_SCHEMES)
 @pytest.mark.parametrize("algo", sorted(TASKS))
 def test_smoke_run_every_algo_and_replay(algo, replay, tmp_path):
@@ -43,6 +44,7 @@ def test_smoke_run_every_algo_and_replay(algo, replay, tmp_path):
     assert list((tmp_path / "checkpoints").iterdir())
 
 
+@pytest.mark.slow
 def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
     proc = cli("debug=smoke", f"hydra.run.dir={tmp_path}")
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -57,6 +59,7 @@ def test_cli_run_writes_config_metrics_and_checkpoints(tmp_path):
     assert_finite_metrics(tmp_path)
 
 
+@pytest.mark.slow
 def test_cli_sweep_two_by_two_with_the_project_joblib_preset(tmp_path):
     proc = cli(
         "-m",
@@ -79,6 +82,7 @@ def test_cli_sweep_two_by_two_with_the_project_joblib_preset(tmp_path):
     assert not [line for line in lines if line.startswith(("budget:", "done:"))]
 
 
+@pytest.mark.slow
 def test_short_pong_run(tmp_path):
     cfg = compose_config(
         "debug=smoke", "env=pong", "replay=impper", "replay.capacity=200", "eval.max_steps=100"
@@ -88,6 +92,7 @@ def test_short_pong_run(tmp_path):
     assert_finite_metrics(tmp_path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -108,6 +113,7 @@ def test_bad_input_gives_one_clear_line(args, message, tmp_path):
     assert message in proc.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -136,6 +142,7 @@ def test_a_refused_run_leaves_no_run_folder(args, message, tmp_path):
         assert message in proc.stderr and not (tmp_path / "named").exists()
 
 
+@pytest.mark.slow
 def test_type_error_is_hydras_message(tmp_path):
     proc = cli("seed=abc", f"hydra.run.dir={tmp_path}")
     assert proc.returncode != 0
@@ -185,6 +192,7 @@ def test_an_error_while_training_keeps_its_traceback(frames, checkpoint, tmp_pat
     assert "Traceback (most recent call last)" in log and "in failing_train_step" in log
 
 
+@pytest.mark.slow
 def test_the_cli_prints_the_traceback_of_an_error_while_training(tmp_path):
     code = FAIL_AFTER.format(frames=300) + (
         "OffPolicyTrainer.train_step = failing_train_step\nfrom torchrl_impper.train import main\nmain()\n"
@@ -206,6 +214,7 @@ def test_the_cli_prints_the_traceback_of_an_error_while_training(tmp_path):
 MUJOCO_TASKS = ("inverted_pendulum", "inverted_double_pendulum", "reacher", "hopper", "walker2d", "humanoid")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env", MUJOCO_TASKS)
 @pytest.mark.parametrize("algo", ["td3", "sac"])
 def test_td3_and_sac_train_on_every_mujoco_task(algo, env, tmp_path):

@@ -9,6 +9,8 @@ import torch
 from tests.integration.helpers import compose_config
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
+pytestmark = pytest.mark.slow  # every test here takes seconds (CONTRIBUTING.md, tiers)
+
 STEPS = 6
 
 

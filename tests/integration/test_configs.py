@@ -23,6 +23,7 @@ def algo_for(env: str) -> str:
     return "ddpg" if OmegaConf.load(CONFIGS / "env" / f"{env}.yaml").kind == "mujoco" else "dqn"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -135,6 +136,7 @@ def test_type_errors_fail_at_compose():
         compose_config("algo=ddpg", "algo.eps_frames=1000")
 
 
+@pytest.mark.slow
 def test_help_lists_only_the_algorithms_among_the_algo_choices():
     proc = cli("--help")
     assert proc.returncode == 0, proc.stderr[-2000:]

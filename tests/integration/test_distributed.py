@@ -19,6 +19,9 @@ from torchrl_impper.distributed import INSTALL_HINT, CollectorWorkerError
 from torchrl_impper.trainers.config import validate
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
+# every test here starts (or shares) a local Ray: seconds each (CONTRIBUTING.md, tiers)
+pytestmark = pytest.mark.slow
+
 RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
 # 2,000 CartPole frames, 900 updates: enough for the greedy policy to beat random play
 LEARN = [
@@ -76,6 +79,7 @@ def random_return(trainer: OffPolicyTrainer, episodes: int) -> float:
     return sum(returns) / len(returns)
 
 
+@pytest.mark.slow
 def test_distributed_cartpole_two_writers_one_learner(tmp_path):
     cfg = compose_config(*RAY, *LEARN)
     trainer = OffPolicyTrainer(cfg, tmp_path)
@@ -128,6 +132,7 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
         trainer.close()
 
 
+@pytest.mark.slow
 def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
     cfg = compose_config("debug=smoke", *RAY, "checkpoint.every_frames=0")
     trainer = OffPolicyTrainer(cfg, tmp_path)
@@ -155,6 +160,7 @@ def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
         trainer.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "overrides",
     [

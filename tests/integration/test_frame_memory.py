@@ -17,6 +17,8 @@ from torchrl_impper import GatherStorage
 from torchrl_impper.train import run
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
+pytestmark = pytest.mark.slow  # every test here takes seconds (CONTRIBUTING.md, tiers)
+
 SMOKE = ["debug=smoke", "eval.max_steps=100"]
 ENVS = {"pong": ["env=pong", "replay.capacity=200"], "minatar_breakout": ["env=minatar_breakout"]}
 

@@ -27,6 +27,7 @@ def test_without_cuda_it_stops_at_once_and_writes_nothing(tmp_path):
     assert not (tmp_path / "results.json").exists()
 
 
+@pytest.mark.slow
 def test_the_cpu_dry_run_writes_tests_timing_and_sweep_throughput(tmp_path):
     out = tmp_path / "results.json"
     proc = gpu_check("--device", "cpu", "--quick", "--task", "cartpole", "--out", str(out))

@@ -11,6 +11,8 @@ from tests.integration.helpers import cli
 from torchrl_impper.train import CONFIG_DIR
 from torchrl_impper.trainers.config import validate
 
+pytestmark = pytest.mark.slow  # every test here takes seconds (CONTRIBUTING.md, tiers)
+
 GRIDS = {"paper_atari_grid": (10, 150, 15_000_000), "paper_mujoco_grid": (6, 90, 1_000_000)}
 
 

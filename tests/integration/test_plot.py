@@ -24,6 +24,7 @@ def sweep(tmp_path_factory) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_path):
     out = tmp_path / "figures" / "curves.png"
     proc = subprocess.run(
@@ -45,6 +46,7 @@ def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_pat
         assert all(lo <= mid <= hi for lo, mid, hi in bands)
 
 
+@pytest.mark.slow
 def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path):
     out = tmp_path / "curves.png"
     command = [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--out", str(out), "--reps", "20"]
@@ -55,6 +57,7 @@ def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path)
     assert proc.returncode != 0 and "CartPole-v1:oracle" in proc.stderr
 
 
+@pytest.mark.slow
 def test_plot_script_names_a_missing_metric(sweep):
     proc = subprocess.run(
         [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--metric", "eval/nope"],
@@ -74,6 +77,7 @@ def study():
     return module
 
 
+@pytest.mark.slow
 def test_data_utilization_summary_on_the_sweep(sweep, study):
     groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.name").items()}
     cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0)
@@ -96,6 +100,7 @@ def test_data_utilization_summary_on_the_sweep(sweep, study):
     assert "(paper:" not in table  # a cell without Table 8 values names none
 
 
+@pytest.mark.slow
 def test_data_utilization_table_puts_the_papers_score_beside_ours(sweep, study):
     groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.name").items()}
     cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0, paper={"per": 800.0, "impper": 1360.0})

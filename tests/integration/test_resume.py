@@ -56,6 +56,7 @@ def deterministic(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items() if not k.startswith(MEASURED)}
 
 
+@pytest.mark.slow
 def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
     reference = start(straight)
@@ -127,6 +128,7 @@ def assert_each_metric_logged_once(run_dir: Path, reference: Path) -> None:
         ), name
 
 
+@pytest.mark.slow
 def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once(tmp_path):
     straight, killed = tmp_path / "straight", tmp_path / "killed"
     reference = start(straight, args=KILLED)
@@ -161,6 +163,7 @@ def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once
     assert_each_metric_logged_once(killed, straight)
 
 
+@pytest.mark.slow
 def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_path):
     """The repeated-overrides form (what scripts that resume by re-running their command give),
     with a logging cadence and a progress setting that change nothing the run computes."""
@@ -178,6 +181,7 @@ def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_p
     assert saved_config_files(run_dir) == saved
 
 
+@pytest.mark.slow
 def test_resume_needs_a_run_and_the_folder_stays_as_it_was(tmp_path):
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -245,6 +249,7 @@ def damage(path: Path, how: str) -> None:
         file.write_bytes(data[: len(data) // 2] if how == "truncate" else b"\x00 not what was saved")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("part", "how"),
     [("schedule", "truncate"), ("replay", "overwrite"), ("manifest.json", "overwrite")],
@@ -273,6 +278,7 @@ def test_resume_skips_a_damaged_latest_checkpoint(part, how, straight_600, tmp_p
     assert logged_rows(tmp_path) == logged_rows(straight_600)
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:last_cursor is None")  # saving a buffer just loaded, before a write
 def test_a_save_killed_halfway_never_becomes_the_latest(tmp_path, capsys, monkeypatch):
     train_in_process(tmp_path, stop_at=400)
@@ -308,6 +314,7 @@ def test_a_save_killed_halfway_never_becomes_the_latest(tmp_path, capsys, monkey
     assert resumed.counters.frames == 600
 
 
+@pytest.mark.slow
 def test_sub_sampled_sweeps_resume_exactly(tmp_path):
     """With sweep_fraction < 1 the subsets come from the schedule's generator: a run stopped at 400
     frames and resumed draws the subsets, and logs the sweeps' estimates, of the straight run."""
@@ -322,6 +329,7 @@ def test_sub_sampled_sweeps_resume_exactly(tmp_path):
     assert logged_rows(interrupted) == rows
 
 
+@pytest.mark.slow
 def test_a_compiled_run_resumes_exactly(tmp_path):
     """compile.compile=true (issue #32): a run stopped at 400 frames and resumed in a fresh trainer,
     which compiles its step again, logs every metric of the straight compiled run, value for value."""
@@ -333,6 +341,7 @@ def test_a_compiled_run_resumes_exactly(tmp_path):
     assert logged_rows(interrupted) == logged_rows(straight)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("replay", ["per_rank", "impper_rank"])
 def test_rank_based_runs_resume_exactly(replay, tmp_path):
     """Rank-based PER (issue #36): a run stopped at 400 frames and resumed from its checkpoint
@@ -350,6 +359,7 @@ def test_rank_based_runs_resume_exactly(replay, tmp_path):
     assert logged_rows(interrupted) == logged_rows(straight)
 
 
+@pytest.mark.slow
 def test_n_step_runs_resume_exactly(tmp_path):
     """n-step returns: the frames TorchRL's ``MultiStepTransform`` holds back for their future go
     through the checkpoint on disk, which stores a TensorDict inside a ``state_dict`` as its nested

@@ -57,6 +57,7 @@ def finished(tmp_path_factory) -> tuple[Path, str]:
     return run_dir, proc.stdout
 
 
+@pytest.mark.slow
 def test_the_end_of_the_budget_is_evaluated_and_the_end_line_says_done(finished):
     run_dir, out = finished
     evaluations = scalars(run_dir)["eval/return"]
@@ -74,6 +75,7 @@ def test_the_end_of_the_budget_is_evaluated_and_the_end_line_says_done(finished)
     }
 
 
+@pytest.mark.slow
 def test_a_new_run_into_a_finished_runs_folder_is_refused_and_changes_nothing(finished, tmp_path):
     run_dir, _ = finished
     before = snapshot(run_dir)
@@ -86,6 +88,7 @@ def test_a_new_run_into_a_finished_runs_folder_is_refused_and_changes_nothing(fi
     assert snapshot(run_dir) == before
 
 
+@pytest.mark.slow
 def test_resuming_a_finished_run_prints_its_result_and_changes_nothing(finished):
     run_dir, out = finished
     before = snapshot(run_dir)
@@ -107,6 +110,7 @@ def test_resuming_a_finished_run_prints_its_result_and_changes_nothing(finished)
     assert snapshot(run_dir) == before
 
 
+@pytest.mark.slow
 def test_a_resume_with_another_algo_names_the_group(finished):
     run_dir, _ = finished
     before = snapshot(run_dir)
@@ -137,6 +141,7 @@ main()
 """
 
 
+@pytest.mark.slow
 def test_a_stop_says_where_and_how_to_resume_and_its_folder_is_kept_for_the_resume(tmp_path):
     run_dir = tmp_path / "run"
     proc = subprocess.run(
@@ -180,6 +185,7 @@ def test_a_stop_says_where_and_how_to_resume_and_its_folder_is_kept_for_the_resu
         trainer.close()
 
 
+@pytest.mark.slow
 def test_a_folder_that_holds_no_run_takes_a_new_run(tmp_path):
     """A folder holding no run (an empty one, or other files) takes a new run."""
     (tmp_path / "notes.txt").write_text("mine")
@@ -188,6 +194,7 @@ def test_a_folder_that_holds_no_run_takes_a_new_run(tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "mine" and (tmp_path / "finished.json").exists()
 
 
+@pytest.mark.slow
 def test_a_finished_run_of_0_2_is_finished_too(finished, tmp_path):
     """0.2 wrote no finished.json and no checksums: a newest checkpoint at the budget says it."""
     run_dir = tmp_path / "run"
@@ -202,6 +209,7 @@ def test_a_finished_run_of_0_2_is_finished_too(finished, tmp_path):
     assert snapshot(run_dir) == before
 
 
+@pytest.mark.slow
 def test_a_run_stopped_between_its_last_save_and_its_end_is_ended_by_its_resume(finished, tmp_path):
     """Its checkpoint is at the budget but its marker was never written: resume writes what was
     left (the evaluation its logs lack, a checkpoint, the marker) and says done."""

@@ -91,6 +91,7 @@ def in_empty_folder(venv: Path, tmp_path: Path, *command: str) -> subprocess.Com
     )
 
 
+@pytest.mark.slow
 def test_the_installed_wheel_has_every_preset(venv, tmp_path):
     proc = in_empty_folder(venv, tmp_path, "python", "-c", COMPOSE_EVERY_PRESET)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -100,6 +101,7 @@ def test_the_installed_wheel_has_every_preset(venv, tmp_path):
     assert int(proc.stdout.split("composed")[-1]) >= 30
 
 
+@pytest.mark.slow
 def test_the_installed_wheel_trains_and_sweeps_from_an_empty_folder(venv, tmp_path):
     proc = in_empty_folder(venv, tmp_path, "impper-train", "debug=smoke", "hydra.run.dir=run")
     assert proc.returncode == 0, proc.stderr[-3000:]

@@ -26,6 +26,7 @@ def piped(**environ: str) -> str:
     return proc.stdout
 
 
+@pytest.mark.slow
 def test_a_redirected_run_gets_no_info_lines_and_no_colour_codes():
     out = piped()
     assert "\x1b[" not in out
@@ -33,6 +34,7 @@ def test_a_redirected_run_gets_no_info_lines_and_no_colour_codes():
     assert out.strip().endswith("[torchrl][WARNING]    a warning")
 
 
+@pytest.mark.slow
 def test_info_lines_come_back_when_asked_still_without_colour_codes():
     out = piped(RL_LOGGING_LEVEL="INFO")
     assert "[torchrl][INFO]    Initialized LazyTensorStorage" in out and "\x1b[" not in out

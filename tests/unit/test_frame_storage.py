@@ -110,6 +110,7 @@ def time_major(first, second):
     return [torch.stack([a, b]) for a, b in zip(first, second, strict=True)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n_steps", [1, 3])
 def test_one_breakout_env_with_starts_life_losses_terminals_and_the_wrap(breakout, n_steps):
     found = cases(breakout["full"])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -67,6 +68,7 @@ def new_buffer(seed: int = 0):
     return make_replay_buffer("impper", CAPACITY, batch_size=4, generator=torch.Generator().manual_seed(seed))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ops=ops, seed=st.integers(0, 2**16))
 def test_running_sums_match_brute_force(ops, seed, tmp_path_factory):
