@@ -18,6 +18,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_run_folder import STOP_AT
+from torchrl_impper._torchrl_compat import multistep_frames
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -385,7 +386,7 @@ def test_n_step_frames_are_dropped_where_the_episodes_restart(tmp_path, capsys):
     try:
         trainer.resume()
         (transform,) = trainer.replay.transform
-        assert transform._buffer is None  # nothing held back from before the restart
+        assert multistep_frames(transform) is None  # nothing held back from before the restart
         out = capsys.readouterr().out
         assert "its episode restarts; the frames held back for their 3-step future are dropped" in out
         batch = next(iter(trainer.parts.collection.batches()))

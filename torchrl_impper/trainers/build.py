@@ -235,7 +235,7 @@ def ray_collection(
 
     def after_resume(frames: int) -> str:
         collector.collected_frames = frames
-        return "resume: the Ray collector workers start new episodes" + dropped_frames(cfg)
+        return "resume: the Ray collector workers start new episodes"  # n-step runs are local only
 
     return Collection(collector, lambda: collect(collector), {}, after_resume)
 

@@ -84,13 +84,12 @@ class PendingFrames:
 
     The frames are put back only where their episodes continue (``episodes_continue()``: the
     environment's state, loaded before them, was restored). Where the episodes restart (an
-    environment that does not pickle, Ray workers), the next batch starts new episodes, and
-    joining the held frames to it would make n-step windows that run across the restart without
-    a done flag: they are dropped (``dropped``), and the resume line says so."""
+    environment that does not pickle), the next batch starts new episodes, and joining the held
+    frames to it would make n-step windows that run across the restart without a done flag: they
+    are dropped, and the resume line says so (``trainers/build.py:dropped_frames``)."""
 
     def __init__(self, transform: MultiStepTransform, episodes_continue: Callable[[], bool]) -> None:
         self.transform, self.episodes_continue = transform, episodes_continue
-        self.dropped = False
 
     def state_dict(self) -> dict[str, Any]:
         frames = multistep_frames(self.transform)
@@ -106,8 +105,7 @@ class PendingFrames:
                     "exactly: start the run again in a new folder"
                 )
             frames = TensorDict(frames, batch_size=state["batch_size"])
-        self.dropped = frames is not None and not self.episodes_continue()
-        set_multistep_frames(self.transform, None if self.dropped else frames)
+        set_multistep_frames(self.transform, frames if self.episodes_continue() else None)
 
 
 def checkpoint_components(parts: Parts) -> dict[str, Any]:
