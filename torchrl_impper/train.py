@@ -12,15 +12,16 @@ Errors: a problem with the command line or the config (a bad value, an unwritabl
 environment that does not fit the algorithm, nothing to resume from, a folder that holds a run
 already) is one line on stderr. A single run's config, and every job of a ``-m`` sweep, is
 composed and validated before Hydra makes a folder, so a bad value leaves nothing behind (a bad
-sweep job is named by its number); an error found while the run is built (an unknown
-environment) removes what the start wrote. Resuming a finished run prints its result and
-changes nothing. An error raised while training prints its full traceback, which also goes
-to ``<run_dir>/train.log``, and ends with a line naming the frame count and the last good
-checkpoint.
+sweep job is named by its number), and the job does not validate it again (:data:`CHECKED`);
+an error found while the run is built (an unknown environment) removes what the start wrote.
+Resuming a finished run prints its result and changes nothing. An error raised while training
+prints its full traceback, which also goes to ``<run_dir>/train.log``, and ends with a line
+naming the frame count and the last good checkpoint.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -56,6 +57,10 @@ from torchrl_impper.trainers.resume import (
 
 register_configs()
 MULTIRUN = ("-m", "--multirun")
+# set by main() when it has validated the config of every job it hands to Hydra (a single run, a
+# sweep of Hydra's basic sweeper), so that a job does not validate it again; the launchers'
+# processes inherit it (a launcher whose jobs do not, Ray's, validates in each job)
+CHECKED = "IMPPER_TRAIN_CHECKED"
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
@@ -63,6 +68,11 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
     (``done``, ``solved``, ``stopped``). A new run into a folder that holds one is refused
     (``ValueError``) before anything is written."""
     validate(cfg)
+    return _train(cfg, run_dir)
+
+
+def _train(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
+    """:func:`run` after the validation."""
     problem = None if cfg.resume else held_run_problem(run_dir, started=True)
     if problem:
         raise ValueError(problem)
@@ -110,8 +120,9 @@ def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
             f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
             + (f", with {', '.join(changed)}" if changed else ""),
         )
+    train = _train if cfg.resume or os.environ.get(CHECKED) == "1" else run  # validated once
     try:
-        result = run(cfg, run_dir)
+        result = train(cfg, run_dir)
     except (TrainingError, CollectorWorkerError) as err:  # raised while training: keep the traceback
         traceback.print_exception(err)
         sys.exit(labelled(f"impper-train: error: {err}"))
@@ -179,17 +190,19 @@ def _first_line(err: BaseException) -> str:
     return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
 
 
-def checked_arguments(argv: list[str]) -> list[str]:
+def checked_arguments(argv: list[str]) -> tuple[list[str], bool]:
     """The command line Hydra runs for one run's ``argv``, checked before Hydra makes the run
-    folder: the composed config is validated, and ``resume=true`` gets the run's own overrides
-    (:func:`~torchrl_impper.trainers.resume.resume_arguments`). Raises ``ValueError`` (one line).
-    A command line that does not compose goes to Hydra as it is, for Hydra's own message."""
+    folder, and whether its config was validated: the composed config is validated, and
+    ``resume=true`` gets the run's own overrides
+    (:func:`~torchrl_impper.trainers.resume.resume_arguments`; the job validates the run's own
+    config). Raises ``ValueError`` (one line). A command line that does not compose goes to
+    Hydra as it is, for Hydra's own message."""
     try:
         cfg = compose_job(argv)
     except (HydraException, OmegaConfBaseException):
-        return argv
+        return argv, False
     if cfg.resume:
-        return resume_arguments(argv, compose_job)
+        return resume_arguments(argv, compose_job), False
     run_dir = _named_run_dir(argv)
     problem = held_run_problem(run_dir) if run_dir is not None else None
     if problem:  # before Hydra writes .hydra/ into it
@@ -198,7 +211,7 @@ def checked_arguments(argv: list[str]) -> list[str]:
         validate(cfg)
     except OmegaConfBaseException as err:  # a value left missing (???) or an interpolation to one
         raise ValueError(str(err).splitlines()[0]) from None
-    return argv
+    return argv, True
 
 
 def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
@@ -239,11 +252,14 @@ def _job_dir(cfg: DictConfig) -> Path:
         return Path("/nonexistent")
 
 
-def checked_sweep(argv: Sequence[str]) -> None:
+def checked_sweep(argv: Sequence[str]) -> bool:
     """Composes and validates every job of the sweep ``argv`` before the first one runs, and
     checks that no job's folder holds a run; raises ``ValueError`` (one line) naming the first bad
-    job by its number (Hydra's ``hydra.job.num``) and the overrides that make it."""
-    jobs = sweep_jobs(argv) or []
+    job by its number (Hydra's ``hydra.job.num``) and the overrides that make it. Returns whether
+    it knew the jobs (:func:`sweep_jobs`), so that each was validated."""
+    jobs = sweep_jobs(argv)
+    if jobs is None:
+        return False
     for num, job in enumerate(jobs):
         label = " ".join(o for o in job if not all(o in other for other in jobs)) or " ".join(job)
         try:
@@ -256,8 +272,10 @@ def checked_sweep(argv: Sequence[str]) -> None:
                 raise ValueError(problem)
         except (HydraException, OmegaConfBaseException, ValueError) as err:
             raise ValueError(
-                f"sweep job {num} of {len(jobs)} ({label}): {_first_line(err)}; no job was started"
+                f"sweep job {num} of {len(jobs)} ({label}): {_first_line(err).rstrip('.')}; "
+                "no job was started"
             ) from None
+    return True
 
 
 def main() -> None:
@@ -265,6 +283,7 @@ def main() -> None:
     problem = output_dir_problem(argv)
     if problem:
         sys.exit(f"impper-train: error: {problem}")
+    checked = False
     if any(arg.startswith("-") for arg in argv):  # Hydra's flags (-m, --help, --cfg): Hydra's job
         if any(is_resume(arg) for arg in argv):
             sys.exit(
@@ -273,12 +292,12 @@ def main() -> None:
             )
         if any(arg in MULTIRUN for arg in argv):
             try:
-                checked_sweep(argv)
+                checked = checked_sweep(argv)
             except ValueError as err:
                 sys.exit(f"impper-train: error: {err}")
     else:
         try:
-            sys.argv[1:] = checked_arguments(argv)
+            sys.argv[1:], checked = checked_arguments(argv)
         except ValueError as err:
             sys.exit(f"impper-train: error: {err}")
         run_dir = _named_run_dir(argv)
@@ -287,7 +306,12 @@ def main() -> None:
         if result is not None:  # before Hydra opens anything in the folder
             print(finished_message(cast(Path, run_dir), result))  # result is None without run_dir
             return
-    hydra_app()
+    if checked:
+        os.environ[CHECKED] = "1"
+    try:
+        hydra_app()
+    finally:
+        os.environ.pop(CHECKED, None)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import subprocess
+import sys
 
 import pytest
 import torch
@@ -23,7 +25,8 @@ from torchrl_impper.trainers.config import validate
     [
         (
             ["replay.alpha=0.6,-1"],
-            "sweep job 1 of 2 (replay.alpha=-1): replay.alpha=-1.0 must be >= 0; no job was started",
+            "sweep job 1 of 2 (replay.alpha=-1): replay.alpha (replay.sampler's alpha): alpha must be a "
+            "finite number >= 0, got alpha=-1.0; no job was started",
         ),
         (
             ["replay=uniform,perr"],
@@ -137,3 +140,35 @@ def test_a_logger_without_its_package_is_one_line_and_no_folder(backend, tmp_pat
             f"impper-train: error: {message}"
         )
         assert not any(tmp_path.iterdir())
+
+
+COUNT_VALIDATIONS = """
+import sys
+import torchrl_impper.train as train
+checked = train.validate
+def counted(cfg):
+    print("validate()", file=sys.stderr, flush=True)
+    return checked(cfg)
+train.validate = counted
+train.main()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("args", "validations"),
+    [([], 1), (["-m", "seed=0,1"], 2)],  # Hydra takes its flags first
+    ids=["run", "sweep"],
+)
+def test_the_command_line_validates_each_job_once(args, validations, tmp_path):
+    """Before Hydra starts (so that a bad value leaves nothing behind), and not again in the job:
+    the job fails while it builds (an unknown environment), after the validation."""
+    proc = subprocess.run(
+        [sys.executable, "-c", COUNT_VALIDATIONS, *args, "debug=smoke", "env.name=NoSuchEnv-v0"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )
+    assert "is not a registered gymnasium environment" in proc.stderr, proc.stderr[-2000:]
+    assert proc.stderr.count("validate()") == validations

@@ -96,7 +96,7 @@ def test_short_pong_run(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["replay.alpha=-1"], "replay.alpha=-1.0 must be >= 0"),
+        (["replay.alpha=-1"], "replay.alpha (replay.sampler's alpha): alpha must be a finite number >= 0"),
         (["env.name=NoSuchEnv-v0"], "env.name='NoSuchEnv-v0' is not a registered gymnasium environment"),
         (["env=inverted_pendulum"], "algo=dqn needs a discrete action space"),
         (["algo=ddpg"], "algo=ddpg needs a continuous (bounded) action space"),
@@ -117,7 +117,7 @@ def test_bad_input_gives_one_clear_line(args, message, tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["replay.alpha=-1"], "replay.alpha=-1.0 must be >= 0"),
+        (["replay.alpha=-1"], "replay.alpha (replay.sampler's alpha): alpha must be a finite number >= 0"),
         (["collector.total_frames=0"], "collector.total_frames=0 must be >= 1"),
         (["replay.batch_size=200"], "collector.init_random_frames=100 must be >= replay.batch_size=200"),
         (

@@ -65,6 +65,37 @@ def test_every_replay_node_matches_its_class():
     assert shared - read_by_the_trainer == interpolated
 
 
+# a value each shared field's readers must refuse (from the definitions: alpha >= 0 and finite,
+# beta in [0, 1], eps > 0, step counts >= 1); capacity is the trainer's (validate checks it)
+BAD_SHARED = {
+    "alpha": "nan",
+    "beta": "1.5",
+    "eps": "0",
+    "refit_every": "0",
+    "predict_every": "0",
+    "refresh_every": "0",
+    "sweep_batch_size": "0",
+}
+
+
+@pytest.mark.parametrize("scheme", REPLAY_SCHEMES)
+def test_a_bad_shared_field_is_refused_by_the_component_that_reads_it(scheme):
+    """One check per value, by its owner: replay.alpha=nan under replay=per is refused by the
+    sampler (TorchRL's PrioritizedSampler alone would take it), named by the field it came from."""
+    replay = compose_config(f"replay={scheme}").replay
+    readers = {}
+    for name in REPLAY_COMPONENTS:
+        for key, raw in OmegaConf.to_container(replay[name], resolve=False).items():
+            if isinstance(raw, str) and raw.startswith("${.."):
+                readers[raw[4:-1]] = (name, key)
+    assert readers.keys() - BAD_SHARED.keys() <= {"capacity"}, scheme
+    for field, (component, key) in readers.items():
+        if field == "capacity":
+            continue
+        with pytest.raises(ValueError, match=rf"^replay\.{field} \(replay\.{component}'s {key}\): "):
+            validate(compose_config(f"replay={scheme}", f"replay.{field}={BAD_SHARED[field]}"))
+
+
 def test_one_eps_reaches_every_sampler_that_takes_one():
     """The prioritized samplers and LaBER's: none keeps its constructor's own default."""
     for scheme in REPLAY_SCHEMES:
@@ -82,9 +113,14 @@ def test_replay_base_is_not_a_scheme():
 @pytest.mark.parametrize(
     ("override", "match"),
     [
-        ("replay.alpha=-1", "replay.alpha=-1"),
-        ("replay.eps=0", "replay.eps=0"),
-        ("replay.refit_every=0", "replay.refit_every=0"),
+        ("replay.alpha=-1", r"replay.alpha \(replay.sampler's alpha\): alpha .*alpha=-1"),
+        ("replay.alpha=nan", r"replay.alpha \(replay.sampler's alpha\): .*alpha=nan"),
+        ("replay.eps=0", r"replay.eps \(replay.sampler's eps\): .*eps=0"),
+        ("replay.beta=1.5", r"replay.beta \(replay.sampler's beta\): .*beta=1.5"),
+        ("replay.refit_every=0", r"replay.refit_every \(replay.schedule's refit_every\): .*refit_every=0"),
+        ("replay.beta_end=nan", r"replay.beta_end=nan must be in \[0, 1\]"),
+        ("+replay.loss.tau_max=nan", r"replay.loss: tau_max must be >= tau_min, got tau_max=nan"),
+        ("replay.loss.tau_min=-1", r"replay.loss: tau_min must be >= 0"),
         ("replay.sampler.rho_sum=1.0", r"replay.sampler: rho_sum .*rho_sum=1.0"),
         ("replay.sampler.feature=size", r"replay.sampler: feature must be one of .*'size'"),
         (

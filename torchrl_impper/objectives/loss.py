@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase, is_non_tensor
@@ -37,6 +38,7 @@ from torchrl_impper._torchrl_compat import drop_updater_check, unwrapped_forward
 from torchrl_impper.objectives.adapters import loss_adapter
 from torchrl_impper.objectives.corrections import CORRECTIONS
 from torchrl_impper.objectives.weights import effective_sample_size
+from torchrl_impper.replay.checks import bind_options
 
 
 class ImpPERLoss(LossModule):
@@ -96,17 +98,7 @@ class ImpPERLoss(LossModule):
         tau_max: float | None = None,
         weight_actor: bool = False,
     ) -> None:
-        if correction not in CORRECTIONS:
-            raise ValueError(
-                f"correction must be one of {tuple(CORRECTIONS)}, got correction={correction!r}."
-            )
-        if tau_min < 0:
-            raise ValueError(f"tau_min must be >= 0, got tau_min={tau_min}.")
-        if tau_max is not None and tau_max < tau_min:
-            raise ValueError(
-                f"tau_max must be >= tau_min, got tau_max={tau_max} < tau_min={tau_min}; "
-                "use tau_max=None for sqrt(batch size)."
-            )
+        self.check_options(correction=correction, tau_min=tau_min, tau_max=tau_max, weight_actor=weight_actor)
         if not isinstance(loss_module, LossModule):
             raise TypeError(f"loss_module must be a torchrl LossModule, got {type(loss_module).__name__}.")
         adapter = loss_adapter(type(loss_module))
@@ -147,6 +139,26 @@ class ImpPERLoss(LossModule):
         # module; the updater belongs to the inner loss (whose own hook still checks it), and the
         # hook would only put every call on nn.Module's slow path.
         drop_updater_check(self)
+
+    @classmethod
+    def check_options(cls, **options: Any) -> dict[str, Any]:
+        """The keyword options (all but ``loss_module``), with the defaults filled in and checked,
+        before a loss exists (the trainer's config check calls it): a ``TypeError`` names a
+        missing or unknown one, a ``ValueError`` a bad value (NaN included)."""
+        given = bind_options(cls, options)
+        correction, tau_min, tau_max = given["correction"], given["tau_min"], given["tau_max"]
+        if correction not in CORRECTIONS:
+            raise ValueError(
+                f"correction must be one of {tuple(CORRECTIONS)}, got correction={correction!r}."
+            )
+        if not tau_min >= 0:  # also NaN
+            raise ValueError(f"tau_min must be >= 0, got tau_min={tau_min}.")
+        if tau_max is not None and not tau_max >= tau_min:
+            raise ValueError(
+                f"tau_max must be >= tau_min, got tau_max={tau_max} < tau_min={tau_min}; "
+                "use tau_max=None for sqrt(batch size)."
+            )
+        return given
 
     @property
     def correction(self) -> str:

@@ -3,11 +3,27 @@
 
 from __future__ import annotations
 
+import inspect
 from numbers import Real
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
+
+
+def bind_options(target: type, options: dict[str, Any]) -> dict[str, Any]:
+    """``options`` as ``target``'s constructor binds its keyword-only parameters, with the
+    defaults filled in, for a check before the constructor's positional arguments (a buffer, a
+    loss) exist; a ``TypeError`` names a missing or unknown option."""
+    signature = inspect.signature(cast(Any, target).__init__)  # TorchRL's define __new__(*args, **kwargs)
+    parameters = signature.parameters.values()
+    positional = [None] * sum(p.kind is p.POSITIONAL_OR_KEYWORD for p in parameters)  # self too
+    try:
+        bound = signature.bind(*positional, **options)
+    except TypeError as err:
+        raise TypeError(f"{target.__name__}: {err}") from None
+    bound.apply_defaults()
+    return {p.name: bound.arguments[p.name] for p in parameters if p.kind is p.KEYWORD_ONLY}
 
 
 def check_positive_int(name: str, value: int) -> int:

@@ -115,6 +115,8 @@ class LaBERSchedule(ReplaySchedule):
             Ray replay actor cannot call the learner's network: use ``replay.backend=local``).
     """
 
+    OPTION_CHECKS = {"sweep_batch_size": check_positive_int}
+
     def __init__(
         self,
         replay_buffer: ReplayBuffer,
@@ -124,6 +126,7 @@ class LaBERSchedule(ReplaySchedule):
         device: torch.device | str | None = None,
     ) -> None:
         super().__init__()
+        options = self.check_options(sweep_batch_size=sweep_batch_size, device=device)
         sampler = replay_buffer.sampler
         if not isinstance(sampler, LaBERSampler):
             sampler_type = getattr(sampler, "sampler_type", type(sampler))
@@ -137,7 +140,7 @@ class LaBERSchedule(ReplaySchedule):
             _fresh_priorities,
             replay_buffer,
             td_error_fn,
-            check_positive_int("sweep_batch_size", sweep_batch_size),
+            options["sweep_batch_size"],
             device,
         )
 

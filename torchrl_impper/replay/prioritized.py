@@ -11,22 +11,42 @@ such input before anything changes, with the checks and messages of
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.checks import check_priority, check_slots
+from torchrl_impper.replay.checks import (
+    check_alpha,
+    check_beta,
+    check_eps,
+    check_positive_int,
+    check_priority,
+    check_slots,
+)
 
 
 class CheckedPrioritizedSampler(PrioritizedSampler):
     """:class:`~torchrl.data.PrioritizedSampler` whose priority updates are checked first.
 
-    Takes TorchRL's arguments unchanged. An update is refused, with nothing written, when a
-    priority is NaN, inf or negative, when the priorities are neither one number nor one per
-    index, or, on a 1-D storage, when an index is not an integer in ``0..len(storage)-1``
-    (``-1``, which TorchRL's ``MaxValueWriter`` uses for "not written", passes and is skipped as
-    TorchRL skips it). On a multi-dimensional storage the index is TorchRL's to map and check.
+    Takes TorchRL's arguments unchanged, and refuses those TorchRL would take (a NaN ``alpha``,
+    ``beta`` above 1, ``eps <= 0``) with :class:`~torchrl_impper.ImpPERSampler`'s checks. An update
+    is refused, with nothing written, when a priority is NaN, inf or negative, when the priorities
+    are neither one number nor one per index, or, on a 1-D storage, when an index is not an integer
+    in ``0..len(storage)-1`` (``-1``, which TorchRL's ``MaxValueWriter`` uses for "not written",
+    passes and is skipped as TorchRL skips it). On a multi-dimensional storage the index is
+    TorchRL's to map and check.
     """
+
+    def __init__(
+        self, max_capacity: int, alpha: float, beta: float, eps: float = 1e-8, **kwargs: Any
+    ) -> None:  # eps: TorchRL's default
+        check_positive_int("max_capacity", max_capacity)
+        check_alpha(alpha)
+        check_beta(beta)
+        check_eps(eps)
+        super().__init__(max_capacity, alpha, beta, eps, **kwargs)
 
     @torch.no_grad()
     def update_priority(

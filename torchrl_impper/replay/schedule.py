@@ -18,10 +18,9 @@ Call ``step()`` before sampling the iteration's batch (the paper's order).
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -29,7 +28,7 @@ from tensordict import TensorDictBase
 from torchrl.data import ReplayBuffer
 
 from torchrl_impper._torchrl_compat import priority_eps, sum_tree
-from torchrl_impper.replay.checks import check_positive_int, check_sweep_fraction
+from torchrl_impper.replay.checks import bind_options, check_positive_int, check_sweep_fraction
 from torchrl_impper.replay.rank import RankBasedSampler
 from torchrl_impper.replay.rank_impper import RankImpPERSampler
 from torchrl_impper.replay.sampler import ImpPERSampler
@@ -68,11 +67,37 @@ def sweep_td_error(
     return torch.cat(chunks)
 
 
+def _as_given(name: str, value: Any) -> Any:
+    return value
+
+
+def _check_seed(name: str, value: Any) -> int:
+    if isinstance(value, bool) or int(value) != value:
+        raise ValueError(f"{name} must be an integer, got {name}={value!r}.")
+    return int(value)
+
+
 class ReplaySchedule:
-    """The no-op schedule (uniform replay, PER); counts steps and checkpoints the count."""
+    """The no-op schedule (uniform replay, PER); counts steps and checkpoints the count.
+
+    A schedule is built once its buffer exists, so each class checks its keyword options in
+    :meth:`check_options`, which needs no buffer: the constructor calls it, and so does the
+    trainer's config check before anything is built.
+    """
+
+    #: keyword option -> its check, called as ``check(name, value)`` and returning the value taken
+    OPTION_CHECKS: ClassVar[dict[str, Callable[[str, Any], Any]]] = {}
 
     def __init__(self) -> None:
         self.steps = 0
+
+    @classmethod
+    def check_options(cls, **options: Any) -> dict[str, Any]:
+        """The constructor's keyword options (those after the buffer and the TD-error function),
+        with its defaults filled in and each checked by :attr:`OPTION_CHECKS`: a ``TypeError``
+        names a missing or unknown one, a ``ValueError`` a bad value."""
+        given = bind_options(cls, options)
+        return {name: cls.OPTION_CHECKS.get(name, _as_given)(name, value) for name, value in given.items()}
 
     def step(self) -> dict[str, float] | None:
         """Advances one training step; returns sweep diagnostics on steps that swept."""
@@ -90,6 +115,10 @@ class ReplaySchedule:
 
 
 class _SweepingSchedule(ReplaySchedule):
+    """A schedule that sweeps the memory; its subclasses pass it options already checked."""
+
+    OPTION_CHECKS = {"sweep_batch_size": check_positive_int}
+
     def __init__(
         self,
         replay_buffer: ReplayBuffer,
@@ -101,7 +130,7 @@ class _SweepingSchedule(ReplaySchedule):
         super().__init__()
         self.replay_buffer = replay_buffer
         self.td_error_fn = td_error_fn
-        self.sweep_batch_size = check_positive_int("sweep_batch_size", sweep_batch_size)
+        self.sweep_batch_size = sweep_batch_size
         self.device = device
 
     def sweep(self, index: torch.Tensor | None = None) -> torch.Tensor:
@@ -143,6 +172,14 @@ class ImpPERSchedule(_SweepingSchedule):
     estimated at :math:`f < 1`), so no prediction follows on that step.
     """
 
+    OPTION_CHECKS = {
+        **_SweepingSchedule.OPTION_CHECKS,
+        "refit_every": check_positive_int,
+        "predict_every": check_positive_int,
+        "sweep_fraction": lambda name, value: check_sweep_fraction(value),
+        "sweep_seed": _check_seed,
+    }
+
     def __init__(
         self,
         replay_buffer: ReplayBuffer,
@@ -172,33 +209,12 @@ class ImpPERSchedule(_SweepingSchedule):
             sweep_fraction=sweep_fraction,
             sweep_seed=sweep_seed,
         )
-        super().__init__(replay_buffer, td_error_fn, sweep_batch_size=sweep_batch_size, device=device)
+        super().__init__(
+            replay_buffer, td_error_fn, sweep_batch_size=options["sweep_batch_size"], device=device
+        )
         self.refit_every, self.predict_every = options["refit_every"], options["predict_every"]
         self._sweep_fraction = options["sweep_fraction"]
         self.generator = torch.Generator().manual_seed(options["sweep_seed"])
-
-    @classmethod
-    def check_options(cls, **options: Any) -> dict[str, Any]:
-        """The keyword arguments of the constructor, checked, with its defaults filled in: a
-        ``TypeError`` names a missing or unknown one, a ``ValueError`` a bad value. For callers
-        that build the schedule later, once the buffer exists (``ImpPERScheduleHook``)."""
-        try:
-            bound = inspect.signature(cls).bind(None, None, **options)
-        except TypeError as err:
-            raise TypeError(f"ImpPERSchedule: {err}") from None
-        bound.apply_defaults()
-        given = bound.arguments
-        seed = given["sweep_seed"]
-        if isinstance(seed, bool) or int(seed) != seed:
-            raise ValueError(f"sweep_seed must be an integer, got sweep_seed={seed!r}.")
-        return {
-            "refit_every": check_positive_int("refit_every", given["refit_every"]),
-            "predict_every": check_positive_int("predict_every", given["predict_every"]),
-            "sweep_batch_size": check_positive_int("sweep_batch_size", given["sweep_batch_size"]),
-            "device": given["device"],
-            "sweep_fraction": check_sweep_fraction(given["sweep_fraction"]),
-            "sweep_seed": int(seed),
-        }
 
     @property
     def sweep_fraction(self) -> float:
@@ -257,6 +273,8 @@ class RealPrioritySchedule(_SweepingSchedule):
     then the exact fresh ones.
     """
 
+    OPTION_CHECKS = {**_SweepingSchedule.OPTION_CHECKS, "refresh_every": check_positive_int}
+
     def __init__(
         self,
         replay_buffer: ReplayBuffer,
@@ -266,8 +284,13 @@ class RealPrioritySchedule(_SweepingSchedule):
         sweep_batch_size: int = 1024,
         device: torch.device | str | None = None,
     ) -> None:
-        super().__init__(replay_buffer, td_error_fn, sweep_batch_size=sweep_batch_size, device=device)
-        self.refresh_every = check_positive_int("refresh_every", refresh_every)
+        options = self.check_options(
+            refresh_every=refresh_every, sweep_batch_size=sweep_batch_size, device=device
+        )
+        super().__init__(
+            replay_buffer, td_error_fn, sweep_batch_size=options["sweep_batch_size"], device=device
+        )
+        self.refresh_every = options["refresh_every"]
 
     def _on_step(self) -> dict[str, float] | None:
         if self.steps != 1 and self.steps % self.refresh_every:

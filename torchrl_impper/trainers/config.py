@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import re
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
+from typing import Any, cast
 
 from hydra.core.config_store import ConfigStore
 from hydra.utils import get_object, instantiate
@@ -36,7 +37,6 @@ from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler
-from torchrl_impper.replay.checks import check_sweep_fraction
 from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
@@ -279,17 +279,11 @@ def validate(cfg: Any) -> None:
     for name in ("policy_noise", "noise_clip", "exploration_noise"):
         if name in algo:
             _check(algo[name] >= 0, f"algo.{name}={algo[name]} must be >= 0")
-    _check(replay.alpha >= 0, f"replay.alpha={replay.alpha} must be >= 0")
-    for name in ("beta", "beta_end"):
-        _check(0 <= replay[name] <= 1, f"replay.{name}={replay[name]} must be in [0, 1]")
-    _check(replay.eps > 0, f"replay.eps={replay.eps} must be > 0")
+    # the replay fields the trainer reads; the components check their own (_validate_components)
+    _check(0 <= replay.beta_end <= 1, f"replay.beta_end={replay.beta_end} must be in [0, 1]")
     positive = {
         "replay.capacity": replay.capacity,
         "replay.batch_size": replay.batch_size,
-        "replay.refit_every": replay.refit_every,
-        "replay.predict_every": replay.predict_every,
-        "replay.refresh_every": replay.refresh_every,
-        "replay.sweep_batch_size": replay.sweep_batch_size,
         "replay.n_steps": replay.n_steps,
         "collector.num_envs": col.num_envs,
         **{
@@ -330,11 +324,6 @@ def validate(cfg: Any) -> None:
     )
     _validate_machine(cfg)
     _validate_components(replay)
-    if isinstance(replay.schedule, DictConfig) and "sweep_fraction" in replay.schedule:
-        try:  # the schedule needs the buffer to be built: check its one value-only option here
-            check_sweep_fraction(replay.schedule.sweep_fraction)
-        except ValueError as err:
-            raise ValueError(f"replay.schedule: {err}") from None
     _validate_distribution(cfg)
 
 
@@ -367,9 +356,12 @@ def _validate_machine(cfg: Any) -> None:
 
 
 def _validate_components(replay: DictConfig) -> None:
-    """Every replay component names an importable class whose constructor takes the node's keys;
-    the ones the buffer builds (storage, sampler, writer) are built once here, so a bad value
-    (``replay.sampler.rho_sum=1``) fails with the class's own message, prefixed with the node."""
+    """Every replay component names an importable class whose constructor takes the node's keys,
+    and the class checks their values: the ones the buffer builds (storage, sampler, writer) are
+    built once here, and those built later, once the buffer or the loss exists (schedule, loss),
+    check them with their ``check_options``. A bad value fails with the class's own message,
+    prefixed with the node, or with the shared field the node takes it from
+    (``replay.alpha=-1``: ``replay.alpha (replay.sampler's alpha): alpha must be ...``)."""
     _check(
         not OmegaConf.is_missing(replay, "name"),
         "replay=base is the fields the replay schemes share, not a scheme: pick a scheme "
@@ -393,13 +385,26 @@ def _validate_components(replay: DictConfig) -> None:
             constructor_signature(target).bind_partial(**arguments)
         except TypeError as err:
             raise ValueError(f"{path}: {node._target_} does not take these arguments ({err})") from None
-        if name in BUFFER_COMPONENTS:
-            try:
+        try:
+            if name in BUFFER_COMPONENTS:
                 made = instantiate(node)
                 if isinstance(made, partial):
                     made()
-            except (TypeError, ValueError) as err:
-                raise ValueError(f"{path}: {err}") from None
+            elif hasattr(target, "check_options"):
+                target.check_options(**arguments)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{_source(node, path, str(err))}: {err}") from None
+
+
+def _source(node: DictConfig, path: str, message: str) -> str:
+    """Where the value a component refused comes from: the shared field (``replay.alpha``) when
+    the node takes the argument the message names first (``alpha must be ...``) as
+    ``${..alpha}``, else the node (``replay.sampler``)."""
+    argument = message.split(" ", 1)[0]
+    raw = cast(dict, OmegaConf.to_container(node, resolve=False)).get(argument)
+    if isinstance(raw, str) and re.fullmatch(r"\$\{\.\.\w+\}", raw):
+        return f"replay.{raw[4:-1]} ({path}'s {argument})"
+    return path
 
 
 def _validate_distribution(cfg: Any) -> None:
