@@ -186,9 +186,9 @@ def filled_buffers(
     data = transitions[torch.arange(size) % len(transitions)]
     priorities = torch.rand(size, generator=torch.Generator().manual_seed(1))
     buffers = {}
-    for kind in samplers:
+    for scheme in samplers:
         generator = torch.Generator().manual_seed(0)
-        if samplers == RANK_SAMPLERS and kind == "per":  # what a TorchRL user runs: TorchRL alone
+        if samplers == RANK_SAMPLERS and scheme == "per":  # what a TorchRL user runs: TorchRL alone
             rb = TensorDictReplayBuffer(
                 storage=LazyTensorStorage(size),
                 sampler=PrioritizedSampler(size, alpha=0.6, beta=0.4, eps=1e-6),
@@ -196,14 +196,14 @@ def filled_buffers(
                 generator=generator,
             )
         else:
-            rb = make_replay_buffer(kind, size, batch_size=32, generator=generator)
+            rb = make_replay_buffer(scheme, size, batch_size=32, generator=generator)
         rb.extend(data)
         rb.update_priority(torch.arange(size), priorities)
-        if kind == "impper_rank":  # the sketch of a sweep, as after the schedule's first step
+        if scheme == "impper_rank":  # the sketch of a sweep, as after the schedule's first step
             rb.sampler.refit(torch.rand(size, generator=torch.Generator().manual_seed(3)))
-        if kind in RANK_SAMPLERS[1:]:  # no re-sort inside the timed blocks: bench_resort adds its share
+        if scheme in RANK_SAMPLERS[1:]:  # no re-sort inside the timed blocks: bench_resort adds its share
             rb.sampler.resort_after = NEVER
-        buffers[kind] = rb
+        buffers[scheme] = rb
     return buffers
 
 
@@ -273,7 +273,9 @@ def bench_sample_update(
             priority = torch.rand(batch_size, generator=torch.Generator().manual_seed(2))
             for level in (*LEVELS, *SPLIT_LEVELS):
                 name = f"{level} N={size} B={batch_size}"
-                groups[name] = {kind: STEPS[level](pair[kind], batch_size, priority) for kind in samplers}
+                groups[name] = {
+                    scheme: STEPS[level](pair[scheme], batch_size, priority) for scheme in samplers
+                }
                 keys[name] = {"level": level, "N": size, "B": batch_size}
     timings = interleave(groups, settings.rounds, settings.calls)
     rows = [
@@ -281,9 +283,9 @@ def bench_sample_update(
             **keys[name],
             **summarize(times),
             **{
-                f"ratio_{kind}_over_per": median_ratio(times[kind], times["per"])
-                for kind in samplers
-                if kind != "per"
+                f"ratio_{scheme}_over_per": median_ratio(times[scheme], times["per"])
+                for scheme in samplers
+                if scheme != "per"
             },
         }
         for name, times in timings.items()
@@ -379,9 +381,9 @@ def bench_resort(
     against PER's."""
     rows = []
     for size, group in buffers.items():
-        kinds = [kind for kind in group if kind != "per"]
+        schemes = [scheme for scheme in group if scheme != "per"]
         timings = interleave(
-            {"resort": {kind: group[kind].sampler.resort for kind in kinds}},
+            {"resort": {scheme: group[scheme].sampler.resort for scheme in schemes}},
             max(3, settings.sweep_rounds),
             1,
         )["resort"]
@@ -390,12 +392,12 @@ def bench_resort(
                 r for r in sample_update if (r["level"], r["N"], r["B"]) == ("sampler", size, batch_size)
             )
             row = {"N": size, "B": batch_size, "per_us": measured["per_us"]}
-            for kind in kinds:
-                resort_us = median(timings[kind])
+            for scheme in schemes:
+                resort_us = median(timings[scheme])
                 share = resort_us * batch_size / size
-                row[f"{kind}_resort_ms"] = resort_us / 1e3
-                row[f"{kind}_amortised_us"] = measured[f"{kind}_us"] + share
-                row[f"ratio_{kind}_amortised_over_per"] = row[f"{kind}_amortised_us"] / measured["per_us"]
+                row[f"{scheme}_resort_ms"] = resort_us / 1e3
+                row[f"{scheme}_amortised_us"] = measured[f"{scheme}_us"] + share
+                row[f"ratio_{scheme}_amortised_over_per"] = row[f"{scheme}_amortised_us"] / measured["per_us"]
             rows.append(row)
     return rows
 
@@ -406,11 +408,11 @@ def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
     rows = results["sample_update"]
     if "ratio_impper_over_per" not in rows[0]:  # --rank
         worst = {
-            f"{kind}_ratio": max(
-                *(row[f"ratio_{kind}_over_per"] for row in rows),
-                *(row[f"ratio_{kind}_amortised_over_per"] for row in results["resort"]),
+            f"{scheme}_ratio": max(
+                *(row[f"ratio_{scheme}_over_per"] for row in rows),
+                *(row[f"ratio_{scheme}_amortised_over_per"] for row in results["resort"]),
             )
-            for kind in RANK_SAMPLERS[1:]
+            for scheme in RANK_SAMPLERS[1:]
         }
         limits = dict.fromkeys(worst, RANK_RATIO_TARGET)
     else:
@@ -433,25 +435,25 @@ def targets(results: dict[str, object]) -> dict[str, dict[str, object]]:
     }
 
 
-def ratio_table(rows: list[dict[str, object]], label: str, kinds: list[str]) -> list[str]:
+def ratio_table(rows: list[dict[str, object]], label: str, schemes: list[str]) -> list[str]:
     """One row per (level, N, B): each candidate's median time and its ratio to PER's."""
-    others = [kind for kind in kinds if kind != "per"]
-    head = [f"{kind} (µs)" for kind in kinds] + [f"{kind} / per" for kind in others]
+    others = [scheme for scheme in schemes if scheme != "per"]
+    head = [f"{scheme} (µs)" for scheme in schemes] + [f"{scheme} / per" for scheme in others]
     lines = [f"| {label} | N | B | " + " | ".join(head) + " |", "|---|---:|---:|" + "---:|" * len(head)]
     for row in rows:
-        cells = [f"{row[f'{kind}_us']:.1f}" for kind in kinds]
-        cells += [f"{row[f'ratio_{kind}_over_per']:.3f}" for kind in others]
+        cells = [f"{row[f'{scheme}_us']:.1f}" for scheme in schemes]
+        cells += [f"{row[f'ratio_{scheme}_over_per']:.3f}" for scheme in others]
         lines.append(f"| {row['level']} | {row['N']:.0e} | {row['B']} | " + " | ".join(cells) + " |")
     return lines
 
 
 def markdown_tables(results: dict[str, object]) -> str:
-    kinds = list(results["sample_update"][0]["rounds_us"])
-    lines = ratio_table(results["sample_update"], "level", kinds)
-    lines += ["", *ratio_table(results["sampler_split"], "call", kinds)]
+    schemes = list(results["sample_update"][0]["rounds_us"])
+    lines = ratio_table(results["sample_update"], "level", schemes)
+    lines += ["", *ratio_table(results["sampler_split"], "call", schemes)]
     if "schedule_step" not in results:  # --rank
-        others = [kind for kind in kinds if kind != "per"]
-        head = [f"{kind}: re-sort (ms), sampler level with its share (µs), / per" for kind in others]
+        others = [scheme for scheme in schemes if scheme != "per"]
+        head = [f"{scheme}: re-sort (ms), sampler level with its share (µs), / per" for scheme in others]
         lines += [
             "",
             "| N | B | per (µs) | " + " | ".join(head) + " |",

@@ -1,6 +1,6 @@
 """Time to solve CartPole-v1 with the default config, for Imp-PER and PER, several seeds.
 
-Runs ``impper-train replay=<kind> seed=<s>`` (the README's main command, default config: stop at a
+Runs ``impper-train replay=<scheme> seed=<s>`` (the README's main command, default config: stop at a
 greedy return of 475) one run at a time, and records per run: wall-clock seconds, frames at stop,
 whether it solved, the final greedy return and the mean per-call timings the trainer logged
 (sample / priority update / learner / sum model / collect). A run whose result is already in the

@@ -475,12 +475,12 @@ def report(args: argparse.Namespace) -> None:
     fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 3.8), squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         finished = [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
-        groups = {kind: runs for (kind,), runs in group_runs(finished, "replay.name").items()}
-        groups = {kind: groups[kind] for kind in ALL_REPLAYS if kind in groups}
+        groups = {scheme: runs for (scheme,), runs in group_runs(finished, "replay.name").items()}
+        groups = {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
         run_seconds = sum(json.loads((r.path / "done.json").read_text())["wall_seconds"] for r in finished)
         results["cells"][name]["run_hours"] = run_seconds / 3600
-        curves = {kind: curves_on_grid(runs, "eval/return") for kind, runs in groups.items()}
+        curves = {scheme: curves_on_grid(runs, "eval/return") for scheme, runs in groups.items()}
         plot_iqm_curves(ax, curves, reps=args.reps, colors=COLORS)
         ax.axhline(CELLS[name].threshold, color="grey", ls=":", lw=1)
         ax.set_title(f"{finished[0].get('env.name')} ({finished[0].get('algo.name')})")

@@ -45,7 +45,7 @@ from torchrl_impper.replay import (
     impper_state,
     sweep_td_error,
 )
-from torchrl_impper.schemes import REPLAY_KINDS, make_replay_buffer, make_schedule
+from torchrl_impper.schemes import REPLAY_SCHEMES, make_replay_buffer, make_schedule
 
 __version__ = _version("torchrl-impper")
 
@@ -53,7 +53,7 @@ __version__ = _version("torchrl-impper")
 quiet_torchrl_logger()
 
 __all__ = [
-    "REPLAY_KINDS",
+    "REPLAY_SCHEMES",
     "CheckedPrioritizedSampler",
     "FrameStorage",
     "GatherStorage",

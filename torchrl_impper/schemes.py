@@ -55,15 +55,15 @@ REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
 BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
 
 SCHEMES_DIR = Path(CONFIG_DIR) / "replay"
-REPLAY_KINDS = tuple(sorted(path.stem for path in SCHEMES_DIR.glob("*.yaml") if path.stem != "base"))
+REPLAY_SCHEMES = tuple(sorted(path.stem for path in SCHEMES_DIR.glob("*.yaml") if path.stem != "base"))
 # the app-level values scheme nodes interpolate (``${device}``, ``${seed}``), outside the app: the
 # constructors' own defaults (no device; seed 0)
 _APP_VALUES = {"device": None, "seed": 0}
 _READ_DEFAULTS = re.compile(r"_self_|/\w+_node@\w+")  # after base: the constructors' defaults
 
 
-def scheme_config(kind: str, **fields: Any) -> DictConfig:
-    """``configs/replay/<kind>.yaml`` on ``base.yaml``, as the trainer composes it, with the shared
+def scheme_config(scheme: str, **fields: Any) -> DictConfig:
+    """``configs/replay/<scheme>.yaml`` on ``base.yaml``, as the trainer composes it, with the shared
     ``fields`` set (``capacity=``, ``alpha=``, ...).
 
     A scheme's other defaults entries (``/impper_sampler_node@sampler``, ...) add its
@@ -73,20 +73,20 @@ def scheme_config(kind: str, **fields: Any) -> DictConfig:
         >>> scheme_config("oracle", capacity=500).sampler.max_capacity
         500
     """
-    if kind not in REPLAY_KINDS:
-        raise ValueError(f"replay kind must be one of {REPLAY_KINDS}, got {kind!r}.")
-    scheme = cast(DictConfig, OmegaConf.load(SCHEMES_DIR / f"{kind}.yaml"))  # a mapping
-    defaults = [str(entry) for entry in scheme.pop("defaults")]
+    if scheme not in REPLAY_SCHEMES:
+        raise ValueError(f"replay scheme must be one of {REPLAY_SCHEMES}, got {scheme!r}.")
+    loaded = cast(DictConfig, OmegaConf.load(SCHEMES_DIR / f"{scheme}.yaml"))  # a mapping
+    defaults = [str(entry) for entry in loaded.pop("defaults")]
     if defaults[:1] != ["base"] or not all(_READ_DEFAULTS.fullmatch(entry) for entry in defaults[1:]):
         raise ValueError(
-            f"configs/replay/{kind}.yaml: defaults {defaults} are not [base, /<component>_node@<component>"
+            f"configs/replay/{scheme}.yaml: defaults {defaults} are not [base, /<component>_node@<component>"
             ", ..., _self_], the entries scheme_config reads"
         )
     base = OmegaConf.load(SCHEMES_DIR / "base.yaml")
     unknown = set(fields) - set(base)
     if unknown:
         raise ValueError(f"{sorted(unknown)} are not fields of configs/replay/base.yaml: {sorted(base)}")
-    root = OmegaConf.create({"replay": OmegaConf.merge(base, scheme, fields), **_APP_VALUES})
+    root = OmegaConf.create({"replay": OmegaConf.merge(base, loaded, fields), **_APP_VALUES})
     return root.replay
 
 
@@ -138,7 +138,7 @@ def build_schedule(
 
 
 def make_replay_buffer(
-    kind: str,
+    scheme: str,
     capacity: int,
     *,
     batch_size: int,
@@ -151,7 +151,7 @@ def make_replay_buffer(
     buffer_options: dict[str, Any] | None = None,
     **sampler_options: Any,
 ) -> TensorDictReplayBuffer:
-    """A ``TensorDictReplayBuffer`` for the scheme ``kind``; ``sampler_options`` go to its sampler
+    """A ``TensorDictReplayBuffer`` for the scheme ``scheme``; ``sampler_options`` go to its sampler
     (e.g. :class:`ImpPERSampler`'s ``num_fragments``).
 
     ``alpha`` and ``beta`` default to ``configs/replay/base.yaml``'s (0.6, 0.4) and reach the
@@ -172,11 +172,11 @@ def make_replay_buffer(
     given = {
         name: value for name, value in (("alpha", alpha), ("beta", beta), ("eps", eps)) if value is not None
     }
-    replay = scheme_config(kind, capacity=capacity, batch_size=batch_size, **given)
+    replay = scheme_config(scheme, capacity=capacity, batch_size=batch_size, **given)
     sampler = replay.sampler
     for name in given:
         if not _interpolated(sampler, name):
-            raise ValueError(f"replay kind {kind!r}: its sampler ({sampler._target_}) takes no {name}")
+            raise ValueError(f"replay scheme {scheme!r}: its sampler ({sampler._target_}) takes no {name}")
     if eps is None and "eps" in sampler:
         del sampler["eps"]  # the sampler's own default
     components = buffer_components(replay, **sampler_options)
@@ -191,9 +191,9 @@ def make_replay_buffer(
 
 
 def make_schedule(
-    kind: str, replay_buffer: TensorDictReplayBuffer, td_error_fn: TDErrorFn, **options: Any
+    scheme: str, replay_buffer: TensorDictReplayBuffer, td_error_fn: TDErrorFn, **options: Any
 ) -> ReplaySchedule:
-    """The per-step schedule of the scheme ``kind``, given the buffer and the TD-error function;
+    """The per-step schedule of the scheme ``scheme``, given the buffer and the TD-error function;
     ``options`` go to its class (``impper``: ``refit_every``, ``predict_every``; ``oracle``:
     ``refresh_every``; ...), the rest are ``configs/replay/base.yaml``'s. Uniform replay and PER
     get the no-op :class:`ReplaySchedule`, which takes no options.
@@ -203,4 +203,4 @@ def make_schedule(
         >>> type(make_schedule("oracle", rb, lambda batch: batch["td_error"], refresh_every=5)).__name__
         'RealPrioritySchedule'
     """
-    return build_schedule(scheme_config(kind), replay_buffer, td_error_fn, **options)
+    return build_schedule(scheme_config(scheme), replay_buffer, td_error_fn, **options)

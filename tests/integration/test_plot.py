@@ -79,15 +79,15 @@ def study():
 
 @pytest.mark.slow
 def test_data_utilization_summary_on_the_sweep(sweep, study):
-    groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.name").items()}
+    groups = {scheme: runs for (scheme,), runs in group_runs(find_runs(sweep), "replay.name").items()}
     cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0)
     summary = study.summarize_cell(cell, groups, reps=50)
     assert summary["budget_frames"] == 400
     final = summary["metrics"]["final_return"]
-    for kind in ("per", "impper"):
-        assert final[kind]["runs"] == 2
-        finals = [study.run_metrics(run, cell)["final_return"] for run in groups[kind]]
-        assert min(finals) <= final[kind]["iqm"] <= max(finals)
+    for scheme in ("per", "impper"):
+        assert final[scheme]["runs"] == 2
+        finals = [study.run_metrics(run, cell)["final_return"] for run in groups[scheme]]
+        assert min(finals) <= final[scheme]["iqm"] <= max(finals)
     assert 0.0 <= final["p_impper_better_than_per"]["p"] <= 1.0
     for run in groups["per"]:  # issue #34's metric: the mean of the last five evaluations
         rows = (run.path / "logs/metrics/scalars/eval/return.csv").read_text().split()  # frame,value
@@ -102,7 +102,7 @@ def test_data_utilization_summary_on_the_sweep(sweep, study):
 
 @pytest.mark.slow
 def test_data_utilization_table_puts_the_papers_score_beside_ours(sweep, study):
-    groups = {kind: runs for (kind,), runs in group_runs(find_runs(sweep), "replay.name").items()}
+    groups = {scheme: runs for (scheme,), runs in group_runs(find_runs(sweep), "replay.name").items()}
     cell = study.Cell("smoke", (), ("per", "impper"), threshold=15.0, paper={"per": 800.0, "impper": 1360.0})
     table = study.markdown_tables({"cells": {"smoke": study.summarize_cell(cell, groups, reps=20)}})
     header = next(line for line in table.splitlines() if line.startswith("| metric |"))

@@ -4,6 +4,8 @@ back, directly or through others (docs/api.md, "Where things live")."""
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[2] / "torchrl_impper"
@@ -61,3 +63,20 @@ def test_replay_reads_no_config_files():
             found += [(path.name, name) for name in names if reads_configs(name)]
     assert not found, f"replay/ imports config machinery: {found}"
     assert (PACKAGE / "schemes.py").is_file()
+
+
+def test_the_trainers_app_leaves_torchrls_config_groups_out():
+    """TorchRL's config package stores its own ``env``, ``collector`` and ``logger`` groups in
+    Hydra's global ConfigStore when imported; the trainer's app, whose groups have those names,
+    must not import it (docs/api.md: why the trainer's component nodes are not TorchRL's)."""
+    code = (
+        "import sys\n"
+        "import torchrl_impper.train\n"
+        "assert 'torchrl.trainers.algorithms.configs' not in sys.modules\n"
+        "import torchrl.trainers.algorithms.configs\n"
+        "from hydra.core.config_store import ConfigStore\n"
+        "print(sorted(g for g in ('env', 'collector', 'logger') if ConfigStore.instance().list(g)))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["['collector',", "'env',", "'logger']"]

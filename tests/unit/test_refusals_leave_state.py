@@ -272,8 +272,8 @@ def test_a_plain_lazy_storage_refusal_puts_the_timestamp_writer_back():
 
 
 # --------------------------------------------------------------------- the samplers' refusals
-def filled(kind: str) -> TensorDictReplayBuffer:
-    rb = make_replay_buffer(kind, CAPACITY, batch_size=4, generator=torch.Generator().manual_seed(0))
+def filled(scheme: str) -> TensorDictReplayBuffer:
+    rb = make_replay_buffer(scheme, CAPACITY, batch_size=4, generator=torch.Generator().manual_seed(0))
     rb.extend(TensorDict(obs=torch.arange(36.0).view(12, 3), batch_size=[12]))
     rb.update_priority(torch.arange(12), torch.linspace(0.1, 2.0, 12))
     return rb
@@ -289,14 +289,14 @@ PRIORITY_REFUSALS = [
 ]
 
 
-@pytest.mark.parametrize("kind", ["impper", "impper_sn"])
+@pytest.mark.parametrize("scheme", ["impper", "impper_sn"])
 @pytest.mark.parametrize(
     ("index", "priority", "message"), [pytest.param(*case[1:], id=case[0]) for case in PRIORITY_REFUSALS]
 )
 def test_a_refused_priority_update_changes_nothing_and_the_next_gives_the_twins_state(
-    kind, index, priority, message
+    scheme, index, priority, message
 ):
-    rb, twin = filled(kind), filled(kind)
+    rb, twin = filled(scheme), filled(scheme)
     before = state(rb)
     with pytest.raises(ValueError, match=message):
         rb.update_priority(index, priority)
@@ -308,16 +308,16 @@ def test_a_refused_priority_update_changes_nothing_and_the_next_gives_the_twins_
     assert torch.equal(rb.sample()["index"], twin.sample()["index"])
 
 
-@pytest.mark.parametrize("kind", ["per", "oracle"])
+@pytest.mark.parametrize("scheme", ["per", "oracle"])
 @pytest.mark.parametrize(
     ("index", "priority", "message"), [pytest.param(*case[1:], id=case[0]) for case in PRIORITY_REFUSALS]
 )
 def test_the_torchrl_prioritized_schemes_refuse_bad_priorities_and_the_next_update_lands(
-    kind, index, priority, message
+    scheme, index, priority, message
 ):
     """TorchRL's PrioritizedSampler alone writes a NaN into its sum-tree; CheckedPrioritizedSampler
     refuses it, leaves the trees as they were, and the next valid update gives plain TorchRL's."""
-    rb = filled(kind)
+    rb = filled(scheme)
     before = state(rb)
     with pytest.raises(ValueError, match=message):
         rb.update_priority(index, priority)
