@@ -17,14 +17,7 @@ import torch
 from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
-from torchrl_impper.replay.checks import (
-    check_alpha,
-    check_beta,
-    check_eps,
-    check_positive_int,
-    check_priority,
-    check_slots,
-)
+from torchrl_impper.replay import checks
 
 
 class CheckedPrioritizedSampler(PrioritizedSampler):
@@ -42,10 +35,10 @@ class CheckedPrioritizedSampler(PrioritizedSampler):
     def __init__(
         self, max_capacity: int, alpha: float, beta: float, eps: float = 1e-8, **kwargs: Any
     ) -> None:  # eps: TorchRL's default
-        check_positive_int("max_capacity", max_capacity)
-        check_alpha(alpha)
-        check_beta(beta)
-        check_eps(eps)
+        checks.check_positive_int("max_capacity", max_capacity)
+        checks.check_alpha(alpha)
+        checks.check_beta(beta)
+        checks.check_eps(eps)
         super().__init__(max_capacity, alpha, beta, eps, **kwargs)
 
     @torch.no_grad()
@@ -59,9 +52,9 @@ class CheckedPrioritizedSampler(PrioritizedSampler):
         index, checked = torch.as_tensor(index), torch.as_tensor(priority).detach()
         if storage is None or storage.ndim == 1:
             size = self._max_capacity if storage is None else len(storage)
-            check_slots(index, size, type(self).__name__, skip=-1)
+            checks.check_slots(index, size, type(self).__name__, skip=-1)
             count = index.numel()
         else:
             count = index.shape[0] if index.ndim > 1 else index.numel()
-        check_priority(checked.cpu(), count)
+        checks.check_priority(checked.cpu(), count)
         super().update_priority(index, priority, storage=storage)
