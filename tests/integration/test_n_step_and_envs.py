@@ -10,6 +10,7 @@ from torchrl.envs import MultiStepTransform
 from tests.integration.helpers import compose_config
 from torchrl_impper.train import run
 from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.checkpoints import checkpoint_components
 from torchrl_impper.trainers.config import validate
 
 GAMMA = 0.99
@@ -82,10 +83,10 @@ def test_n_steps_with_ray_workers_is_refused_with_the_reason(tmp_path):
 
 def test_a_checkpoint_keeps_the_frames_waiting_for_their_future():
     _, parts, raw = filled_parts("replay.n_steps=3", batches=2)
-    pending = parts.state()["n_step_frames"].state_dict()["frames"]
+    pending = checkpoint_components(parts)["n_step_frames"].state_dict()["frames"]
     assert torch.equal(pending["observation"], raw[-1]["observation"][-3:])
     _, other, _ = filled_parts("replay.n_steps=3", batches=1)
-    other.state()["n_step_frames"].load_state_dict({"frames": pending})
+    checkpoint_components(other)["n_step_frames"].load_state_dict({"frames": pending})
     nxt = next(iter(parts.collection.batches()))
     a, b = parts.replay.extend(nxt.clone()), other.replay.extend(nxt.clone())
     assert len(a) == len(b) == len(nxt)  # the 3 pending frames complete, 3 new ones wait

@@ -22,14 +22,12 @@ so the Ray mode is another way to build the same parts and the loop never asks w
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable
 from functools import partial
 from typing import Any
 
 import torch
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
@@ -40,67 +38,16 @@ from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
 from torchrl_impper.envs import env_kind, make_env
 from torchrl_impper.replay.frames import FrameStorage
-from torchrl_impper.replay.schedule import ReplaySchedule
 from torchrl_impper.schemes import buffer_components, build_component, build_schedule
-from torchrl_impper.trainers.agent import Agent
-from torchrl_impper.trainers.checkpoints import EnvState, checkpoint_components
+from torchrl_impper.trainers.checkpoints import EnvState
 from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
+from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
 from torchrl_impper.trainers.update import GradientStep
 
 AGENTS = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent, "td3": make_td3_agent, "sac": make_sac_agent}
-
-
-@dataclass
-class Collection:
-    """How the loop gets its data (one of :data:`COLLECTOR_BUILDERS` makes it).
-
-    Attributes:
-        collector: TorchRL's collector.
-        batches: iterates the run's batches: TensorDicts for the loop to store, or ``None`` where
-            the Ray workers wrote theirs into the replay actor themselves.
-        state: what a checkpoint restores on this side (the collector, the environment
-            mid-episode); empty for Ray workers, which start new episodes on resume.
-        after_resume: called with the restored frame count; returns a note for the user.
-    """
-
-    collector: Any
-    batches: Callable[[], Iterator[TensorDictBase | None]]
-    state: dict[str, Any]
-    after_resume: Callable[[int], str | None]
-
-
-@dataclass
-class Parts:
-    """Everything a run is made of, built once by :func:`build`."""
-
-    device: torch.device
-    env: EnvBase
-    eval_env: EnvBase
-    agent: Agent
-    update: GradientStep  # the agent's loss -> backward -> clip -> optimizer step, maybe compiled
-    replay: Any  # a TensorDictReplayBuffer, or a RemoteReplayBuffer in Ray mode
-    schedule: ReplaySchedule
-    beta_scheduler: LinearScheduler | None  # None when the sampler has no beta (uniform replay)
-    collection: Collection
-    shutdown: list[Callable[[], None]] = field(default_factory=list)  # called by close(), in order
-
-    @property
-    def diagnostics(self) -> Callable[[], dict[str, Any]] | None:
-        """The sampler's ``diagnostics()`` (Imp-PER's predicted sum, min_q, fallback...), if it has one."""
-        return getattr(self.replay.sampler, "diagnostics", None)
-
-    def state(self) -> dict[str, Any]:
-        """The components a checkpoint holds (:func:`~.checkpoints.checkpoint_components`)."""
-        return checkpoint_components(self)
-
-    def close(self) -> None:
-        """Stops the collector, then what the replay builder started (the Ray actor)."""
-        self.collection.collector.shutdown()
-        for stop in self.shutdown:
-            stop()
 
 
 def build(cfg: DictConfig) -> Parts:

@@ -42,7 +42,7 @@ from torchrl_impper._torchrl_compat import (
 from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
 
 if TYPE_CHECKING:
-    from torchrl_impper.trainers.build import Parts
+    from torchrl_impper.trainers.parts import Parts
 
 METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV logger's files
 

@@ -44,8 +44,9 @@ from torchrl.record.loggers import get_logger
 from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
-from torchrl_impper.trainers.build import Parts, build
-from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, last_logged
+from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
+from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.resume import (
     finished_message,
     finished_run,
@@ -148,7 +149,7 @@ class OffPolicyTrainer:
         self.schedule = parts.schedule
         self.beta_scheduler, self.collector = parts.beta_scheduler, parts.collection.collector
         self.counters = Counters()
-        self.checkpoint = Checkpoint(**parts.state(), counters=self.counters)
+        self.checkpoint = Checkpoint(**checkpoint_components(parts), counters=self.counters)
 
     def say(self, message: str) -> None:
         report(self.run_dir, message)
