@@ -21,7 +21,7 @@ Medians over rounds, and medians of per-round ratios to ``local``.
 
     python benchmarks/bench_distributed.py
     python benchmarks/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
-        --out docs/results/bench_distributed_fpb100.json
+        --out results/bench_distributed/bench_distributed_fpb100.json
 """
 
 from __future__ import annotations
@@ -152,7 +152,9 @@ def main() -> None:
     parser.add_argument("--frames-per-batch", type=int, default=10)
     parser.add_argument("--num-cpus", type=int, default=2)
     parser.add_argument("--worker-cpus", type=float, default=0.5)
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "bench_distributed.json")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "bench_distributed" / "bench_distributed.json"
+    )
     args = parser.parse_args()
 
     torch.set_num_threads(1)

@@ -38,8 +38,8 @@ Imp-PER's and are skipped.
 
 The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
 
-    python benchmarks/bench_sampler.py [--quick] [--out docs/results/bench_sampler.json]
-    python benchmarks/bench_sampler.py --rank --out docs/results/bench_rank_sampler.json
+    python benchmarks/bench_sampler.py [--quick] [--out results/bench_sampler/bench_sampler.json]
+    python benchmarks/bench_sampler.py --rank --out results/bench_sampler/bench_rank_sampler.json
 """
 
 from __future__ import annotations
@@ -496,7 +496,7 @@ def markdown_tables(results: dict[str, object]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="N up to 1e5 and few rounds (about a minute)")
-    parser.add_argument("--out", type=Path, default=Path("docs/results/bench_sampler.json"))
+    parser.add_argument("--out", type=Path, default=Path("results/bench_sampler/bench_sampler.json"))
     parser.add_argument("--rank", action="store_true", help="rank-based PER against PER (issue #36)")
     args = parser.parse_args()
     samplers = RANK_SAMPLERS if args.rank else SAMPLERS

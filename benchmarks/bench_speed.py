@@ -921,16 +921,17 @@ def main() -> None:
     parser.add_argument("--replay-calls", type=int, default=300, help="sample + update calls per timed block")
     parser.add_argument("--replay-transitions", type=int, default=4096, help="real transitions, tiled to N")
     parser.add_argument(
-        "--out", type=Path, default=None, help="default docs/results/bench_speed[_replay].json"
+        "--out",
+        type=Path,
+        default=None,
+        help="default results/bench_speed/trainers.json (--replay: replay.json)",
     )
     args = parser.parse_args()
     if args.summarize:
         print(summary_markdown(args.summarize))
         return
     args.rounds = args.rounds or (21 if args.replay else 5)
-    out = args.out or ROOT / "docs" / "results" / (
-        "bench_speed_replay.json" if args.replay else "bench_speed.json"
-    )
+    out = args.out or ROOT / "results" / "bench_speed" / ("replay.json" if args.replay else "trainers.json")
 
     torch.set_num_threads(1)
     # The project's trainers share GradientStep's code object, so dynamo keeps every trainer's graphs

@@ -1,6 +1,6 @@
 """What the frame memory (``replay.memory=frames``) costs against the float memory (issue #21).
 
-Three parts, each writing ``docs/results/frame_memory_<part>.json`` (machine, versions, commit,
+Three parts, each writing ``results/frame_memory/frame_memory_<part>.json`` (machine, versions, commit,
 load average included; see docs/benchmarks.md, "The frame memory"):
 
 * ``sizes``: bytes per transition of the storage and of its checkpoint on disk, Pong
@@ -65,7 +65,7 @@ from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.config import validate
 
-RESULTS = Path(__file__).resolve().parents[1] / "docs" / "results"
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "frame_memory"
 WRITES = 100  # timing: 4-transition writes timed (the fill's last chunk)
 PONG = ["experiment=paper_atari", "env=pong", "replay=impper", "progress=false"]
 # issue #21's end-to-end run: 2e5 agent steps with the paper's memory (1e6 slots), K = 1e4 and

@@ -22,7 +22,7 @@ amortised per step. The oracle's refreshes (every R steps) stay inside its round
 
     python benchmarks/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
     python benchmarks/loop_cost.py --rounds 9 --updates 50 --cases pong:32 \
-        --out docs/results/loop_cost_pong.json
+        --out results/loop_cost/loop_cost_pong.json
     python benchmarks/loop_cost.py --cases pong:32 --kinds per native_per impper --sweep-fractions 1 0.3 0.1
     python benchmarks/loop_cost.py --device cuda --cases pong:32 --kinds per native_per impper  # on a GPU
 """
@@ -185,7 +185,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="the trainers' device (cuda: on a GPU)")
     parser.add_argument("--sweep-fractions", nargs="+", type=float, default=[1.0], help="Imp-PER sweep costs")
     parser.add_argument("--sweep-repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "loop_cost.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "loop_cost" / "loop_cost.json")
     args = parser.parse_args()
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         parser.error(f"--device {args.device}: CUDA is not available on this machine")

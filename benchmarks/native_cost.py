@@ -44,14 +44,14 @@ A task names its config overrides (``TASKS``); the agent is the trainers' own fo
 wrapper's Imp-PER weights on the critic only, as the preset has them):
 
     python benchmarks/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
-        --loss-calls 150 --out docs/results/native_cost_ddpg.json
+        --loss-calls 150 --out results/native_cost/native_cost_ddpg.json
 
 ``--compile`` runs every candidate's forward + backward through ``torch.compile``, as the trainers'
 ``compile.compile=true`` does (compiled before the timed rounds), so the wrapper's overhead is taken
 against TorchRL's loss compiled the same way:
 
     python benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
-        --out docs/results/native_cost_compiled.json
+        --out results/native_cost/native_cost_compiled.json
 """
 
 from __future__ import annotations
@@ -374,7 +374,7 @@ def main() -> None:
     parser.add_argument("--loss-calls", type=int, default=300)
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
     parser.add_argument("--compile", action="store_true", help="torch.compile each forward + backward")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "native_cost.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "native_cost" / "native_cost.json")
     args = parser.parse_args()
     if "native_per" not in args.candidates:
         parser.error("--candidates must include native_per: every ratio is taken against it")

@@ -6,9 +6,10 @@ process for ``--seconds`` while the loop goes on, and sums the samples by the pa
 each falls in (the innermost listed frame of each stack wins, so a part excludes the parts it calls;
 "other" is the loop's own code and whatever no part names). A benchmark, not a test::
 
-    python benchmarks/profile_train.py --overrides replay=uniform --out docs/results/profile_cartpole.json
+    python benchmarks/profile_train.py --overrides replay=uniform \\
+        --out results/profile_train/profile_cartpole.json
     python benchmarks/profile_train.py --overrides experiment=paper_mujoco env=walker2d replay=impper \\
-        --learning-starts 2000 --out docs/results/profile_walker_impper.json
+        --learning-starts 2000 --out results/profile_train/profile_walker_impper.json
 
 py-spy (``pip install py-spy``) must be allowed to read this process (root, or ptrace permitted).
 """

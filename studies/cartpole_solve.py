@@ -4,7 +4,7 @@ Runs ``impper-train replay=<scheme> seed=<s>`` (the README's main command, defau
 greedy return of 475) one run at a time, and records per run: wall-clock seconds, frames at stop,
 whether it solved, the final greedy return and the mean per-call timings the trainer logged
 (sample / priority update / learner / sum model / collect). A run whose result is already in the
-results file is not redone. Writes ``docs/results/cartpole_solve.json``.
+results file is not redone. Writes ``results/cartpole_solve/cartpole_solve.json``.
 
     python studies/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
 """
@@ -49,7 +49,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--replays", nargs="+", default=["impper", "per"])
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "cartpole_solve.json")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "cartpole_solve" / "cartpole_solve.json"
+    )
     parser.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "cartpole_solve")
     args = parser.parse_args()
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}

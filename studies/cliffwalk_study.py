@@ -19,7 +19,7 @@ written at the end; ``--seeds`` with no new work only rewrites it.
 
     python studies/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
     python studies/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
-        --out docs/results/rank_study/cliffwalk.json          # issue #36
+        --out results/rank_study/cliffwalk.json          # issue #36
 """
 
 from __future__ import annotations
@@ -137,7 +137,9 @@ def main() -> None:
     parser.add_argument("--check-every", type=int, default=10)
     parser.add_argument("--max-updates", type=int, default=40_000)
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "cliffwalk_study.json")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "cliffwalk_study" / "cliffwalk_study.json"
+    )
     args = parser.parse_args()
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
     done = {(r["scheme"], r["n"], r["seed"]) for r in results["runs"]}

@@ -17,12 +17,12 @@ resume it and regenerate its report (``--replays oracle`` for stage B2):
 
     python studies/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
         acrobot_spl32 acrobot_spl8 acrobot_spl2 minatar_breakout --seeds 0 1 2 --jobs 2 \
-        --runs-dir docs/results/regime_search_runs
-    python studies/data_utilization.py report --runs-dir docs/results/regime_search_runs \
+        --runs-dir results/regime_search/runs
+    python studies/data_utilization.py report --runs-dir results/regime_search/runs \
         --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 acrobot_spl32 acrobot_spl8 \
-        acrobot_spl2 minatar_breakout --out docs/results/regime_search.json
+        acrobot_spl2 minatar_breakout --out results/regime_search/regime_search.json
 
-Without ``--out``, ``report`` writes ``docs/results/data_utilization.json`` and its ``.png``
+Without ``--out``, ``report`` writes ``results/data_utilization/data_utilization.json`` and its ``.png``
 from whatever runs have finished.
 """
 
@@ -558,7 +558,7 @@ def main() -> None:
         "--replays", nargs="+", choices=ALL_REPLAYS, help="instead of each cell's own list (e.g. the oracle)"
     )
     sub.choices["report"].add_argument(
-        "--out", type=Path, default=ROOT / "docs" / "results" / "data_utilization.json"
+        "--out", type=Path, default=ROOT / "results" / "data_utilization" / "data_utilization.json"
     )
     sub.choices["report"].add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
     args = parser.parse_args()

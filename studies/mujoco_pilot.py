@@ -16,10 +16,11 @@ The projected run is ``init_random_frames`` warm-up frames, the remaining frames
 and a small actor forward). Runs go ``--jobs`` at a time, as the study will.
 
     python studies/mujoco_pilot.py --jobs 2 --steps 2500 \
-        --cells paper_walker2d paper_hopper paper_inverted_pendulum   # docs/results/mujoco_pilot.json
-    python studies/mujoco_pilot.py --jobs 2 --steps 4000 --out docs/results/table8_pilot.json   # issue #34's
+        --cells paper_walker2d paper_hopper paper_inverted_pendulum   # results/mujoco_study/mujoco_pilot.json
+    python studies/mujoco_pilot.py --jobs 2 --steps 4000 \
+        --out results/table8/table8_pilot.json   # issue #34's
     python studies/mujoco_pilot.py --jobs 2 --steps 4000 --cells table8_humanoid --replays uniform impper \
-        --out docs/results/table8_pilot_humanoid.json     # what Humanoid would cost
+        --out results/table8/table8_pilot_humanoid.json     # what Humanoid would cost
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=5_000, help="learning-phase frames per pilot run")
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--seeds", type=int, default=5, help="seeds per scheme in the study")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "table8_pilot.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "table8" / "table8_pilot.json")
     args = parser.parse_args()
     jobs = [(cell, replay) for cell in args.cells for replay in args.replays]
     studies = [compose_job([*CELLS[cell].overrides, f"replay={replay}"]) for cell, replay in jobs]

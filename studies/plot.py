@@ -9,7 +9,7 @@ Also writes the plotted numbers next to the figure (``<out>.json``).
     impper-train -m replay=per,impper seed=0,1,2,3,4 hydra.sweep.dir=multirun/cartpole
     python studies/plot.py multirun/cartpole --out cartpole.png
     python studies/plot.py runs/ --metric train/episode_return --group replay.name algo.name
-    python studies/plot.py docs/results/mujoco_study_runs --out docs/results/mujoco_study_curves.png \
+    python studies/plot.py results/mujoco_study/runs --out results/mujoco_study/mujoco_study_curves.png \
         --reference Hopper-v5:per=800 Hopper-v5:impper=950     # the paper's values, dashed
 
 ``--reference TASK:GROUP=VALUE`` draws a dashed line at VALUE in TASK's panel, in GROUP's colour

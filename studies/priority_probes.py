@@ -273,7 +273,9 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=2000, help="items drawn per probe (paper: 2000)")
     parser.add_argument("--batches", type=int, default=1000, help="batches per loss estimate (paper: 1000)")
     parser.add_argument("--results-dir", type=Path, default=ROOT / "runs" / "priority_probes")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "priority_probes.json")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "priority_probes" / "priority_probes.json"
+    )
     parser.add_argument("--probe-every", type=int, default=None, help="gradient steps between probes")
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides (e.g. a shorter run)")
     parser.add_argument("--report-only", action="store_true")

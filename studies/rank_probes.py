@@ -133,7 +133,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--draws", type=int, default=2000, help="items drawn per probe (paper: 2000)")
     parser.add_argument("--results-dir", type=Path, default=ROOT / "runs" / "rank_probes")
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "rank_probes.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "rank_probes" / "rank_probes.json")
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
     parser.add_argument("--report-only", action="store_true")
     args = parser.parse_args()

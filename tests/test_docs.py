@@ -1,9 +1,10 @@
-"""The examples in docs/*.md run (doctest)."""
+"""The examples in docs/*.md run (doctest), and the pages' relative links resolve."""
 
 from __future__ import annotations
 
 import doctest
 import logging
+import re
 from pathlib import Path
 
 import pytest
@@ -22,3 +23,18 @@ def test_doc_examples_run(page):
         torchrl_logger.setLevel(level)
     assert result.attempted > 0
     assert result.failed == 0
+
+
+ROOT = Path(__file__).resolve().parents[1]
+PAGES = sorted([*ROOT.glob("*.md"), *DOCS, *(ROOT / "results").glob("*/README.md")])
+LINK = re.compile(r"\]\(([^)#\s]+)(?:#[^)]*)?\)")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_resolve(page):
+    """Every relative link of the README, CONTRIBUTING, CHANGELOG, docs/*.md and the results
+    folders' READMEs names a file or folder that is in the repository (a moved results file
+    breaks none)."""
+    targets = [t for t in LINK.findall(page.read_text()) if "://" not in t and not t.startswith("mailto:")]
+    missing = [t for t in targets if not (page.parent / t).exists()]
+    assert not missing, f"{page.relative_to(ROOT)} links to missing paths: {missing}"

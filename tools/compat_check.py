@@ -7,7 +7,7 @@ resolved in one pip call, so the set is whatever pip picks within pyproject.toml
     python tools/compat_check.py -c constraints.txt                # the pinned set (CI's)
     python tools/compat_check.py torch==2.15.0 torchrl==0.15.0 tensordict==0.15.7 torchvision==0.29.2
 
-It writes ``docs/results/compat/<name>.json``: the versions pip installed, pytest's counts, the
+It writes ``results/compat/<name>.json``: the versions pip installed, pytest's counts, the
 date, the machine and the command, for the table in docs/compatibility.md. The machine's own pip
 configuration applies (here it caps torch at 2.14.1, so a 0.15 set cannot install on this
 machine; the table says where each row was measured).
@@ -67,7 +67,7 @@ def main() -> None:
         "counts": counts,
         "failures": re.findall(r"^FAILED (\S+)", suite.stdout, re.M),
     }
-    out = ROOT / "docs" / "results" / "compat" / f"{re.sub(r'[^A-Za-z0-9_.=-]', '_', name)}.json"
+    out = ROOT / "results" / "compat" / f"{re.sub(r'[^A-Za-z0-9_.=-]', '_', name)}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1))
     print(json.dumps({"installed": versions, "summary": summary}, indent=1))

@@ -11,7 +11,7 @@ defaults:
 algo:
   lr: 0.01                    # Adam. Calibrated once at n = 8 on seeds 100-101 (not the study's):
                               # of 0.003 / 0.01 / 0.03, the smallest sum of uniform's and PER's
-                              # median updates (docs/results/cliffwalk_calibration/, results.md 6)
+                              # median updates (results/cliffwalk_study/cliffwalk_calibration/, results.md 6)
   adam_eps: 1e-8              # Adam's default: the project's 1e-4 damps the small gradients of
                               # a linear Q on rewards of 0 and 1
   grad_clip: 1_000.0          # the paper clips nothing; kept only because the trainer clips
