@@ -29,6 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tests.integration.helpers import compose_config
 from torchrl_impper import sweep_td_error
 from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.checkpoints import checkpoint_components
 
 GAMMA, N, T = 0.9, 3, 16
 TERMINATED, TRUNCATED, LIFE_LOST = 4, 9, 12  # the steps whose next observation ends something
@@ -244,7 +245,8 @@ def test_a_resumed_buffer_stores_the_same_flags_for_the_frames_held_back():
     before = built()
     before.replay.extend(raw[:TERMINATED].clone())  # items 1-3 wait for the termination at 4
     after = built()
-    after.state()["n_step_frames"].load_state_dict(before.state()["n_step_frames"].state_dict())
+    held = checkpoint_components(before)["n_step_frames"].state_dict()
+    checkpoint_components(after)["n_step_frames"].load_state_dict(held)
     after.replay.extend(raw[TERMINATED:].clone())
     expected = whole.replay.storage[: len(whole.replay)]
     resumed = torch.cat([run.replay.storage[: len(run.replay)] for run in (before, after)])
