@@ -114,6 +114,16 @@ def test_between_sorts_an_update_ranks_against_the_last_sort_and_new_items_rank_
     np.testing.assert_allclose(batch["stored_probability"].numpy(), law[batch["index"].numpy()], rtol=1e-12)
 
 
+def test_a_sort_ranks_ties_zeros_and_negative_zero_by_slot():
+    """The re-sort (a sort of the priorities' bits) against the definition: many equal errors, 0.0
+    and -0.0 (equal to 0.0), tiny and huge ones."""
+    errors = np.random.default_rng(3).choice([0.0, -0.0, 5e-324, 0.25, 0.5, 1.0, 1e300], size=80)
+    rb = buffer(RankBasedSampler(100, alpha=0.7, beta=0.5), 80)
+    rb.update_priority(torch.arange(80), torch.from_numpy(errors))
+    rb.sampler.resort()
+    np.testing.assert_array_equal(rb.sampler.ranks(), exact_ranks(errors))
+
+
 def test_writes_as_many_as_the_memory_resort_it():
     rb, errors = filled(50, 0.7)
     fresh = np.random.default_rng(1).exponential(size=50)

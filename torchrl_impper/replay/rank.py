@@ -129,6 +129,12 @@ class RankBasedSampler(PrioritizedSampler):
         self._sorted = np.zeros(0)  # -|d| of the last re-sort, ascending (the ranks' reference)
         self._writes = 0  # priority writes since the last re-sort
         self._max_key = 1.0  # the running max |d|: a new item's stored priority (PER's rule)
+        self._weights = self._rank_weights()
+
+    def _rank_weights(self) -> np.ndarray:
+        """:math:`r^{-\\alpha}` at ``r - 1`` for the ranks :math:`r = 1..` capacity + 1 (an update
+        ranks at most one past the last re-sort's items)."""
+        return np.arange(1, self._max_capacity + 2.0) ** -self._alpha
 
     def _empty(self) -> None:
         super()._empty()
@@ -142,6 +148,7 @@ class RankBasedSampler(PrioritizedSampler):
     def alpha(self, value: float) -> None:
         """Rewrites every weight :math:`r_i^{-\\alpha}`; the ranks are unchanged."""
         self._alpha = check_alpha(value)
+        self._weights = self._rank_weights()
         self._write_leaves(np.arange(self._max_capacity)[self._rank > 0])
 
     @property
@@ -172,16 +179,22 @@ class RankBasedSampler(PrioritizedSampler):
 
     def _write_leaves(self, slots: np.ndarray) -> None:
         leaves = self._leaf[slots]
-        weights = self._rank[slots].astype(np.float64) ** -self._alpha
+        weights = self._weights[self._rank[slots] - 1]
         self._sum_tree[leaves] = weights
         self._min_tree[leaves] = weights
 
     # ----------------------------------------------------------------------------- writes
     def resort(self) -> None:
         """Ranks every stored item by its stored :math:`|\\delta|` (ties: the lower slot first)
-        and lays the tree's leaves out in that order; O(N log N)."""
+        and lays the tree's leaves out in that order.
+
+        A :math:`|\\delta| \\ge 0` (``+ 0.0`` turns a -0.0 into 0.0) orders as its bits read as an
+        int64, so a stable sort of the negated bits is the stable sort of :math:`-|\\delta|`, ties
+        and all, and torch's stable int64 sort is several times faster than NumPy's stable float
+        sort (docs/benchmarks.md, the rank samplers' cost)."""
         n = self._leaves
-        order = np.argsort(-self._key[:n], kind="stable")
+        bits = torch.from_numpy(self._key[:n] + 0.0).view(torch.int64)
+        order = torch.sort(-bits, stable=True).indices.numpy()
         self._rank[order] = np.arange(1, n + 1)
         self._leaf[order] = np.arange(n)
         self._slot[:n] = order

@@ -130,7 +130,7 @@ class RankImpPERSampler(RankBasedSampler):
 
     def _harmonic_numbers(self) -> np.ndarray:
         """:math:`Z_n = \\sum_{k \\le n} k^{-\\alpha}` for :math:`n = 0..` capacity."""
-        return np.concatenate([[0.0], np.cumsum(np.arange(1, self._max_capacity + 1.0) ** -self._alpha)])
+        return np.concatenate([[0.0], np.cumsum(self._weights[: self._max_capacity])])
 
     def _reset_ranks(self) -> None:
         super()._reset_ranks()
