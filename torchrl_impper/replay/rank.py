@@ -199,7 +199,8 @@ class RankBasedSampler(PrioritizedSampler):
         self._leaf[order] = np.arange(n)
         self._slot[:n] = order
         self._sorted = -self._key[order]
-        self._write_leaves(order)
+        leaves = np.arange(n)  # leaf k now holds rank k + 1
+        self._sum_tree[leaves] = self._min_tree[leaves] = self._weights[:n]
         self._writes = 0
 
     def _wrote(self, count: int) -> None:
