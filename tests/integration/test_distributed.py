@@ -20,7 +20,7 @@ from torchrl_impper.trainers.config import validate
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 # every test here starts (or shares) a local Ray: seconds each (CONTRIBUTING.md, tiers)
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one local Ray at a time (tests/conftest.py)
 
 RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
 # 2,000 CartPole frames, 900 updates: enough for the greedy policy to beat random play

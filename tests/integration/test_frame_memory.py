@@ -88,6 +88,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray at a time (tests/conftest.py)
 def test_the_memory_in_a_ray_actor_with_two_interleaved_writers(local_ray, tmp_path):
     cfg = compose_config(
         *SMOKE,
