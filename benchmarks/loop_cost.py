@@ -1,4 +1,5 @@
-"""Seconds per training iteration for uniform / PER / native PER / oracle / Imp-PER, side by side.
+"""Seconds per training iteration for uniform / PER / native PER / oracle / Imp-PER (and the rank
+schemes, ``per_rank`` / ``impper_rank``), side by side.
 
 The paper's Table 4 split, on the trainers' own pipeline, for each case ``<task>:<batch>``
 (``cartpole``: the default DDQN MLP config; ``pong``: the Nature-CNN on Atari frames): one trainer
@@ -6,7 +7,7 @@ per replay kind is built in this process, each buffer is filled by its collector
 ``--updates`` training steps (``OffPolicyTrainer.train_step``: schedule, sample, learner, priority
 update) alternate between the kinds, the order rotating each round. Per round and kind it records
 the wall time per step and TorchRL ``timeit``'s split; it reports medians over rounds and the
-median of per-round ratios to PER and to native PER.
+median of per-round ratios to PER, to native PER and to rank-based PER (those measured).
 
 ``native_per`` is TorchRL's own PER path, the baseline a user of plain TorchRL compares with: the
 ``per`` trainer with its loss unwrapped, TorchRL's ``DQNLoss`` reading ``priority_weight`` itself
@@ -14,17 +15,20 @@ median of per-round ratios to PER and to native PER.
 ``ImpPERLoss(correction="per")``. ``benchmarks/native_cost.py`` measures the same baseline in a plain
 TorchRL loop without the trainer.
 
-Imp-PER's sweeps: the first step (untimed, before the rounds) sweeps; inside the rounds the
-schedule only counts and predicts, and one sweep + refit (``schedule.refit()``, what a sweep step
-runs) is timed apart, ``--sweep-repeats`` times per ``--sweep-fractions`` value. The row
-``impper+sweep`` adds the median sweep / K (``replay.refit_every``) to every round: the sweep
-amortised per step. The oracle's refreshes (every R steps) stay inside its rounds.
+Imp-PER's sweeps (``impper`` and ``impper_rank``): the first step (untimed, before the rounds)
+sweeps; inside the rounds the schedule only counts and predicts, and one sweep + refit
+(``schedule.refit()``, what a sweep step runs) is timed apart, ``--sweep-repeats`` times per
+``--sweep-fractions`` value. The row ``<kind>+sweep`` adds the median sweep / K
+(``replay.refit_every``) to every round: the sweep amortised per step. The oracle's refreshes
+(every R steps) stay inside its rounds.
 
     python benchmarks/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
     python benchmarks/loop_cost.py --rounds 9 --updates 50 --cases pong:32 \
         --out results/loop_cost/loop_cost_pong.json
     python benchmarks/loop_cost.py --cases pong:32 --kinds per native_per impper --sweep-fractions 1 0.3 0.1
     python benchmarks/loop_cost.py --device cuda --cases pong:32 --kinds per native_per impper  # on a GPU
+    python benchmarks/loop_cost.py --cases cartpole:32 cartpole:256 --kinds per per_rank impper_rank \
+        --out results/loop_cost/loop_cost_rank.json                                          # issue #36
 """
 
 from __future__ import annotations
@@ -47,8 +51,11 @@ from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
-KINDS = ("uniform", "per", "native_per", "oracle", "impper")
+KINDS = ("uniform", "per", "native_per", "oracle", "impper", "per_rank", "impper_rank")
+# the kinds whose schedule sweeps (timed apart, amortised as <kind>+sweep) and the kind each is PER for
+SWEEPING = {"impper": "per", "impper_rank": "per_rank"}
 PARTS = ("sample", "priority_update", "learner", "sum_model")
+BASES = ("per", "native_per", "per_rank")  # the kinds every row's per-round ratio is taken to
 NEVER = 10**15  # a refit period no round reaches
 # The oracle refreshes every 10 steps on CartPole; a 10,000-frame CNN sweep every 10 steps would be
 # the whole measurement on Pong, so there it refreshes every 100.
@@ -75,7 +82,7 @@ def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, devic
         if len(trainer.replay) >= fill:
             break
     trainer.train_step()  # untimed: Imp-PER's first schedule step is its first sweep
-    if kind == "impper":
+    if kind in SWEEPING:
         trainer.schedule.refit_every = NEVER  # later sweeps are timed apart (module doc)
     return trainer
 
@@ -118,7 +125,7 @@ def summarize(times: dict[str, dict[str, list[float]]]) -> dict[str, dict]:
             "iterations_per_second": 1.0 / statistics.median(parts["total"]),
             "rounds_total_seconds": parts["total"],
         }
-        for base in ("per", "native_per"):
+        for base in BASES:
             if base in times:
                 row[f"ratio_to_{base}"] = median_ratio(parts["total"], times[base]["total"])
         summary[kind] = row
@@ -154,25 +161,26 @@ def sweep_cost(trainer: OffPolicyTrainer, fractions: list[float], repeats: int) 
 
 
 def amortise(
-    summary: dict[str, dict], times: dict[str, dict], sweeps: dict[str, dict], fraction: float
+    summary: dict[str, dict], times: dict[str, dict], sweeps: dict[str, dict], fraction: float, kind: str
 ) -> None:
-    """Adds ``impper+sweep``: each Imp-PER round plus the sweep / K at the schedule's own
-    ``sweep_fraction``; and, for every measured fraction, the amortised sweep as a share of a step."""
-    step = summary["impper"]["median_seconds"]["total"]
+    """Adds ``<kind>+sweep``: each round of the sweeping ``kind`` plus the sweep / K at the
+    schedule's own ``sweep_fraction``; and, for every measured fraction, the amortised sweep as a
+    share of a step."""
+    step = summary[kind]["median_seconds"]["total"]
     for sweep in sweeps.values():
         sweep["fraction_of_step"] = sweep["amortised_per_step"] / (step + sweep["amortised_per_step"])
     per_step = sweeps[f"{fraction:g}"]["amortised_per_step"]
-    amortised = [t + per_step for t in times["impper"]["total"]]
+    amortised = [t + per_step for t in times[kind]["total"]]
     row = {
         "median_seconds": {"total": statistics.median(amortised)},
         "iterations_per_second": 1.0 / statistics.median(amortised),
         "rounds_total_seconds": amortised,
         "sweep_fraction": fraction,
     }
-    for base in ("per", "native_per"):
+    for base in BASES:
         if base in times:
             row[f"ratio_to_{base}"] = median_ratio(amortised, times[base]["total"])
-    summary["impper+sweep"] = row
+    summary[f"{kind}+sweep"] = row
 
 
 def main() -> None:
@@ -207,12 +215,12 @@ def main() -> None:
             }
             times = measure(trainers, args.rounds, args.updates)
             summary = summarize(times)
-            if "impper" in trainers:
-                configured = trainers["impper"].schedule.sweep_fraction
+            for kind in SWEEPING.keys() & trainers.keys():
+                configured = trainers[kind].schedule.sweep_fraction
                 fractions = list(dict.fromkeys([configured, *args.sweep_fractions]))
-                sweeps = sweep_cost(trainers["impper"], fractions, args.sweep_repeats)
-                summary["impper"]["sweep"] = sweeps
-                amortise(summary, times, sweeps, configured)
+                sweeps = sweep_cost(trainers[kind], fractions, args.sweep_repeats)
+                summary[kind]["sweep"] = sweeps
+                amortise(summary, times, sweeps, configured, kind)
             results["cases"][case] = summary
             for trainer in trainers.values():
                 trainer.collector.shutdown()
@@ -225,22 +233,25 @@ def main() -> None:
 def markdown(results: dict) -> str:
     lines = []
     for case, summary in results["cases"].items():
-        for fraction, sweep in summary.get("impper", {}).get("sweep", {}).items():
+        sweeps = [
+            (kind, f, s) for kind in SWEEPING for f, s in summary.get(kind, {}).get("sweep", {}).items()
+        ]
+        for kind, fraction, sweep in sweeps:
             lines.append(
-                f"{case}: Imp-PER sweep + refit at f={fraction}: {sweep['seconds']:.3f} s "
+                f"{case}: {kind} sweep + refit at f={fraction}: {sweep['seconds']:.3f} s "
                 f"({sweep['items_per_second']:.0f} items/s), "
                 f"{1e3 * sweep['amortised_per_step']:.3f} ms/step at K={sweep['refit_every']} "
                 f"({100 * sweep['fraction_of_step']:.1f}% of a step)"
             )
         lines += [
             f"{case} on {results['device']}: ms per step (total / sample / priority update / learner / "
-            "sum model), iterations/s, median per-round ratio to PER and to native PER",
+            "sum model), iterations/s, median per-round ratio to PER, native PER and rank-based PER",
         ]
         for kind, row in summary.items():
             ms = {k: 1e3 * v for k, v in row["median_seconds"].items()}
             split = " / ".join(f"{ms[p]:.3f}" for p in PARTS if p in ms)
             ratios = "  ".join(
-                f"{k[9:]} x{row[k]:.3f}" for k in ("ratio_to_per", "ratio_to_native_per") if k in row
+                f"{base} x{row[f'ratio_to_{base}']:.3f}" for base in BASES if f"ratio_to_{base}" in row
             )
             lines.append(
                 f"  {kind:12s} {ms['total']:.3f}{' / ' + split if split else ''}  "
