@@ -203,6 +203,19 @@ def test_exact_resume(cls, route, tmp_path):
     np.testing.assert_array_equal(rb.sampler.ranks(), other.sampler.ranks())
 
 
+@pytest.mark.parametrize("cls", [RankBasedSampler, RankImpPERSampler])
+def test_a_resume_draws_with_the_checkpoints_alpha(cls):
+    """alpha changed during the run (0.7 -> 0.4), the resuming sampler built with the config's 0.7:
+    it draws with the checkpoint's alpha, P(i) = rank(i)^-0.4 / sum_k rank(k)^-0.4."""
+    rb, _ = filled(50, 0.7, cls=cls)
+    rb.sampler.alpha = 0.4
+    other = buffer(cls(100, alpha=0.7, beta=0.5), 50)
+    other.sampler.load_state_dict(rb.sampler.state_dict())
+    law = rank_law(other.sampler.ranks(), 0.4)
+    batch = other.sample()
+    np.testing.assert_allclose(batch["stored_probability"].numpy(), law[batch["index"].numpy()], rtol=1e-12)
+
+
 def test_a_checkpoint_of_another_capacity_is_refused():
     rb, _ = filled(50, 0.7)
     other = RankBasedSampler(60, alpha=0.7, beta=0.5)

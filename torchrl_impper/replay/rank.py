@@ -330,6 +330,7 @@ class RankBasedSampler(PrioritizedSampler):
             )
         self._empty()  # empty trees; every field is overwritten next
         self._alpha, self._beta, self.resort_after = state["alpha"], state["beta"], state["resort_after"]
+        self._weights = self._rank_weights()  # for the checkpoint's alpha, not the constructor's
         self._key[:], self._rank[:], self._leaf[:] = state["key"], state["rank"], state["leaf"]
         self._slot[:] = state["slot"]
         self._leaves, self._writes = int(state["leaves"]), int(state["writes"])
