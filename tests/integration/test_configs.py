@@ -76,12 +76,15 @@ BAD_SHARED = {
     "refresh_every": "0",
     "sweep_batch_size": "0",
 }
+GOOD_SHARED = {"alpha": "0.5", "beta": "0.5", "eps": "0.001"} | dict.fromkeys(list(BAD_SHARED)[3:], "7")
 
 
 @pytest.mark.parametrize("scheme", REPLAY_SCHEMES)
 def test_a_bad_shared_field_is_refused_by_the_component_that_reads_it(scheme):
     """One check per value, by its owner: replay.alpha=nan under replay=per is refused by the
-    sampler (TorchRL's PrioritizedSampler alone would take it), named by the field it came from."""
+    sampler (TorchRL's PrioritizedSampler alone would take it), named by the field it came from; a
+    field the scheme does not read (replay.refit_every=0 under replay=per) is refused with its
+    reader's check."""
     replay = compose_config(f"replay={scheme}").replay
     readers = {}
     for name in REPLAY_COMPONENTS:
@@ -94,6 +97,12 @@ def test_a_bad_shared_field_is_refused_by_the_component_that_reads_it(scheme):
             continue
         with pytest.raises(ValueError, match=rf"^replay\.{field} \(replay\.{component}'s {key}\): "):
             validate(compose_config(f"replay={scheme}", f"replay.{field}={BAD_SHARED[field]}"))
+    for field in BAD_SHARED.keys() - readers.keys():  # read by another scheme: refused all the same
+        with pytest.raises(
+            ValueError, match=rf"^replay\.{field} \(read by no component of replay={scheme}\): "
+        ):
+            validate(compose_config(f"replay={scheme}", f"replay.{field}={BAD_SHARED[field]}"))
+        validate(compose_config(f"replay={scheme}", f"replay.{field}={GOOD_SHARED[field]}"))  # unread: taken
 
 
 def test_one_eps_reaches_every_sampler_that_takes_one():

@@ -36,7 +36,8 @@ from torchrl_impper.config_nodes import builds, constructor_signature
 from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.objectives import ImpPERLoss
-from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler
+from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler, RealPrioritySchedule
+from torchrl_impper.replay.checks import check_alpha, check_beta, check_eps
 from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
@@ -355,6 +356,22 @@ def _validate_machine(cfg: Any) -> None:
         )
 
 
+# The shared replay fields (configs/replay/base.yaml) that only some schemes' components read, each
+# with the check of a class that reads it. A field this scheme's components do not read is checked
+# with it all the same (a preset sets these for every scheme of a sweep): a bad value is refused
+# whatever the scheme, and a valid one that nothing reads stays what base.yaml says it is, unused.
+SHARED_FIELD_CHECKS = {
+    "alpha": lambda name, value: check_alpha(value),  # the prioritized samplers'
+    "beta": lambda name, value: check_beta(value),
+    "eps": lambda name, value: check_eps(value),
+    **{
+        name: ImpPERSchedule.OPTION_CHECKS[name]
+        for name in ("refit_every", "predict_every", "sweep_batch_size")
+    },
+    "refresh_every": RealPrioritySchedule.OPTION_CHECKS["refresh_every"],
+}
+
+
 def _validate_components(replay: DictConfig) -> None:
     """Every replay component names an importable class whose constructor takes the node's keys,
     and the class checks their values: the ones the buffer builds (storage, sampler, writer) are
@@ -394,6 +411,29 @@ def _validate_components(replay: DictConfig) -> None:
                 target.check_options(**arguments)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{_source(node, path, str(err))}: {err}") from None
+    read = {field for name in REPLAY_COMPONENTS for field in _shared_fields(replay[name]).values()}
+    for field_name, check in SHARED_FIELD_CHECKS.items():
+        if field_name not in read:
+            try:
+                check(field_name, replay[field_name])
+            except (TypeError, ValueError) as err:
+                raise ValueError(
+                    f"replay.{field_name} (read by no component of replay={replay.name}): {err}"
+                ) from None
+
+
+SHARED = re.compile(r"\$\{\.\.(\w+)\}")  # a component's argument taken from a shared field
+
+
+def _shared_fields(node: DictConfig) -> dict[str, str]:
+    """The arguments a component node takes from shared fields (``alpha: ${..alpha}``): argument
+    -> field."""
+    raw = cast(dict, OmegaConf.to_container(node, resolve=False))
+    return {
+        key: match[1]
+        for key, value in raw.items()
+        if isinstance(value, str) and (match := SHARED.fullmatch(value))
+    }
 
 
 def _source(node: DictConfig, path: str, message: str) -> str:
@@ -401,10 +441,8 @@ def _source(node: DictConfig, path: str, message: str) -> str:
     the node takes the argument the message names first (``alpha must be ...``) as
     ``${..alpha}``, else the node (``replay.sampler``)."""
     argument = message.split(" ", 1)[0]
-    raw = cast(dict, OmegaConf.to_container(node, resolve=False)).get(argument)
-    if isinstance(raw, str) and re.fullmatch(r"\$\{\.\.\w+\}", raw):
-        return f"replay.{raw[4:-1]} ({path}'s {argument})"
-    return path
+    shared = _shared_fields(node).get(argument)
+    return f"replay.{shared} ({path}'s {argument})" if shared else path
 
 
 def _validate_distribution(cfg: Any) -> None:
