@@ -52,8 +52,7 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 ROOT = Path(__file__).resolve().parents[1]
 KINDS = ("uniform", "per", "native_per", "oracle", "impper", "per_rank", "impper_rank")
-# the kinds whose schedule sweeps (timed apart, amortised as <kind>+sweep) and the kind each is PER for
-SWEEPING = {"impper": "per", "impper_rank": "per_rank"}
+SWEEPING = ("impper", "impper_rank")  # the kinds whose schedule sweeps: timed apart, as <kind>+sweep
 PARTS = ("sample", "priority_update", "learner", "sum_model")
 BASES = ("per", "native_per", "per_rank")  # the kinds every row's per-round ratio is taken to
 NEVER = 10**15  # a refit period no round reaches
@@ -215,7 +214,7 @@ def main() -> None:
             }
             times = measure(trainers, args.rounds, args.updates)
             summary = summarize(times)
-            for kind in SWEEPING.keys() & trainers.keys():
+            for kind in (k for k in SWEEPING if k in trainers):
                 configured = trainers[kind].schedule.sweep_fraction
                 fractions = list(dict.fromkeys([configured, *args.sweep_fractions]))
                 sweeps = sweep_cost(trainers[kind], fractions, args.sweep_repeats)
