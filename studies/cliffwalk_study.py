@@ -122,9 +122,31 @@ def summary(runs: list[dict]) -> dict:
                 row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
                     -logs, -cells["per_rank"]
                 )
+            if "uniform" in cells and scheme == "per_rank":
+                row[scheme]["p_fewer_updates_than_uniform"] = probability_of_improvement(
+                    -logs, -cells["uniform"]
+                )
         if {"uniform", "per", "oracle"} <= set(cells):
             row["oracle_per_gap_log2"] = stats["per"]["iqm"] - stats["oracle"]["iqm"]
+        if {"per_rank", "impper_rank"} <= set(cells):
+            row["rank_verdict"] = rank_verdict(row)
         out[str(n)] = row
+    return out
+
+
+def rank_verdict(row: dict) -> dict[str, str]:
+    """docs/results.md section 9c's rule (issue #20's), fewer updates being better: the correction
+    helps if ``impper_rank``'s IQM of log2(updates) is below ``per_rank``'s and the 95% CI of
+    P(impper_rank needs fewer updates than per_rank) lies above 0.5; there was something to
+    correct if the CI of the same probability for ``oracle_rank`` lies above 0.5."""
+    impper, per = row["impper_rank"], row["per_rank"]
+    helps = impper["iqm_log2_updates"] < per["iqm_log2_updates"] and (
+        impper["p_fewer_updates_than_per_rank"]["ci"][0] > 0.5
+    )
+    out = {"correction": "helps" if helps else "does not help"}
+    if "oracle_rank" in row:
+        fresh = row["oracle_rank"]["p_fewer_updates_than_per_rank"]["ci"][0] > 0.5
+        out["oracle"] = "beats per_rank" if fresh else "does not beat per_rank: nothing was there to correct"
     return out
 
 
@@ -162,8 +184,14 @@ def main() -> None:
     results["summary"] = summary(results["runs"])  # bootstraps: once, at the end
     args.out.write_text(json.dumps(results, indent=1))
     for n, row in results["summary"].items():
-        cells = ", ".join(f"{s} {c['median_updates']:.0f}" for s, c in row.items() if isinstance(c, dict))
-        print(f"n={n}: median updates {cells}")
+        cells = ", ".join(
+            f"{s} {c['median_updates']:.0f}"
+            for s, c in row.items()
+            if isinstance(c, dict) and "median_updates" in c
+        )
+        print(
+            f"n={n}: median updates {cells}" + (f"; {row['rank_verdict']}" if "rank_verdict" in row else "")
+        )
 
 
 if __name__ == "__main__":

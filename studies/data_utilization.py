@@ -464,6 +464,33 @@ def mean_gain(cells: dict[str, dict], metric: str, reps: int = 2000, seed: int =
     }
 
 
+def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict | None:
+    """Section 8's pre-registered weight-scale check: ``check`` is ``base``'s cell run again with
+    Adam eps = 1e-8 on the same seeds. Per scheme run in both, the shift of the IQM of ``metric``
+    and the larger of the two 95% CIs' half-widths, ``(hi - lo) / 2``; the scheme *moved* if the
+    shift is larger. The scale matters if either scheme moved (a difference between schemes then
+    carries the caveat)."""
+    rows = {name: cell["metrics"].get(metric, {}) for name, cell in (("base", base), ("check", check))}
+    schemes = [s for s in rows["check"] if not s.startswith("p_") and s in rows["base"]]
+    if not schemes:
+        return None
+    out: dict = {"metric": metric, "schemes": {}}
+    for scheme in schemes:
+        before, after = rows["base"][scheme], rows["check"][scheme]
+        half = max((r["ci"][1] - r["ci"][0]) / 2 for r in (before, after))
+        shift = after["iqm"] - before["iqm"]
+        out["schemes"][scheme] = {
+            "iqm_eps_1e-4": before["iqm"],
+            "iqm_eps_1e-8": after["iqm"],
+            "shift": shift,
+            "half_width": half,
+            "moved": bool(abs(shift) > half),
+            "seeds": sorted(int(r["seed"]) for r in check["runs"][scheme]),
+        }
+    out["scale_matters"] = any(row["moved"] for row in out["schemes"].values())
+    return out
+
+
 def report(args: argparse.Namespace) -> None:
     import matplotlib
 
@@ -471,10 +498,14 @@ def report(args: argparse.Namespace) -> None:
     import matplotlib.pyplot as plt
 
     results = {"environment": environment(), "command": " ".join(["python", *sys.argv]), "cells": {}}
-    names = [name for name in args.cells if (args.runs_dir / name).exists()]
-    fig, axes = plt.subplots(1, len(names), figsize=(4.6 * len(names), 3.8), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
-        finished = [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
+    done = {  # a cell's finished runs; a cell with none yet is left out
+        name: [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
+        for name in args.cells
+        if (args.runs_dir / name).exists()
+    }
+    done = {name: finished for name, finished in done.items() if finished}
+    fig, axes = plt.subplots(1, len(done), figsize=(4.6 * len(done), 3.8), squeeze=False)
+    for ax, (name, finished) in zip(axes[0], done.items(), strict=True):
         groups = {scheme: runs for (scheme,), runs in group_runs(finished, "replay.name").items()}
         groups = {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
@@ -491,6 +522,11 @@ def report(args: argparse.Namespace) -> None:
     table8.pop("table8_inverted_pendulum_eps8", None)  # the weight-scale check is not a Table 8 task
     if table8:  # issue #34: the paper's "+51%" summary, on its metric and on the primary one
         results["mean_gain"] = [mean_gain(table8, m, args.reps) for m in ("best_return", "last5_return")]
+    cells = results["cells"]
+    if {"table8_inverted_pendulum", "table8_inverted_pendulum_eps8"} <= set(cells):
+        results["weight_scale"] = weight_scale(
+            cells["table8_inverted_pendulum"], cells["table8_inverted_pendulum_eps8"]
+        )
     axes[0, 0].set_ylabel("greedy return (IQM, 95% CI)")
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -540,6 +576,17 @@ def markdown_tables(results: dict) -> str:
             f"Mean gain of Imp-PER over PER on {gain['metric']} over {', '.join(gain['tasks'])}: "
             f"{100 * gain['mean_gain']:+.1f}% [{100 * gain['ci'][0]:+.1f}%, {100 * gain['ci'][1]:+.1f}%] "
             "(the paper: +51% over six tasks, on best scores)."
+        )
+    scale = results.get("weight_scale")
+    if scale:
+        moved = "; ".join(
+            f"{scheme} {row['iqm_eps_1e-4']:.4g} -> {row['iqm_eps_1e-8']:.4g} (shift {row['shift']:+.4g}, "
+            f"half-width {row['half_width']:.4g}: {'moved' if row['moved'] else 'within'})"
+            for scheme, row in scale["schemes"].items()
+        )
+        lines.append(
+            f"Weight-scale check on {scale['metric']}, Adam eps 1e-4 -> 1e-8: {moved}. "
+            + ("The scale matters." if scale["scale_matters"] else "The scale does not matter here.")
         )
     return "\n".join(lines)
 

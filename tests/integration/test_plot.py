@@ -212,3 +212,26 @@ def test_mean_gain_is_the_mean_of_the_tasks_relative_gains(study):
     spread = study.mean_gain({"a": cell([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], [9.0] * 8)}, "m", reps=200)
     assert spread["mean_gain"] == pytest.approx(9.0 / 4.5 - 1)  # IQM of 1..8: the mean of 3..6
     assert spread["ci"][0] < spread["mean_gain"] < spread["ci"][1]
+
+
+def test_weight_scale_check_reads_the_shift_against_the_wider_half_width(study):
+    """Section 8's pre-registered check: a scheme moved if its IQM shifted between Adam eps 1e-4
+    and 1e-8 by more than the half-width of its wider 95% CI; the scale matters if either moved."""
+
+    def cell(per, impper):  # (iqm, lo, hi) per scheme, seeds 0-4
+        metrics = {s: {"iqm": v[0], "ci": [v[1], v[2]]} for s, v in (("per", per), ("impper", impper))}
+        metrics["p_impper_better_than_per"] = {"p": 0.5, "ci": [0.2, 0.8]}
+        runs = {s: [{"seed": k} for k in range(5)] for s in ("per", "impper")}
+        return {"metrics": {"last5_return": metrics}, "runs": runs}
+
+    base = cell(per=(100.0, 80.0, 120.0), impper=(200.0, 150.0, 250.0))  # half-widths 20, 50
+    # per: +30 against max(20, 10) = 20 moved; impper: -40 against max(50, 5) = 50 within
+    check = cell(per=(130.0, 120.0, 140.0), impper=(160.0, 155.0, 165.0))
+    scale = study.weight_scale(base, check)
+    assert scale["schemes"]["per"]["moved"] and scale["schemes"]["per"]["shift"] == pytest.approx(30.0)
+    assert not scale["schemes"]["impper"]["moved"]
+    assert scale["schemes"]["impper"]["half_width"] == pytest.approx(50.0)
+    assert scale["scale_matters"] and scale["schemes"]["per"]["seeds"] == [0, 1, 2, 3, 4]
+    calm = study.weight_scale(base, cell(per=(110.0, 95.0, 125.0), impper=(160.0, 155.0, 165.0)))
+    assert not calm["scale_matters"]  # per +10 within 20, impper -40 within 50
+    assert study.weight_scale(base, {"metrics": {}, "runs": {}}) is None
