@@ -1,0 +1,12 @@
+- experiment=paper_mujoco
+- replay.refresh_every=10
+- eval.episodes=20
+- eval.every_frames=10000
+- env=inverted_pendulum
+- collector.total_frames=100000
+- algo.adam_eps=1e-8
+- replay=impper
+- seed=4
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
