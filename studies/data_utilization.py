@@ -491,6 +491,16 @@ def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict 
     return out
 
 
+def finished_runs(folder: Path) -> list[Run]:
+    """The runs under a cell's folder that finished (wrote ``done.json``)."""
+    return [r for r in find_runs(folder) if (r.path / "done.json").exists()]
+
+
+def by_scheme(runs: list[Run]) -> dict[str, list[Run]]:
+    groups = {scheme: group for (scheme,), group in group_runs(runs, "replay.name").items()}
+    return {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}
+
+
 def report(args: argparse.Namespace) -> None:
     import matplotlib
 
@@ -499,15 +509,12 @@ def report(args: argparse.Namespace) -> None:
 
     results = {"environment": environment(), "command": " ".join(["python", *sys.argv]), "cells": {}}
     done = {  # a cell's finished runs; a cell with none yet is left out
-        name: [r for r in find_runs(args.runs_dir / name) if (r.path / "done.json").exists()]
-        for name in args.cells
-        if (args.runs_dir / name).exists()
+        name: finished_runs(args.runs_dir / name) for name in args.cells if (args.runs_dir / name).exists()
     }
     done = {name: finished for name, finished in done.items() if finished}
     fig, axes = plt.subplots(1, len(done), figsize=(4.6 * len(done), 3.8), squeeze=False)
     for ax, (name, finished) in zip(axes[0], done.items(), strict=True):
-        groups = {scheme: runs for (scheme,), runs in group_runs(finished, "replay.name").items()}
-        groups = {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}
+        groups = by_scheme(finished)
         results["cells"][name] = summarize_cell(CELLS[name], groups, args.reps)
         run_seconds = sum(json.loads((r.path / "done.json").read_text())["wall_seconds"] for r in finished)
         results["cells"][name]["run_hours"] = run_seconds / 3600
@@ -522,6 +529,15 @@ def report(args: argparse.Namespace) -> None:
     table8.pop("table8_inverted_pendulum_eps8", None)  # the weight-scale check is not a Table 8 task
     if table8:  # issue #34: the paper's "+51%" summary, on its metric and on the primary one
         results["mean_gain"] = [mean_gain(table8, m, args.reps) for m in ("best_return", "last5_return")]
+    if table8 and args.gain_also:  # section 8's second line: earlier studies' cells added
+        earlier = {}
+        for folder in args.gain_also:
+            cell = CELLS[folder.name]
+            runs = by_scheme(finished_runs(folder))
+            earlier[folder.name] = {"runs": {s: [run_metrics(r, cell) for r in g] for s, g in runs.items()}}
+        results["mean_gain_with_earlier"] = [
+            mean_gain({**table8, **earlier}, m, args.reps) for m in ("best_return", "last5_return")
+        ]
     cells = results["cells"]
     if {"table8_inverted_pendulum", "table8_inverted_pendulum_eps8"} <= set(cells):
         results["weight_scale"] = weight_scale(
@@ -571,7 +587,7 @@ def markdown_tables(results: dict) -> str:
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""
         lines += ["", f"Seeds that reached the threshold: {reached}. Runs: {runs}{hours}.", ""]
-    for gain in results.get("mean_gain") or []:
+    for gain in [*(results.get("mean_gain") or []), *(results.get("mean_gain_with_earlier") or [])]:
         lines.append(
             f"Mean gain of Imp-PER over PER on {gain['metric']} over {', '.join(gain['tasks'])}: "
             f"{100 * gain['mean_gain']:+.1f}% [{100 * gain['ci'][0]:+.1f}%, {100 * gain['ci'][1]:+.1f}%] "
@@ -608,6 +624,14 @@ def main() -> None:
         "--out", type=Path, default=ROOT / "results" / "data_utilization" / "data_utilization.json"
     )
     sub.choices["report"].add_argument("--reps", type=int, default=2000, help="bootstrap resamples")
+    sub.choices["report"].add_argument(
+        "--gain-also",
+        nargs="+",
+        type=Path,
+        default=[],
+        metavar="CELL_FOLDER",
+        help="earlier studies' cells (a folder named after its cell), added to a second mean-gain line",
+    )
     args = parser.parse_args()
     args.func(args)
 
