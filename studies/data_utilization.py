@@ -633,6 +633,9 @@ def main() -> None:
         help="earlier studies' cells (a folder named after its cell), added to a second mean-gain line",
     )
     args = parser.parse_args()
+    for folder in getattr(args, "gain_also", []):
+        if folder.name not in CELLS or not folder.is_dir():
+            parser.error(f"--gain-also {folder}: not a folder named after a cell of {sorted(CELLS)}")
     args.func(args)
 
 

@@ -235,3 +235,21 @@ def test_weight_scale_check_reads_the_shift_against_the_wider_half_width(study):
     calm = study.weight_scale(base, cell(per=(110.0, 95.0, 125.0), impper=(160.0, 155.0, 165.0)))
     assert not calm["scale_matters"]  # per +10 within 20, impper -40 within 50
     assert study.weight_scale(base, {"metrics": {}, "runs": {}}) is None
+
+
+@pytest.mark.slow
+def test_report_names_a_gain_folder_that_is_not_a_cell(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(STUDIES / "data_utilization.py"),
+            "report",
+            "--gain-also",
+            str(tmp_path / "nope"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "--gain-also" in proc.stderr and "nope" in proc.stderr and "paper_walker2d" in proc.stderr
