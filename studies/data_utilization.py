@@ -476,6 +476,9 @@ def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict 
         return None
     out: dict = {"metric": metric, "schemes": {}}
     for scheme in schemes:
+        seeds = [sorted(int(r["seed"]) for r in cell["runs"][scheme]) for cell in (base, check)]
+        if seeds[0] != seeds[1]:
+            raise ValueError(f"weight-scale check: {scheme}'s seeds differ, {seeds[0]} against {seeds[1]}")
         before, after = rows["base"][scheme], rows["check"][scheme]
         half = max((r["ci"][1] - r["ci"][0]) / 2 for r in (before, after))
         shift = after["iqm"] - before["iqm"]
@@ -485,7 +488,7 @@ def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict 
             "shift": shift,
             "half_width": half,
             "moved": bool(abs(shift) > half),
-            "seeds": sorted(int(r["seed"]) for r in check["runs"][scheme]),
+            "seeds": seeds[1],
         }
     out["scale_matters"] = any(row["moved"] for row in out["schemes"].values())
     return out
@@ -512,6 +515,8 @@ def report(args: argparse.Namespace) -> None:
         name: finished_runs(args.runs_dir / name) for name in args.cells if (args.runs_dir / name).exists()
     }
     done = {name: finished for name, finished in done.items() if finished}
+    if not done:
+        raise SystemExit(f"no finished run of {', '.join(args.cells)} under {args.runs_dir}")
     fig, axes = plt.subplots(1, len(done), figsize=(4.6 * len(done), 3.8), squeeze=False)
     for ax, (name, finished) in zip(axes[0], done.items(), strict=True):
         groups = by_scheme(finished)
@@ -529,11 +534,15 @@ def report(args: argparse.Namespace) -> None:
     table8.pop("table8_inverted_pendulum_eps8", None)  # the weight-scale check is not a Table 8 task
     if table8:  # issue #34: the paper's "+51%" summary, on its metric and on the primary one
         results["mean_gain"] = [mean_gain(table8, m, args.reps) for m in ("best_return", "last5_return")]
-    if table8 and args.gain_also:  # section 8's second line: earlier studies' cells added
+    if args.gain_also and not table8:
+        raise SystemExit("--gain-also adds to the Table 8 cells' mean gain: name one in --cells")
+    if args.gain_also:  # section 8's second line: earlier studies' cells added
         earlier = {}
         for folder in args.gain_also:
             cell = CELLS[folder.name]
             runs = by_scheme(finished_runs(folder))
+            if not {"per", "impper"} <= set(runs):
+                raise SystemExit(f"--gain-also {folder}: no finished per and impper runs there")
             earlier[folder.name] = {"runs": {s: [run_metrics(r, cell) for r in g] for s, g in runs.items()}}
         results["mean_gain_with_earlier"] = [
             mean_gain({**table8, **earlier}, m, args.reps) for m in ("best_return", "last5_return")

@@ -253,3 +253,12 @@ def test_report_names_a_gain_folder_that_is_not_a_cell(tmp_path):
     )
     assert proc.returncode == 2
     assert "--gain-also" in proc.stderr and "nope" in proc.stderr and "paper_walker2d" in proc.stderr
+
+
+def test_weight_scale_check_refuses_unpaired_seeds(study):
+    def cell(seeds):
+        metrics = {"per": {"iqm": 1.0, "ci": [0.0, 2.0]}}
+        return {"metrics": {"last5_return": metrics}, "runs": {"per": [{"seed": k} for k in seeds]}}
+
+    with pytest.raises(ValueError, match=r"per's seeds differ, \[0, 1\] against \[0, 2\]"):
+        study.weight_scale(cell([0, 1]), cell([0, 2]))
