@@ -101,6 +101,8 @@ class Cell:
     threshold: float
     paper: dict[str, float] | None = None  # the paper's best score per scheme (Table 8)
     verdict_metric: str = "best_return"  # the metric the verdict rule reads, fixed before the runs
+    # the verdict's (correction, baseline, oracle): issue #36's rank cell reads the rank schemes
+    compared: tuple[str, str, str] = ("impper", "per", "oracle")
 
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
@@ -250,6 +252,7 @@ CELLS["rank_cartpole"] = Cell(
     RANK_REPLAYS,
     CELLS["cartpole"].threshold,
     verdict_metric="auc",  # section 4's CartPole metric
+    compared=("impper_rank", "per_rank", "oracle_rank"),
 )
 _IP = CELLS["table8_inverted_pendulum"]
 CELLS["table8_inverted_pendulum_eps8"] = Cell(
@@ -381,7 +384,7 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
                 )
     stale = {replay: staleness_of(group) for replay, group in runs.items()}
     out["staleness"] = {replay: values for replay, values in stale.items() if values}
-    out["verdict"] = verdict(out["metrics"], cell.verdict_metric, claimed_gain(cell))
+    out["verdict"] = verdict(out["metrics"], cell.verdict_metric, claimed_gain(cell), cell.compared)
     return out
 
 
@@ -393,28 +396,37 @@ def claimed_gain(cell: Cell) -> float | None:
 
 
 def verdict(
-    metrics: dict, metric: str = "best_return", claimed_gain: float | None = None
+    metrics: dict,
+    metric: str = "best_return",
+    claimed_gain: float | None = None,
+    compared: tuple[str, str, str] = ("impper", "per", "oracle"),
 ) -> dict[str, str] | None:
-    """Issue #20's rule, fixed before the runs (docs/results.md sections 7 and 8), on ``metric``:
-    the claim reproduces if Imp-PER's IQM is above PER's and the CI of P(impper > per) lies above
-    0.5; otherwise it is refuted at this scale. Where the paper claims no gain
-    (``claimed_gain == 0``, section 8's Reacher) it reproduces if that CI contains 0.5. Apart
-    from that: whether the oracle beats PER (the CI of P(oracle > per) above 0.5), or there was
-    nothing for a correction to fix. ``seeds`` gives each scheme's number of runs: a scheme with
-    few seeds (the oracle's, cut by the budget rule) makes its interval wide and its clause
-    weak."""
+    """Issue #20's rule, fixed before the runs (docs/results.md sections 7, 8 and 9c), on
+    ``metric``, for ``compared = (correction, baseline, oracle)``, by default
+    ``(impper, per, oracle)``: the claim reproduces (the correction helps) if the correction's IQM
+    is above the baseline's and the CI of P(correction > baseline) lies above 0.5; otherwise it is
+    refuted at this scale. Where the paper claims no gain (``claimed_gain == 0``, section 8's
+    Reacher) it reproduces if that CI contains 0.5. Apart from that: whether the oracle beats the
+    baseline (the CI of P(oracle > baseline) above 0.5), or there was nothing for a correction to
+    fix. ``seeds`` gives each scheme's number of runs: a scheme with few seeds (the oracle's, cut
+    by the budget rule) makes its interval wide and its clause weak."""
+    correction, baseline, oracle = compared
     row = metrics.get(metric, {})
-    if "p_impper_better_than_per" not in row:
+    if f"p_{correction}_better_than_{baseline}" not in row:
         return None
-    p = row["p_impper_better_than_per"]
+    p = row[f"p_{correction}_better_than_{baseline}"]
     if claimed_gain == 0:  # Table 8 claims no difference (Reacher): the CI must contain 0.5
         claim = p["ci"][0] <= 0.5 <= p["ci"][1]
     else:
-        claim = row["impper"]["iqm"] > row["per"]["iqm"] and p["ci"][0] > 0.5
-    out = {"metric": metric, "claim": "reproduces" if claim else "refuted at this scale"}
-    if "p_oracle_better_than_per" in row:
-        oracle = row["p_oracle_better_than_per"]["ci"][0] > 0.5
-        out["oracle"] = "beats PER" if oracle else "does not beat PER: nothing was there to correct"
+        claim = row[correction]["iqm"] > row[baseline]["iqm"] and p["ci"][0] > 0.5
+    if correction == "impper":  # the paper's claim
+        out = {"metric": metric, "claim": "reproduces" if claim else "refuted at this scale"}
+    else:  # a correction the paper does not claim (section 9c's rank one): cliffwalk_study's words
+        out = {"metric": metric, "correction": "helps" if claim else "does not help"}
+    if f"p_{oracle}_better_than_{baseline}" in row:
+        name = "PER" if baseline == "per" else baseline
+        beats = row[f"p_{oracle}_better_than_{baseline}"]["ci"][0] > 0.5
+        out["oracle"] = f"beats {name}" if beats else f"does not beat {name}: nothing was there to correct"
     out["seeds"] = ", ".join(f"{k} {v['runs']}" for k, v in row.items() if not k.startswith("p_"))
     return out
 

@@ -159,6 +159,29 @@ def test_study_verdict_follows_the_rule_fixed_before_the_runs(
     assert verdict["seeds"] == "per 5, impper 5, oracle 2"
 
 
+@pytest.mark.parametrize(
+    ("correction_iqm", "correction_ci", "oracle_ci", "helps", "oracle"),
+    [
+        # Section 9c's rule on the rank schemes: helps iff IQM(impper_rank) > IQM(per_rank) and
+        # the CI of P(impper_rank > per_rank) lies above 0.5; the same CI for oracle_rank.
+        (1360.0, (0.6, 0.9), (0.55, 0.8), "helps", "beats per_rank"),
+        (1360.0, (0.5, 0.9), (0.5, 0.9), "does not help", "does not beat per_rank"),
+        (900.0, (0.6, 0.9), (0.6, 0.9), "does not help", "beats per_rank"),  # IQM below per_rank's
+    ],
+)
+def test_study_verdict_on_the_rank_schemes(study, correction_iqm, correction_ci, oracle_ci, helps, oracle):
+    scores = _best_scores(correction_iqm, correction_ci, oracle_ci)["best_return"]
+    row = {f"{scheme}_rank": value for scheme, value in scores.items() if not scheme.startswith("p_")}
+    row["p_impper_rank_better_than_per_rank"] = {"p": sum(correction_ci) / 2, "ci": list(correction_ci)}
+    row["p_oracle_rank_better_than_per_rank"] = {"p": sum(oracle_ci) / 2, "ci": list(oracle_ci)}
+    cell = study.CELLS["rank_cartpole"]
+    verdict = study.verdict({"auc": row}, cell.verdict_metric, None, cell.compared)
+    assert verdict["correction"] == helps and "claim" not in verdict
+    assert verdict["oracle"].startswith(oracle)
+    # the default scheme names find no proportional pair in a rank row
+    assert study.verdict({"auc": row}, "auc") is None
+
+
 def test_study_verdict_is_none_without_both_schemes(study):
     row = _best_scores(1360.0, (0.6, 0.9), (0.6, 0.9))["best_return"]
     del row["p_impper_better_than_per"]
