@@ -8,6 +8,7 @@ gamma: 0.99
 lr: 1e-3                  # critic Adam learning rate
 actor_lr: 1e-4
 adam_eps: 1e-4
+fused_adam: true          # PyTorch's fused Adam kernel; false: its default loop (trainers/agent.py)
 grad_clip: 5.0            # paper Table 2
 hidden: [256, 256]
 loss_function: l2

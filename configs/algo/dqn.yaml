@@ -7,6 +7,7 @@ name: dqn
 gamma: 0.99
 lr: 1e-3                  # Adam
 adam_eps: 1e-4            # paper Table 1
+fused_adam: true          # PyTorch's fused Adam kernel; false: its default loop (trainers/agent.py)
 grad_clip: 10.0           # max grad norm, paper Table 1
 hidden: [64, 64]
 loss_function: l2         # paper eq. 12

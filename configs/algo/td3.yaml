@@ -13,6 +13,7 @@ gamma: 0.99
 lr: 3e-4                  # critics (Adam)
 actor_lr: 3e-4
 adam_eps: 1e-8
+fused_adam: true          # PyTorch's fused Adam kernel; false: its default loop (trainers/agent.py)
 grad_clip: 1e6            # no clipping in the paper: a norm no gradient reaches
 hidden: [256, 256]
 loss_function: l2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 from hydra.utils import get_object
 from omegaconf import OmegaConf
 
@@ -239,3 +240,31 @@ def test_the_ou_scale_anneals_linearly_over_noise_frames_or_not_at_all(noise_fra
         agent.exploration_step(100)
         scales.append(float(noise.eps))
     assert scales == pytest.approx(expected, abs=1e-5)  # float32 steps of (1 - 0.1) / noise_frames
+
+
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize(
+    ("algo", "env"), [("dqn", "cartpole"), *((a, "inverted_pendulum") for a in ("ddpg", "td3", "sac"))]
+)
+def test_algo_fused_adam_reaches_every_optimiser(algo, env, fused):
+    """``algo.fused_adam`` (true by default) picks PyTorch's fused Adam kernel or its default loop
+    (the arithmetic of the runs before #32) in every parameter group the agent steps, the
+    grouped ones (DDPG's and SAC's ``group_optimizers``) and TD3's two included."""
+    from torchrl_impper.envs import make_env
+    from torchrl_impper.trainers.ddpg import make_ddpg_agent
+    from torchrl_impper.trainers.dqn import make_dqn_agent
+    from torchrl_impper.trainers.sac import make_sac_agent
+    from torchrl_impper.trainers.td3 import make_td3_agent
+
+    makers = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent, "td3": make_td3_agent, "sac": make_sac_agent}
+    assert compose_config(f"algo={algo}").algo.fused_adam is True
+    cfg = compose_config(f"algo={algo}", f"env={env}", f"algo.fused_adam={str(fused).lower()}")
+    validate(cfg)
+    environment = make_env(cfg.env, seed=0)
+    agent = makers[algo](cfg, environment, lambda loss, **_: loss)
+    environment.close()
+    optimisers = [agent.optimizer.critic, agent.optimizer.actor] if algo == "td3" else [agent.optimizer]
+    groups = [group for optimiser in optimisers for group in optimiser.param_groups]
+    assert len(groups) == {"dqn": 1, "ddpg": 2, "td3": 2, "sac": 3}[algo]
+    assert [bool(group["fused"]) for group in groups] == [fused] * len(groups)
+    assert all(isinstance(optimiser, torch.optim.Adam) for optimiser in optimisers)

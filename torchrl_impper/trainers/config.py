@@ -54,6 +54,7 @@ class AlgoConfig:
     gamma: float = MISSING
     lr: float = MISSING  # critic / Q-network learning rate
     adam_eps: float = MISSING
+    fused_adam: bool = MISSING  # false: PyTorch's default Adam loop (the rounding of runs before #32)
     grad_clip: float = MISSING  # max gradient norm
     hidden: list[int] = MISSING  # MLP layers (non-image envs)
     loss_function: str = MISSING  # l2 (paper eq. 12) | smooth_l1 | l1

@@ -35,8 +35,8 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
     optimizer = group_optimizers(
-        adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
-        adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
+        adam(inner.actor_network_params.values(True, True), algo, lr=algo.actor_lr),
+        adam(inner.value_network_params.values(True, True), algo),
     )
     return Agent(
         loss=loss,

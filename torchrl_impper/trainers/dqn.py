@@ -57,7 +57,7 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         exploration_step=greedy.step,
         # TorchRL's HardUpdate copies when its counter reaches the interval, i.e. every interval+1 steps
         target_updater=ForeachHardUpdate(inner, value_network_update_interval=algo.target_update_every - 1),
-        optimizer=adam(inner.value_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
+        optimizer=adam(inner.value_network_params.values(True, True), algo),
         loss_keys=("loss",),
         grad_clip=algo.grad_clip,
     )

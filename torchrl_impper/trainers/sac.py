@@ -47,11 +47,10 @@ def make_sac_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     )
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
-    eps = algo.adam_eps
     optimizer = group_optimizers(
-        adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=eps),
-        adam(inner.qvalue_network_params.values(True, True), lr=algo.lr, eps=eps),
-        adam([inner.log_alpha], lr=algo.lr, eps=eps),
+        adam(inner.actor_network_params.values(True, True), algo, lr=algo.actor_lr),
+        adam(inner.qvalue_network_params.values(True, True), algo),
+        adam([inner.log_alpha], algo),
     )
     return Agent(
         loss=loss,

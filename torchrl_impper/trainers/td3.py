@@ -106,8 +106,8 @@ def make_td3_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
     inner.make_value_estimator(gamma=algo.gamma)
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
     optimizer = DelayedPolicyUpdates(
-        critic=adam(inner.qvalue_network_params.values(True, True), lr=algo.lr, eps=algo.adam_eps),
-        actor=adam(inner.actor_network_params.values(True, True), lr=algo.actor_lr, eps=algo.adam_eps),
+        critic=adam(inner.qvalue_network_params.values(True, True), algo),
+        actor=adam(inner.actor_network_params.values(True, True), algo, lr=algo.actor_lr),
         target_updater=ForeachSoftUpdate(inner, tau=algo.target_tau),
         delay=algo.policy_delay,
     )
