@@ -52,8 +52,8 @@ BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
-ALL_REPLAYS = ("uniform", "per", "oracle", "impper", "laber", "impper_sn")
 RANK_REPLAYS = ("uniform", "per_rank", "impper_rank", "oracle_rank")  # issue #36
+ALL_REPLAYS = ("uniform", "per", "oracle", "impper", "laber", "impper_sn", *RANK_REPLAYS[1:])
 COLORS = {
     "uniform": "C0",
     "per": "C1",
@@ -512,7 +512,15 @@ def finished_runs(folder: Path) -> list[Run]:
 
 
 def by_scheme(runs: list[Run]) -> dict[str, list[Run]]:
+    """The runs by ``replay.name``, in ``ALL_REPLAYS``' order; a scheme not in it is refused, not
+    left out of the report."""
     groups = {scheme: group for (scheme,), group in group_runs(runs, "replay.name").items()}
+    unknown = sorted(set(groups) - set(ALL_REPLAYS))
+    if unknown:
+        raise SystemExit(
+            f"runs of replay={', '.join(unknown)} ({groups[unknown[0]][0].path}) are not among the "
+            f"study's schemes {ALL_REPLAYS}: add the scheme to ALL_REPLAYS or move the runs out"
+        )
     return {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}
 
 

@@ -77,6 +77,24 @@ def study():
     return module
 
 
+RANK_RUNS = STUDIES.parent / "results" / "rank_study" / "runs" / "rank_cartpole"  # issue #36's runs
+
+
+def test_the_study_report_groups_every_scheme_of_a_cell(study):
+    """The report's grouping keeps the rank schemes (it once kept only the proportional ones, and
+    the rank cell's report showed uniform alone), and refuses a scheme it does not know instead
+    of dropping its runs."""
+    groups = study.by_scheme(study.finished_runs(RANK_RUNS))
+    assert {scheme: len(runs) for scheme, runs in groups.items()} == dict.fromkeys(study.RANK_REPLAYS, 10)
+    assert all(run.get("replay.name") == scheme for scheme, runs in groups.items() for run in runs)
+
+
+def test_the_study_report_refuses_runs_of_an_unknown_scheme(study, monkeypatch):
+    monkeypatch.setattr(study, "ALL_REPLAYS", ("uniform", "per_rank", "impper_rank"))
+    with pytest.raises(SystemExit, match=r"replay=oracle_rank .*add the scheme to ALL_REPLAYS"):
+        study.by_scheme(study.finished_runs(RANK_RUNS))
+
+
 @pytest.mark.slow
 def test_data_utilization_summary_on_the_sweep(sweep, study):
     groups = {scheme: runs for (scheme,), runs in group_runs(find_runs(sweep), "replay.name").items()}
