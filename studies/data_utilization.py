@@ -534,6 +534,8 @@ def report(args: argparse.Namespace) -> None:
     done = {  # a cell's finished runs; a cell with none yet is left out
         name: finished_runs(args.runs_dir / name) for name in args.cells if (args.runs_dir / name).exists()
     }
+    for name in (name for name in args.cells if not done.get(name)):
+        print(f"{name}: no finished run under {args.runs_dir}, left out of the report", file=sys.stderr)
     done = {name: finished for name, finished in done.items() if finished}
     if not done:
         raise SystemExit(f"no finished run of {', '.join(args.cells)} under {args.runs_dir}")
