@@ -30,12 +30,15 @@ from __future__ import annotations
 
 import argparse
 import fcntl
+import itertools
 import json
+import math
 import shutil
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +106,8 @@ class Cell:
     verdict_metric: str = "best_return"  # the metric the verdict rule reads, fixed before the runs
     # the verdict's (correction, baseline, oracle): issue #36's rank cell reads the rank schemes
     compared: tuple[str, str, str] = ("impper", "per", "oracle")
+    # the highest return an episode can score, where the report's runs reach it (issue #48)
+    ceiling: float | None = None
 
 
 _DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
@@ -229,6 +234,10 @@ _TABLE8 = (
     "eval.episodes=20",
     "eval.every_frames=10000",
 )
+# The ceilings (issue #48): 1,000 steps of InvertedPendulum's reward 1, and of InvertedDoublePendulum's
+# 10 - 0.01 x^2 - (y_tip - 2)^2 - (a velocity penalty >= 0), at most 9.36 a step: the tip is at most
+# y = 1.2 high (both poles upright).
+CEILINGS = {"inverted_pendulum": 1000.0, "inverted_double_pendulum": 9360.0}
 for _task, _frames, _table8 in (
     ("inverted_pendulum", 100_000, {"uniform": 120.0, "per": 105.0, "impper": 275.0}),
     ("inverted_double_pendulum", 100_000, {"uniform": 300.0, "per": 275.0, "impper": 312.0}),
@@ -243,6 +252,7 @@ for _task, _frames, _table8 in (
         _table8["per"],
         _table8,
         verdict_metric="last5_return",
+        ceiling=CEILINGS.get(_task),
     )
 # issue #36's study (docs/results.md section 9, designed before its runs): the `cartpole` cell's
 # learner under rank-based PER, its Imp-PER correction and its oracle (R = 10)
@@ -262,6 +272,7 @@ CELLS["table8_inverted_pendulum_eps8"] = Cell(
     _IP.threshold,
     _IP.paper,
     verdict_metric="last5_return",
+    ceiling=_IP.ceiling,
 )
 
 
@@ -358,6 +369,80 @@ def run_metrics(run: Run, cell: Cell) -> dict[str, float]:
     return metrics
 
 
+# Issue #48: the bootstrap is enumerated where it is small enough. A group of n runs has n^n
+# equally likely resamples, C(2n - 1, n) distinct ones; a pair of groups, the product.
+EXACT_LIMIT = 1_000_000  # the most distinct resamples (or pairs of them) enumerated
+CI_LEVELS = (Fraction(1, 40), Fraction(39, 40))  # the 2.5% and 97.5% quantiles: a 95% CI
+
+
+def distinct_resamples(n: int) -> int:
+    """The number of distinct bootstrap resamples of ``n`` runs, C(2n - 1, n) (multisets of size
+    n drawn from n runs)."""
+    return math.comb(2 * n - 1, n)
+
+
+def resamples(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every distinct bootstrap resample of ``n`` runs: ``draws`` (one sorted index multiset
+    i_1 <= ... <= i_n a row), ``counts`` (c_i, the times run i is drawn) and ``ways``, the number of
+    the n^n equally likely ordered draws that give it, n! / prod_i c_i! (the multinomial
+    coefficient; ``ways`` sums to n^n)."""
+    draws = np.array(list(itertools.combinations_with_replacement(range(n), n)), dtype=np.int64)
+    counts = np.stack([np.bincount(row, minlength=n) for row in draws])
+    ways = [math.factorial(n) // math.prod(math.factorial(int(c)) for c in row) for row in counts]
+    return draws, counts, np.array(ways, dtype=np.int64)
+
+
+def quantiles_of(
+    values: np.ndarray, ways: np.ndarray, levels: tuple[Fraction, ...] = CI_LEVELS
+) -> list[float]:
+    """The quantiles of the discrete distribution that puts weight ``ways[k] / sum(ways)`` on
+    ``values[k]``: at level q, the smallest v with P(V <= v) >= q (the inverse of the CDF, as a
+    sampled bootstrap's percentile tends to with the number of resamples), in integer arithmetic."""
+    order = np.argsort(values, kind="stable")
+    cumulative = np.cumsum(ways[order])
+    total = int(cumulative[-1])
+    need = [-(-q.numerator * total // q.denominator) for q in levels]  # ceil(q * total)
+    return [float(values[order][np.searchsorted(cumulative, k)]) for k in need]
+
+
+def exact_iqm(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact bootstrap distribution of the IQM (the 25%-trimmed mean, rliable's) of ``x``:
+    the IQM of each distinct resample and its number of ordered draws."""
+    draws, _, ways = resamples(len(x))
+    return trim_mean(np.sort(x)[draws], 0.25, axis=1), ways
+
+
+def exact_improvement(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The exact bootstrap distribution of P(X > Y) = (1/mn) sum_ij S(x_i, y_j), S = 1 if
+    x_i > y_j, 1/2 on a tie, 0 otherwise, x and y resampled independently (rliable's
+    ``StratifiedIndependentBootstrap``): a resample drawing x_i c_i times and y_j d_j times gives
+    c^T S d / (mn), with the product of the two resamples' numbers of draws."""
+    _, cx, wx = resamples(len(x))
+    _, cy, wy = resamples(len(y))
+    s = (x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])
+    return (cx @ s @ cy.T / (len(x) * len(y))).ravel(), np.outer(wx, wy).ravel()
+
+
+def iqm_ci(x: np.ndarray, reps: int) -> dict:
+    """The IQM of ``x`` with its 95% bootstrap CI: the exact one's quantiles where ``x``'s
+    distinct resamples are at most ``EXACT_LIMIT``, else rliable's, from ``reps`` resamples."""
+    x = np.asarray(x, dtype=np.float64)
+    if distinct_resamples(len(x)) > EXACT_LIMIT:
+        return {**iqm_with_ci({"x": x}, reps=reps)["x"], "bootstrap": f"{reps} resamples"}
+    ci = quantiles_of(*exact_iqm(x))
+    return {"iqm": float(trim_mean(x, 0.25)), "ci": ci, "runs": len(x), "bootstrap": "exact"}
+
+
+def improvement_ci(x: np.ndarray, y: np.ndarray, reps: int) -> dict:
+    """P(X > Y) with its 95% bootstrap CI: exact where the pairs of distinct resamples are at most
+    ``EXACT_LIMIT``, else rliable's, from ``reps`` resamples."""
+    x, y = (np.asarray(v, dtype=np.float64) for v in (x, y))
+    if distinct_resamples(len(x)) * distinct_resamples(len(y)) > EXACT_LIMIT:
+        return {**probability_of_improvement(x, y, reps=reps), "bootstrap": f"{reps} resamples"}
+    point = float(np.mean((x[:, None] > y[None, :]) + 0.5 * (x[:, None] == y[None, :])))
+    return {"p": point, "ci": quantiles_of(*exact_improvement(x, y)), "bootstrap": "exact"}
+
+
 def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
     """Per replay and metric: the IQM and 95% CI over seeds, and P(Imp-PER > PER); ``runs`` keeps
     each seed's own metrics."""
@@ -375,16 +460,19 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
     }
     for metric in (m for m in next(iter(per_run.values()))[0] if m != "reached"):
         scores = {replay: np.array([r[metric] for r in rows]) for replay, rows in per_run.items()}
-        out["metrics"][metric] = iqm_with_ci(scores, reps=reps)
+        out["metrics"][metric] = {replay: iqm_ci(x, reps) for replay, x in scores.items()}
         sign = -1.0 if metric.endswith("to_threshold") else 1.0  # fewer frames / seconds is better
         for better, worse in PAIRS:
             if better in scores and worse in scores:
-                out["metrics"][metric][f"p_{better}_better_than_{worse}"] = probability_of_improvement(
-                    sign * scores[better], sign * scores[worse], reps=reps
+                out["metrics"][metric][f"p_{better}_better_than_{worse}"] = improvement_ci(
+                    sign * scores[better], sign * scores[worse], reps
                 )
     stale = {replay: staleness_of(group) for replay, group in runs.items()}
     out["staleness"] = {replay: values for replay, values in stale.items() if values}
-    out["verdict"] = verdict(out["metrics"], cell.verdict_metric, claimed_gain(cell), cell.compared)
+    rule = (claimed_gain(cell), cell.compared, cell.ceiling)
+    out["verdict"] = verdict(out["metrics"], cell.verdict_metric, *rule)
+    if cell.paper and cell.verdict_metric != "best_return":  # the paper's own metric beside it (#48)
+        out["verdict_best_return"] = verdict(out["metrics"], "best_return", *rule)
     return out
 
 
@@ -395,38 +483,68 @@ def claimed_gain(cell: Cell) -> float | None:
     return (cell.paper["impper"] - cell.paper["per"]) / abs(cell.paper["per"])
 
 
+NOT_TESTABLE = "not testable at the ceiling"
+# IQMs within this fraction of the ceiling are at it: InvertedDoublePendulum's greedy episodes that
+# stay up score 9,359.1-9,359.9 of its 9,360
+CEILING_TOLERANCE = 1e-3
+
+
+def at_ceiling(row: dict, ceiling: float | None) -> bool:
+    """Whether every scheme's IQM in ``row`` (one metric's) is at ``ceiling`` (within
+    ``CEILING_TOLERANCE`` of it): then no scheme can be above the others, and a gain of one over
+    another is fixed at 0 by the task, not measured (issue #48)."""
+    iqms = [value["iqm"] for key, value in row.items() if not key.startswith("p_")]
+    if ceiling is None or not iqms:
+        return False
+    return all(iqm >= ceiling - CEILING_TOLERANCE * abs(ceiling) for iqm in iqms)
+
+
+def claim_word(row: dict, correction: str, baseline: str, claimed_gain: float | None) -> str:
+    """Issue #20's rule on one metric's ``row``: the claim **reproduces** if the correction's IQM is
+    above the baseline's and the 95% CI [lo, hi] of P(correction > baseline) lies above 0.5. Else
+    the words follow the CI (the project's rule, issue #48): **refuted at this scale** where
+    hi < 0.5 (the correction is worse), **not detected** where the CI contains 0.5. Where the paper
+    claims no gain (``claimed_gain == 0``, Reacher) it reproduces if lo <= 0.5 <= hi and is refuted
+    where the CI lies on either side of 0.5."""
+    lo, hi = row[f"p_{correction}_better_than_{baseline}"]["ci"]
+    if claimed_gain == 0:
+        return "reproduces" if lo <= 0.5 <= hi else "refuted at this scale"
+    if row[correction]["iqm"] > row[baseline]["iqm"] and lo > 0.5:
+        return "reproduces"
+    return "refuted at this scale" if hi < 0.5 else "not detected"
+
+
 def verdict(
     metrics: dict,
     metric: str = "best_return",
     claimed_gain: float | None = None,
     compared: tuple[str, str, str] = ("impper", "per", "oracle"),
+    ceiling: float | None = None,
 ) -> dict[str, str] | None:
-    """Issue #20's rule, fixed before the runs (docs/results.md sections 7, 8 and 9c), on
-    ``metric``, for ``compared = (correction, baseline, oracle)``, by default
-    ``(impper, per, oracle)``: the claim reproduces (the correction helps) if the correction's IQM
-    is above the baseline's and the CI of P(correction > baseline) lies above 0.5; otherwise it is
-    refuted at this scale. Where the paper claims no gain (``claimed_gain == 0``, section 8's
-    Reacher) it reproduces if that CI contains 0.5. Apart from that: whether the oracle beats the
-    baseline (the CI of P(oracle > baseline) above 0.5), or there was nothing for a correction to
-    fix. ``seeds`` gives each scheme's number of runs: a scheme with few seeds (the oracle's, cut
-    by the budget rule) makes its interval wide and its clause weak."""
+    """The rule fixed before the runs (docs/results.md sections 7, 8 and 9c) on ``metric``, for
+    ``compared = (correction, baseline, oracle)``, by default ``(impper, per, oracle)``: the claim's
+    word by ``claim_word``, or **not testable at the ceiling** where every scheme's IQM is at the
+    task's ``ceiling`` (``at_ceiling``). Apart from that: whether the oracle beats the baseline
+    (the CI of P(oracle > baseline) above 0.5), or there was nothing for a correction to fix (not
+    testable at the ceiling either). A correction the paper does not claim (section 9c's rank
+    one) "helps" where the claim would reproduce, else "does not help" (cliffwalk_study's words).
+    ``seeds`` gives each scheme's number of runs: a scheme with few seeds makes its interval wide
+    and its clause weak."""
     correction, baseline, oracle = compared
     row = metrics.get(metric, {})
     if f"p_{correction}_better_than_{baseline}" not in row:
         return None
-    p = row[f"p_{correction}_better_than_{baseline}"]
-    if claimed_gain == 0:  # Table 8 claims no difference (Reacher): the CI must contain 0.5
-        claim = p["ci"][0] <= 0.5 <= p["ci"][1]
-    else:
-        claim = row[correction]["iqm"] > row[baseline]["iqm"] and p["ci"][0] > 0.5
+    capped = at_ceiling(row, ceiling)
+    claim = NOT_TESTABLE if capped else claim_word(row, correction, baseline, claimed_gain)
     if correction == "impper":  # the paper's claim
-        out = {"metric": metric, "claim": "reproduces" if claim else "refuted at this scale"}
-    else:  # a correction the paper does not claim (section 9c's rank one): cliffwalk_study's words
-        out = {"metric": metric, "correction": "helps" if claim else "does not help"}
+        out = {"metric": metric, "claim": claim}
+    else:
+        out = {"metric": metric, "correction": "helps" if claim == "reproduces" else "does not help"}
     if f"p_{oracle}_better_than_{baseline}" in row:
         name = "PER" if baseline == "per" else baseline
         beats = row[f"p_{oracle}_better_than_{baseline}"]["ci"][0] > 0.5
-        out["oracle"] = f"beats {name}" if beats else f"does not beat {name}: nothing was there to correct"
+        words = f"beats {name}" if beats else f"does not beat {name}: nothing was there to correct"
+        out["oracle"] = NOT_TESTABLE if capped else words
     out["seeds"] = ", ".join(f"{k} {v['runs']}" for k, v in row.items() if not k.startswith("p_"))
     return out
 
@@ -473,15 +591,50 @@ def mean_gain(cells: dict[str, dict], metric: str, reps: int = 2000, seed: int =
         "tasks": sorted(scores),
         "mean_gain": gain(scores),
         "ci": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+        "per_iqm": {t: float(trim_mean(task["per"], 0.25)) for t, task in sorted(scores.items())},
     }
+
+
+def largest_mean_gain(per_iqm: dict[str, float], ceilings: dict[str, float | None]) -> float:
+    """The largest mean gain PER's IQMs leave room for: the mean over tasks of
+    (ceiling - IQM_per) / |IQM_per|, Imp-PER's IQM at the ceiling (every seed there); infinite
+    where a task has no ceiling (issue #48)."""
+    room = [(c - v) / abs(v) if (c := ceilings.get(t)) is not None else math.inf for t, v in per_iqm.items()]
+    return float(np.mean(room))
+
+
+def summary_verdict(ci: list[float], paper: float, most: float) -> str:
+    """The design's rule for the paper's summary, set against the paper's own mean gain over the
+    same tasks (issue #48): **not testable at the ceiling** if even the largest gain the runs leave
+    room for (``most``) is below ``paper`` (the ceilings fix the outcome); else **refuted** if the
+    CI's upper end is below ``paper``, **consistent** if the CI reaches ``paper`` and lies above 0
+    (the design's two words), **not detected** where it reaches both 0 and ``paper``."""
+    if most < paper:
+        return NOT_TESTABLE
+    if ci[1] < paper:
+        return "refuted"
+    return "consistent" if ci[0] > 0 else "not detected"
+
+
+def against_paper(gain: dict | None) -> dict | None:
+    """``gain`` (``mean_gain``'s) with the paper's mean of Table 8's gains over the same tasks
+    (``paper_mean_gain``), the largest mean gain the ceilings allow, and ``summary_verdict``'s word."""
+    if gain is None:
+        return None
+    paper = float(np.mean([claimed_gain(CELLS[t]) for t in gain["tasks"]]))
+    most = largest_mean_gain(gain["per_iqm"], {t: CELLS[t].ceiling for t in gain["tasks"]})
+    verdict = summary_verdict(gain["ci"], paper, most)
+    bound = most if math.isfinite(most) else None  # None: a task without a ceiling leaves no bound
+    return {**gain, "paper_mean_gain": paper, "largest_possible": bound, "verdict": verdict}
 
 
 def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict | None:
     """Section 8's pre-registered weight-scale check: ``check`` is ``base``'s cell run again with
     Adam eps = 1e-8 on the same seeds. Per scheme run in both, the shift of the IQM of ``metric``
     and the larger of the two 95% CIs' half-widths, ``(hi - lo) / 2``; the scheme *moved* if the
-    shift is larger. The scale matters if either scheme moved (a difference between schemes then
-    carries the caveat)."""
+    shift is larger. The scale matters if every scheme moved, the design's words: "if PER's and
+    Imp-PER's ``last5_return`` IQMs move by more than their CIs' half-widths" (the code first read
+    "either", issue #48). A difference between schemes then carries the caveat."""
     rows = {name: cell["metrics"].get(metric, {}) for name, cell in (("base", base), ("check", check))}
     schemes = [s for s in rows["check"] if not s.startswith("p_") and s in rows["base"]]
     if not schemes:
@@ -502,7 +655,7 @@ def weight_scale(base: dict, check: dict, metric: str = "last5_return") -> dict 
             "moved": bool(abs(shift) > half),
             "seeds": seeds[1],
         }
-    out["scale_matters"] = any(row["moved"] for row in out["schemes"].values())
+    out["scale_matters"] = all(row["moved"] for row in out["schemes"].values())
     return out
 
 
@@ -555,7 +708,9 @@ def report(args: argparse.Namespace) -> None:
     }
     table8.pop("table8_inverted_pendulum_eps8", None)  # the weight-scale check is not a Table 8 task
     if table8:  # issue #34: the paper's "+51%" summary, on its metric and on the primary one
-        results["mean_gain"] = [mean_gain(table8, m, args.reps) for m in ("best_return", "last5_return")]
+        results["mean_gain"] = [
+            against_paper(mean_gain(table8, m, args.reps)) for m in ("best_return", "last5_return")
+        ]
     if args.gain_also and not table8:
         raise SystemExit("--gain-also adds to the Table 8 cells' mean gain: name one in --cells")
     if args.gain_also:  # section 8's second line: earlier studies' cells added
@@ -567,7 +722,8 @@ def report(args: argparse.Namespace) -> None:
                 raise SystemExit(f"--gain-also {folder}: no finished per and impper runs there")
             earlier[folder.name] = {"runs": {s: [run_metrics(r, cell) for r in g] for s, g in runs.items()}}
         results["mean_gain_with_earlier"] = [
-            mean_gain({**table8, **earlier}, m, args.reps) for m in ("best_return", "last5_return")
+            against_paper(mean_gain({**table8, **earlier}, m, args.reps))
+            for m in ("best_return", "last5_return")
         ]
     cells = results["cells"]
     if {"table8_inverted_pendulum", "table8_inverted_pendulum_eps8"} <= set(cells):
@@ -612,8 +768,9 @@ def markdown_tables(results: dict) -> str:
         if paper:
             listed = ", ".join(f"{k} {v:g}" for k, v in paper.items())
             lines += ["", f"The paper's best scores (Table 8, beside ours in the best_return row): {listed}."]
-        if cell.get("verdict"):
-            lines += ["", "Verdict: " + "; ".join(f"{k}: {v}" for k, v in cell["verdict"].items()) + "."]
+        for key, name in (("verdict", "Verdict"), ("verdict_best_return", "Verdict on the paper's metric")):
+            if cell.get(key):
+                lines += ["", f"{name}: " + "; ".join(f"{k}: {v}" for k, v in cell[key].items()) + "."]
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""
@@ -621,8 +778,14 @@ def markdown_tables(results: dict) -> str:
     for gain in [*(results.get("mean_gain") or []), *(results.get("mean_gain_with_earlier") or [])]:
         lines.append(
             f"Mean gain of Imp-PER over PER on {gain['metric']} over {', '.join(gain['tasks'])}: "
-            f"{100 * gain['mean_gain']:+.1f}% [{100 * gain['ci'][0]:+.1f}%, {100 * gain['ci'][1]:+.1f}%] "
-            "(the paper: +51% over six tasks, on best scores)."
+            f"{100 * gain['mean_gain']:+.1f}% [{100 * gain['ci'][0]:+.1f}%, {100 * gain['ci'][1]:+.1f}%]; "
+            f"the paper's over the same tasks {100 * gain['paper_mean_gain']:+.1f}%"
+            + (
+                f", at most {100 * gain['largest_possible']:+.1f}% with Imp-PER at the ceilings"
+                if gain["largest_possible"] is not None
+                else ""
+            )
+            + f": {gain['verdict']}."
         )
     scale = results.get("weight_scale")
     if scale:

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import json
+import math
 import subprocess
 import sys
+from collections import Counter
+from fractions import Fraction
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.integration.helpers import cli
@@ -161,10 +166,14 @@ def _best_scores(impper_iqm, impper_ci, oracle_ci):
     [
         # Issue #20's rule: reproduces iff IQM(impper) > IQM(per) and the CI of P(impper > per)
         # lies above 0.5; the oracle beats PER iff the CI of P(oracle > per) lies above 0.5.
+        # Otherwise (issue #48) "not detected" where the CI contains 0.5, "refuted" where it lies
+        # below 0.5 (the claim excluded).
         (1360.0, (0.6, 0.9), (0.55, 0.8), "reproduces", "beats PER"),
-        (1360.0, (0.45, 0.9), (0.3, 0.7), "refuted at this scale", "does not beat PER"),
-        (1360.0, (0.5, 0.9), (0.5, 0.9), "refuted at this scale", "does not beat PER"),  # 0.5 is in it
-        (900.0, (0.6, 0.9), (0.1, 0.4), "refuted at this scale", "does not beat PER"),  # IQM below PER's
+        (1360.0, (0.45, 0.9), (0.3, 0.7), "not detected", "does not beat PER"),
+        (1360.0, (0.5, 0.9), (0.5, 0.9), "not detected", "does not beat PER"),  # 0.5 is in it
+        (900.0, (0.6, 0.9), (0.1, 0.4), "not detected", "does not beat PER"),  # IQM below PER's
+        (900.0, (0.1, 0.4), (0.1, 0.4), "refuted at this scale", "does not beat PER"),  # CI below 0.5
+        (900.0, (0.1, 0.5), (0.1, 0.4), "not detected", "does not beat PER"),  # 0.5 is in it
     ],
 )
 def test_study_verdict_follows_the_rule_fixed_before_the_runs(
@@ -250,6 +259,7 @@ def test_mean_gain_is_the_mean_of_the_tasks_relative_gains(study):
     assert gain["tasks"] == ["a", "b"]  # c lacks Imp-PER
     assert gain["mean_gain"] == pytest.approx((1.0 + 0.5) / 2)
     assert gain["ci"] == pytest.approx([0.75, 0.75])
+    assert gain["per_iqm"] == pytest.approx({"a": 1.0, "b": -10.0})
     spread = study.mean_gain({"a": cell([1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0], [9.0] * 8)}, "m", reps=200)
     assert spread["mean_gain"] == pytest.approx(9.0 / 4.5 - 1)  # IQM of 1..8: the mean of 3..6
     assert spread["ci"][0] < spread["mean_gain"] < spread["ci"][1]
@@ -257,7 +267,8 @@ def test_mean_gain_is_the_mean_of_the_tasks_relative_gains(study):
 
 def test_weight_scale_check_reads_the_shift_against_the_wider_half_width(study):
     """Section 8's pre-registered check: a scheme moved if its IQM shifted between Adam eps 1e-4
-    and 1e-8 by more than the half-width of its wider 95% CI; the scale matters if either moved."""
+    and 1e-8 by more than the half-width of its wider 95% CI; the scale matters "if PER's and
+    Imp-PER's IQMs move" (the design's words): both, not either (issue #48)."""
 
     def cell(per, impper):  # (iqm, lo, hi) per scheme, seeds 0-4
         metrics = {s: {"iqm": v[0], "ci": [v[1], v[2]]} for s, v in (("per", per), ("impper", impper))}
@@ -272,7 +283,12 @@ def test_weight_scale_check_reads_the_shift_against_the_wider_half_width(study):
     assert scale["schemes"]["per"]["moved"] and scale["schemes"]["per"]["shift"] == pytest.approx(30.0)
     assert not scale["schemes"]["impper"]["moved"]
     assert scale["schemes"]["impper"]["half_width"] == pytest.approx(50.0)
-    assert scale["scale_matters"] and scale["schemes"]["per"]["seeds"] == [0, 1, 2, 3, 4]
+    assert scale["schemes"]["per"]["seeds"] == [0, 1, 2, 3, 4]
+    assert not scale["scale_matters"]  # PER moved and Imp-PER did not: not "PER's and Imp-PER's"
+    both = study.weight_scale(base, cell(per=(130.0, 120.0, 140.0), impper=(260.0, 255.0, 265.0)))
+    assert both["scale_matters"]  # per +30 against 20, impper +60 against 50: both moved
+    only_impper = study.weight_scale(base, cell(per=(110.0, 95.0, 125.0), impper=(260.0, 255.0, 265.0)))
+    assert only_impper["schemes"]["impper"]["moved"] and not only_impper["scale_matters"]
     calm = study.weight_scale(base, cell(per=(110.0, 95.0, 125.0), impper=(160.0, 155.0, 165.0)))
     assert not calm["scale_matters"]  # per +10 within 20, impper -40 within 50
     assert study.weight_scale(base, {"metrics": {}, "runs": {}}) is None
@@ -303,3 +319,146 @@ def test_weight_scale_check_refuses_unpaired_seeds(study):
 
     with pytest.raises(ValueError, match=r"per's seeds differ, \[0, 1\] against \[0, 2\]"):
         study.weight_scale(cell([0, 1]), cell([0, 2]))
+
+
+# Issue #48: the exact bootstrap, checked against every resample enumerated by its definition
+
+
+def _quantiles_by_definition(values: list[float]) -> list[float]:
+    """The 2.5% and 97.5% quantiles of equally likely ``values``: at level q, the smallest v with
+    at least a fraction q of the values at or below it."""
+    ordered = sorted(values)
+    return [ordered[math.ceil(q * len(ordered)) - 1] for q in (Fraction(1, 40), Fraction(39, 40))]
+
+
+def _iqm_by_definition(sample: list[float]) -> float:
+    """The interquartile mean: the mean of the sorted sample without its lowest and highest
+    floor(n / 4) values."""
+    ordered, cut = sorted(sample), len(sample) // 4
+    return sum(ordered[cut : len(ordered) - cut]) / (len(ordered) - 2 * cut)
+
+
+def _every_resample(x: list[float]) -> list[list[float]]:
+    """All n^n ordered resamples of ``x`` with replacement, each as likely as the others."""
+    return [[x[i] for i in draw] for draw in itertools.product(range(len(x)), repeat=len(x))]
+
+
+def _improvement_by_definition(x: list[float], y: list[float]) -> float:
+    """P(X > Y): the fraction of pairs (x_i, y_j) with x_i > y_j, a tie counting one half."""
+    return sum(1.0 if a > b else 0.5 if a == b else 0.0 for a in x for b in y) / (len(x) * len(y))
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
+def test_resamples_are_every_multiset_with_its_number_of_ordered_draws(study, n):
+    draws, counts, ways = study.resamples(n)
+    seen = Counter(tuple(sorted(draw)) for draw in itertools.product(range(n), repeat=n))
+    assert {tuple(row): int(w) for row, w in zip(draws.tolist(), ways, strict=True)} == dict(seen)
+    assert (counts.sum(axis=1) == n).all() and study.distinct_resamples(n) == len(seen)
+
+
+@pytest.mark.parametrize("x", [[3.0, 1.0], [2.0, 7.0, 7.0], [5.0, 1.0, 4.0, 9.0], [9.0, 2.0, 6.0, 6.0, 1.0]])
+def test_exact_iqm_ci_is_the_quantiles_over_every_resample(study, x):
+    exact = study.iqm_ci(np.array(x), reps=10)
+    assert exact["bootstrap"] == "exact" and exact["runs"] == len(x)
+    assert exact["iqm"] == pytest.approx(_iqm_by_definition(x))
+    reference = _quantiles_by_definition([_iqm_by_definition(r) for r in _every_resample(x)])
+    assert exact["ci"] == pytest.approx(reference)
+
+
+@pytest.mark.parametrize(
+    ("x", "y"),
+    [
+        ([1.0, 3.0], [2.0, 0.0]),
+        ([1.0, 2.0, 2.0], [2.0, 0.0, 3.0]),  # ties count one half
+        ([4.0, 1.0, 2.0], [2.0, 0.0, 3.0, 1.0]),  # groups of different sizes
+        ([5.0, 5.0, 5.0], [5.0, 5.0]),  # every pair a tie
+    ],
+)
+def test_exact_improvement_ci_is_the_quantiles_over_every_pair_of_resamples(study, x, y):
+    exact = study.improvement_ci(np.array(x), np.array(y), reps=10)
+    assert exact["bootstrap"] == "exact"
+    assert exact["p"] == pytest.approx(_improvement_by_definition(x, y))
+    values = [_improvement_by_definition(a, b) for a in _every_resample(x) for b in _every_resample(y)]
+    assert exact["ci"] == pytest.approx(_quantiles_by_definition(values))
+
+
+def test_the_bootstrap_is_sampled_beyond_the_enumeration_limit(study, monkeypatch):
+    """10 runs have 92,378 distinct resamples (enumerated for the IQM), a pair of them 92,378^2
+    (sampled); below the limit nothing is enumerated."""
+    x, y = np.arange(10.0), np.arange(10.0) + 0.5
+    assert study.iqm_ci(x, reps=20)["bootstrap"] == "exact"
+    sampled = study.improvement_ci(x, y, reps=20)
+    assert sampled["bootstrap"] == "20 resamples"
+    assert sampled["p"] == pytest.approx(_improvement_by_definition(list(x), list(y)))
+    monkeypatch.setattr(study, "EXACT_LIMIT", 1)
+    assert study.iqm_ci(np.array([1.0, 2.0]), reps=20)["bootstrap"] == "20 resamples"
+
+
+def _row(iqms: dict[str, float], p_ci=(0.4, 0.6)) -> dict:
+    """One metric's row with the given IQMs and the CI of P(impper > per) and P(oracle > per)."""
+    row: dict = {scheme: {"iqm": iqm, "ci": [iqm, iqm], "runs": 5} for scheme, iqm in iqms.items()}
+    for better in ("impper", "oracle"):
+        row[f"p_{better}_better_than_per"] = {"p": 0.5, "ci": list(p_ci)}
+    return row
+
+
+@pytest.mark.parametrize(
+    ("iqms", "ceiling", "claim"),
+    [
+        (
+            {"uniform": 1000.0, "per": 1000.0, "impper": 1000.0, "oracle": 1000.0},
+            1000.0,
+            "not testable at the ceiling",
+        ),
+        # within 0.1% of the ceiling is at it (IDP's episodes that stay up score 9,359.1-9,359.9)
+        ({"per": 9359.1, "impper": 9360.0, "oracle": 9351.0}, 9360.0, "not testable at the ceiling"),
+        ({"per": 9350.0, "impper": 9360.0, "oracle": 9360.0}, 9360.0, "not detected"),  # 10 below: room
+        ({"uniform": 276.0, "per": 1000.0, "impper": 1000.0, "oracle": 1000.0}, 1000.0, "not detected"),
+    ],
+)
+def test_study_verdict_is_not_testable_where_every_scheme_is_at_the_ceiling(study, iqms, ceiling, claim):
+    verdict = study.verdict({"best_return": _row(iqms)}, ceiling=ceiling)
+    assert verdict["claim"] == claim
+    assert (verdict["oracle"] == claim) == (claim == "not testable at the ceiling")
+    assert study.verdict({"best_return": _row(iqms)})["claim"] == "not detected"  # no ceiling known
+
+
+def test_the_table8_ceilings_are_the_tasks_highest_returns(study):
+    """1,000 steps of InvertedPendulum's reward 1; of InvertedDoublePendulum's 10 - (y_tip - 2)^2
+    (penalties >= 0 apart), with the tip at its highest, both poles upright."""
+    gymnasium = pytest.importorskip("gymnasium")
+    mujoco = pytest.importorskip("mujoco")
+    env = gymnasium.make("InvertedDoublePendulum-v5").unwrapped
+    env.data.qpos[:] = 0.0
+    mujoco.mj_forward(env.model, env.data)
+    tip = env.data.site_xpos[0][2]
+    assert study.CELLS["table8_inverted_double_pendulum"].ceiling == pytest.approx(
+        1000 * (10 - (tip - 2) ** 2)
+    )
+    assert (
+        study.CELLS["table8_inverted_pendulum"].ceiling
+        == study.CELLS["table8_inverted_pendulum_eps8"].ceiling
+    )
+    assert study.CELLS["table8_inverted_pendulum"].ceiling == 1000.0
+    assert study.CELLS["table8_hopper"].ceiling is None
+
+
+def test_largest_mean_gain_is_imp_per_at_every_ceiling(study):
+    per = {"a": 500.0, "b": 900.0}
+    assert study.largest_mean_gain(per, {"a": 1000.0, "b": 1000.0}) == pytest.approx(
+        (500 / 500 + 100 / 900) / 2
+    )
+    assert study.largest_mean_gain(per, {"a": 1000.0, "b": None}) == math.inf
+
+
+@pytest.mark.parametrize(
+    ("ci", "most", "word"),
+    [
+        ([-0.1, 0.3], 0.30, "not testable at the ceiling"),  # even at the ceilings below the paper's
+        ([-0.1, 0.3], math.inf, "refuted"),  # the CI ends below the paper's 0.5
+        ([0.1, 0.9], math.inf, "consistent"),
+        ([-0.1, 0.9], math.inf, "not detected"),
+    ],
+)
+def test_summary_verdict_sets_the_gain_against_the_papers_own(study, ci, most, word):
+    assert study.summary_verdict(ci, paper=0.5, most=most) == word
