@@ -6,7 +6,8 @@ The data path, one module per step::
         -> storage                            (TorchRL's LazyTensorStorage; replay/frames.py:
                                                FrameStorage, image frames once as uint8)
         -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q;
-                                               replay/laber.py: LaBER's large-batch draw)
+                                               replay/laber.py: LaBER's large-batch draw;
+                                               replay/tensor_sampler.py: PER on a tensor sum tree)
              ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
         -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta;
                                                objectives/adapters.py: what each TorchRL loss weights)
@@ -41,6 +42,8 @@ from torchrl_impper.replay import (
     RealPrioritySchedule,
     ReplaySchedule,
     TDSumModel,
+    TensorPrioritizedSampler,
+    TensorSumTree,
     TimestampWriter,
     impper_state,
     sweep_td_error,
@@ -69,6 +72,8 @@ __all__ = [
     "RealPrioritySchedule",
     "ReplaySchedule",
     "TDSumModel",
+    "TensorPrioritizedSampler",
+    "TensorSumTree",
     "TimestampWriter",
     "effective_sample_size",
     "impper_state",

@@ -37,6 +37,10 @@ PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
         "_alpha": "float",
         "_beta": "float",
         "_eps": "float",
+        "_device": "device or None",  # the tensor tree's sampler (replay/tensor_sampler.py) too
+        "_init": "method",
+        "_retransform_priority_trees": "method",
+        "_STATE_SCHEMA_VERSION": "int",
     },
     RoundRobinWriter: {
         "_write_count": "int",

@@ -211,9 +211,9 @@ def test_the_scan_checks_inherited_privates_against_the_declarations():
 
     class Example(PrioritizedSampler):
         def read(self):
-            return self._sum_tree, self._eps, self._device
+            return self._sum_tree, self._eps, self._tree_argmax
 
     scan = Scan("example.py", None)
     scan.classes.append(Example)
     scan.visit(ast.parse(textwrap.dedent(inspect.getsource(Example.read))))
-    assert scan.found == ["example.py:2: self._device (inherited from TorchRL, undeclared)"]
+    assert scan.found == ["example.py:2: self._tree_argmax (inherited from TorchRL, undeclared)"]

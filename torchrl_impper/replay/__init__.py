@@ -1,5 +1,5 @@
 """Replay: writer (clock, timestamps) -> storage (GatherStorage; FrameStorage: image frames once, uint8) ->
-sampler (PER; owns the estimator of Z~) -> schedule."""
+sampler (PER; owns the estimator of Z~; tensor_sampler: PER on a tensor sum tree) -> schedule."""
 
 from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
@@ -16,6 +16,8 @@ from torchrl_impper.replay.schedule import (
 )
 from torchrl_impper.replay.storage import GatherStorage
 from torchrl_impper.replay.sum_model import TDSumModel
+from torchrl_impper.replay.sum_tree import TensorSumTree
+from torchrl_impper.replay.tensor_sampler import TensorPrioritizedSampler
 from torchrl_impper.replay.timestamps import SlotTimestamps
 from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
 
@@ -36,6 +38,8 @@ __all__ = [
     "ReplaySchedule",
     "SlotTimestamps",
     "TDSumModel",
+    "TensorPrioritizedSampler",
+    "TensorSumTree",
     "TimestampWriter",
     "impper_state",
     "sweep_td_error",

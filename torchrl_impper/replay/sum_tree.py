@@ -1,0 +1,196 @@
+"""A sum tree and a min tree held in torch tensors, with plain-tensor kernels ``torch.compile`` fuses.
+
+The trees are two flat tensors of ``2 P`` nodes, :math:`P = 2^d \\ge N` (``d``, the depth, is
+:func:`tree_depth`): node ``1`` is the root, node ``k`` has the children ``2k`` and ``2k + 1``,
+and leaf ``i`` (slot ``i`` of the memory) is node ``P + i``. Every inner node holds
+
+.. math::  s_k = s_{2k} + s_{2k+1}, \\qquad m_k = \\min(m_{2k}, m_{2k+1}),
+
+recomputed from its children on every write (no running deltas, so no drift: the root is the sum of
+the leaves as float addition in tree order gives it). An unwritten leaf holds ``s = 0`` and
+``m = inf``.
+
+The two kernels take tensors and a Python ``int`` (the depth) and nothing else, so the same code runs
+eager, alone under ``torch.compile`` (:class:`TensorSumTree` with ``compile=True``), or inlined
+into a larger compiled step:
+
+* :func:`find_leaves` -- the inverse CDF: for each mass :math:`u \\in [0, s_1)`, the leaf ``i`` with
+  :math:`\\sum_{j<i} s_j < u \\le \\sum_{j \\le i} s_j`, by a descent of ``d`` levels (a gather and a
+  ``where`` each). It never enters a subtree whose sum is 0, so it returns a written leaf even where
+  float rounding puts ``u`` past the last one.
+* :func:`write_leaves` -- sets ``B`` leaves and recomputes their ``d`` ancestors, level by level
+  (a gather and a scatter each). Where a leaf appears twice in one write, the later value wins,
+  as with sequential writes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import torch
+
+Kernel = Callable[..., Any]
+
+
+def tree_depth(capacity: int) -> int:
+    """:math:`d = \\lceil \\log_2 N \\rceil`, the levels below the root (``0`` for one slot)."""
+    return max(0, math.ceil(math.log2(capacity)))
+
+
+def find_leaves(sums: torch.Tensor, mass: torch.Tensor, depth: int) -> torch.Tensor:
+    """The leaf (slot) each ``mass`` falls in: the descent of the module docstring.
+
+    At a node with children sums ``(l, r)`` the descent goes right when ``r > 0`` and either
+    ``u > l`` or ``l = 0`` (taking ``u - l`` along), else left.
+
+    >>> sums = torch.tensor([0.0, 4.0, 1.0, 3.0, 1.0, 0.0, 2.0, 1.0], dtype=torch.float64)
+    >>> find_leaves(sums, torch.tensor([0.5, 1.0, 1.5, 3.0, 3.9], dtype=torch.float64), 2).tolist()
+    [0, 0, 2, 2, 3]
+    """
+    node = torch.ones_like(mass, dtype=torch.long)
+    for _ in range(depth):
+        left = 2 * node
+        left_sum, right_sum = sums[left], sums[left + 1]
+        right = (right_sum > 0) & ((mass > left_sum) | (left_sum <= 0))
+        mass = torch.where(right, mass - left_sum, mass)
+        node = torch.where(right, left + 1, left)
+    return node - (1 << depth)
+
+
+def write_leaves(
+    sums: torch.Tensor, mins: torch.Tensor, leaf: torch.Tensor, value: torch.Tensor, depth: int
+) -> None:
+    """``sums[P + i] = mins[P + i] = value`` for each leaf ``i`` of ``leaf``, then every ancestor
+    recomputed from its two children (in place; the later of two writes to one leaf wins).
+
+    >>> f64 = torch.float64
+    >>> sums, mins = torch.zeros(8, dtype=f64), torch.full((8,), torch.inf, dtype=f64)
+    >>> write_leaves(sums, mins, torch.tensor([0, 3, 0]), torch.tensor([5.0, 2.0, 1.0], dtype=f64), 2)
+    >>> sums.tolist()[1:], mins.tolist()[1:]
+    ([3.0, 1.0, 2.0, 1.0, 0.0, 0.0, 2.0], [1.0, 1.0, 2.0, 1.0, inf, inf, 2.0])
+    """
+    # each occurrence of a leaf takes the value of its last occurrence: a scatter of duplicates
+    # is then the same whichever write lands
+    same = leaf[:, None] == leaf[None, :]
+    position = torch.arange(leaf.numel(), device=leaf.device)
+    value = value[torch.where(same, position[None, :], -1).amax(1)]
+    node = leaf + (1 << depth)
+    sums.index_put_((node,), value)
+    mins.index_put_((node,), value)
+    for _ in range(depth):
+        node = node >> 1
+        left = 2 * node
+        sums.index_put_((node,), sums[left] + sums[left + 1])
+        mins.index_put_((node,), torch.minimum(mins[left], mins[left + 1]))
+
+
+def build_levels(sums: torch.Tensor, mins: torch.Tensor, depth: int) -> None:
+    """Recomputes every inner node from the leaves, bottom up, in ``d`` vectorised passes."""
+    for level in range(depth - 1, -1, -1):
+        low, high = 1 << level, 2 << level
+        sums[low:high] = sums[2 * low : 2 * high : 2] + sums[2 * low + 1 : 2 * high : 2]
+        mins[low:high] = torch.minimum(mins[2 * low : 2 * high : 2], mins[2 * low + 1 : 2 * high : 2])
+
+
+_COMPILED: dict[Kernel, Kernel] = {}
+
+
+def compiled(kernel: Kernel) -> Kernel:
+    """``kernel`` through ``torch.compile``, one compiled function per kernel for the process
+    (dynamo specialises it per depth and batch size). A kernel's float hyper-parameters that change
+    while training (PER's annealed ``beta``) are 0-d tensors, so that a new value is not a new
+    specialisation."""
+    if kernel not in _COMPILED:
+        _COMPILED[kernel] = torch.compile(kernel, fullgraph=True, dynamic=False)
+    return _COMPILED[kernel]
+
+
+class TensorSumTree:
+    """The two trees of ``capacity`` slots as tensors on ``device``, and the kernels that use them.
+
+    Args:
+        capacity: :math:`N`, the number of leaves.
+        dtype: the trees' float type (float64 by default: at :math:`N = 10^6` float32 sums lose the
+            smallest priorities' mass).
+        device: where the trees live (the memory's device).
+        compile: run the kernels through ``torch.compile`` (the first call of each compiles it).
+
+    Examples:
+        >>> tree = TensorSumTree(5)
+        >>> tree.write(torch.tensor([0, 2, 4]), torch.tensor([1.0, 2.0, 1.0], dtype=torch.float64))
+        >>> tree.total(), tree.minimum()
+        (4.0, 1.0)
+        >>> tree.find(torch.tensor([0.5, 1.5, 3.5], dtype=torch.float64)).tolist()
+        [0, 2, 4]
+    """
+
+    def __init__(
+        self,
+        capacity: int,
+        *,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+        compile: bool = False,
+    ) -> None:
+        if not dtype.is_floating_point:
+            raise ValueError(f"the trees need a float dtype, got dtype={dtype}.")
+        self.capacity = capacity
+        self.depth = tree_depth(capacity)
+        self.compiled = compile
+        nodes = 2 << self.depth
+        self.sums = torch.zeros(nodes, dtype=dtype, device=device)
+        self.mins = torch.full((nodes,), math.inf, dtype=dtype, device=device)
+        self._find = compiled(find_leaves) if compile else find_leaves
+        self._write = compiled(write_leaves) if compile else write_leaves
+
+    @property
+    def leaves(self) -> torch.Tensor:
+        """The ``capacity`` leaf values (a view)."""
+        first = 1 << self.depth
+        return self.sums[first : first + self.capacity]
+
+    def total(self) -> float:
+        """:math:`s_1`, the sum of every leaf."""
+        return float(self.sums[1])
+
+    def minimum(self) -> float:
+        """:math:`m_1`, the smallest written leaf (``inf`` before any write)."""
+        return float(self.mins[1])
+
+    def find(self, mass: torch.Tensor) -> torch.Tensor:
+        """:func:`find_leaves` on this tree."""
+        return self._find(self.sums, mass.to(self.sums.dtype), self.depth)
+
+    def write(self, leaf: torch.Tensor, value: torch.Tensor) -> None:
+        """:func:`write_leaves` on this tree (``value``: one per leaf)."""
+        self._write(self.sums, self.mins, leaf, value.to(self.sums.dtype), self.depth)
+
+    def reset(self) -> None:
+        """Every leaf unwritten again."""
+        self.sums.zero_()
+        self.mins.fill_(math.inf)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The leaves' sum and min values (the inner nodes follow from them)."""
+        first = 1 << self.depth
+        return {
+            "leaves": self.leaves.clone(),
+            "minima": self.mins[first : first + self.capacity].clone(),
+        }
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Loads :meth:`state_dict`'s leaves and rebuilds the inner nodes; a state of another
+        capacity is refused with nothing changed."""
+        leaves, minima = state["leaves"], state["minima"]
+        if leaves.shape != (self.capacity,) or minima.shape != (self.capacity,):
+            raise ValueError(
+                f"the saved tree holds {tuple(leaves.shape)} leaves, this one {self.capacity}: "
+                "build the sampler with the checkpoint's capacity."
+            )
+        first = 1 << self.depth
+        self.reset()
+        self.sums[first : first + self.capacity] = leaves.to(self.sums)
+        self.mins[first : first + self.capacity] = minima.to(self.mins)
+        build_levels(self.sums, self.mins, self.depth)

@@ -1,0 +1,260 @@
+"""Proportional PER on a sum tree held in torch tensors (:mod:`~torchrl_impper.replay.sum_tree`).
+
+:class:`TensorPrioritizedSampler` is TorchRL's :class:`~torchrl.data.PrioritizedSampler` (a
+subclass: TorchRL's buffers treat it as one) with its two C++ segment trees replaced by one
+:class:`~torchrl_impper.replay.sum_tree.TensorSumTree` on the memory's device. It draws TorchRL's
+law, item ``j`` with
+
+.. math::  P(j) = \\frac{(|\\delta_j| + \\epsilon)^\\alpha}{\\sum_i (|\\delta_i| + \\epsilon)^\\alpha},
+           \\qquad w_j = \\left(\\frac{P(j)}{\\min_i P(i)}\\right)^{-\\beta}
+           \\ (\\texttt{priority\\_weight}),
+
+and a draw and a priority write are one kernel each (:func:`draw`, :func:`write_priorities`), plain
+tensors in and out, which run eager or through ``torch.compile`` (``compile=True``) and which a
+larger compiled step can call inline.
+
+When to use which (docs/benchmarks.md measures both): with ``compile=False`` each call runs some
+60 small eager ops (a descent of :math:`\\lceil\\log_2 N\\rceil` levels), so on a CPU without a
+compiler TorchRL's C++ trees (:class:`~torchrl_impper.CheckedPrioritizedSampler`, what
+``replay=per`` uses) are faster; compiled, the cost is one kernel plus ``torch.compile``'s fixed
+cost per call, and on CUDA the trees stay on the device.
+
+Differences from TorchRL's sampler, all deliberate: the uniform numbers come from the buffer's
+``torch.Generator`` or else from torch's global RNG (TorchRL's CPU path uses NumPy's), so a run is
+reproduced by ``torch.manual_seed``; a draw never lands on an unwritten slot (the descent avoids
+empty subtrees), so TorchRL's step-left repair is not needed; the running maximum priority is
+kept since instantiation (``max_priority_within_buffer`` is not offered); bad input is refused as
+:class:`~torchrl_impper.CheckedPrioritizedSampler` refuses it, with nothing changed.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import torch
+from torchrl.data import PrioritizedSampler
+from torchrl.data.replay_buffers.storages import Storage
+
+from torchrl_impper.replay import checks
+from torchrl_impper.replay.sum_tree import TensorSumTree, compiled, find_leaves, write_leaves
+
+STATE_FILE = "tensor_sampler.pt"  # dumps/loads: the sampler's state in a directory
+
+
+def draw(
+    sums: torch.Tensor, mins: torch.Tensor, uniform: torch.Tensor, beta: torch.Tensor, depth: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Slots drawn with probability :math:`P(j)` from uniforms in :math:`[0, 1)`, and their
+    weights :math:`(P(j) / \\min_i P(i))^{-\\beta}` in the default float type (float32, as
+    TorchRL's default sampler gives them: a float64 weight would promote the loss).
+
+    >>> sums = torch.tensor([0.0, 4.0, 1.0, 3.0, 1.0, 0.0, 2.0, 1.0], dtype=torch.float64)
+    >>> mins = torch.tensor([0.0, 1.0, 1.0, 1.0, 1.0, torch.inf, 2.0, 1.0], dtype=torch.float64)
+    >>> slot, weight = draw(sums, mins, torch.tensor([0.1, 0.5], dtype=torch.float64), torch.tensor(1.0), 2)
+    >>> slot.tolist(), weight.tolist()
+    ([0, 2], [1.0, 0.5])
+    """
+    slot = find_leaves(sums, uniform * sums[1], depth)
+    weight = (sums[slot + (1 << depth)] / mins[1]) ** -beta
+    return slot, weight.to(torch.get_default_dtype())
+
+
+def write_priorities(
+    sums: torch.Tensor,
+    mins: torch.Tensor,
+    slot: torch.Tensor,
+    priority: torch.Tensor,
+    eps: float,
+    alpha: float,
+    depth: int,
+) -> None:
+    """Stores :math:`(|\\delta_j| + \\epsilon)^\\alpha` at each slot (``priority``: one per slot)."""
+    write_leaves(sums, mins, slot, (priority.to(sums.dtype) + eps) ** alpha, depth)
+
+
+class TensorPrioritizedSampler(PrioritizedSampler):
+    """TorchRL's proportional PER sampler on a tensor sum tree.
+
+    Args:
+        max_capacity: memory size :math:`N`.
+        alpha: priority exponent :math:`\\alpha \\ge 0`.
+        beta: importance exponent :math:`\\beta \\in [0, 1]` (anneal it with TorchRL's
+            :class:`~torchrl.data.replay_buffers.LinearScheduler` on ``"beta"``).
+        eps: priority offset :math:`\\epsilon > 0` (TorchRL's default).
+
+    Keyword Args:
+        dtype: the tree's float type (float64 by default).
+        device: the tree's device; ``None`` puts it on the memory's device at the first write.
+        compile: run the draw and the write through ``torch.compile``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+        >>> rb = TensorDictReplayBuffer(
+        ...     storage=LazyTensorStorage(100), sampler=TensorPrioritizedSampler(100, 1.0, 0.4), batch_size=4)
+        >>> _ = rb.extend(TensorDict(obs=torch.arange(10.0), batch_size=[10]))
+        >>> rb.update_priority(torch.arange(10), torch.tensor([1.0] + [0.0] * 9))
+        >>> rb.sample()["index"].tolist()  # slot 0 holds almost all the mass
+        [0, 0, 0, 0]
+    """
+
+    _device: torch.device | None  # set by TorchRL's __init__: the device asked for, if any
+    _highest: tuple[float, int] | None  # the raw running maximum priority and its slot
+
+    def __init__(
+        self,
+        max_capacity: int,
+        alpha: float,
+        beta: float,
+        eps: float = 1e-8,
+        *,
+        dtype: torch.dtype = torch.float64,
+        device: torch.device | str | None = None,
+        compile: bool = False,
+    ) -> None:
+        checks.check_positive_int("max_capacity", max_capacity)
+        checks.check_alpha(alpha)
+        checks.check_beta(beta)
+        checks.check_eps(eps)
+        self.compiled = compile
+        self._draw = compiled(draw) if compile else draw
+        self._write = compiled(write_priorities) if compile else write_priorities
+        super().__init__(max_capacity, alpha, beta, eps, dtype=dtype, device=device)
+
+    def _init(self) -> None:
+        """A new, empty tree (TorchRL's ``_init`` builds its C++ trees here)."""
+        self.tree = TensorSumTree(self._max_capacity, dtype=self.dtype, device=self._device)
+        self._beta_tensor = torch.tensor(self._beta, dtype=self.dtype, device=self.tree.sums.device)
+        self._highest = None
+
+    @property
+    def device(self) -> torch.device:
+        return self.tree.sums.device
+
+    @property
+    def beta(self) -> float:
+        return self._beta
+
+    @beta.setter
+    def beta(self, value: float) -> None:
+        """A new ``beta`` (checked), copied into the 0-d tensor the draw reads."""
+        self._beta = checks.check_beta(float(value))
+        self._beta_tensor.fill_(self._beta)
+
+    @property
+    def alpha(self) -> float:
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        """Re-transforms the stored values to the new exponent, as TorchRL does."""
+        PrioritizedSampler.alpha.fset(self, checks.check_alpha(value))
+
+    def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
+        leaves = self.tree.leaves
+        written = leaves > 0
+        if not bool(written.any()):
+            return
+        if old_alpha == 0:
+            warnings.warn(
+                "alpha changed away from 0: the raw priorities cannot be recovered from the tree "
+                "(alpha = 0 stores 1 for every item), so sampling stays uniform until each item's "
+                "priority is next written.",
+                stacklevel=3,
+            )
+            return
+        raw = (leaves[written].double() ** (1.0 / old_alpha) - self._eps).clamp_min(0)
+        values = ((raw + self._eps) ** new_alpha).to(self.dtype)
+        minima = torch.full_like(leaves, torch.inf)
+        new_leaves = torch.zeros_like(leaves)
+        new_leaves[written], minima[written] = values, values
+        self.tree.load_state_dict({"leaves": new_leaves, "minima": minima})
+
+    def _place(self, storage: Storage | None) -> None:
+        """With ``device=None``, moves the still-empty tree to the memory's device."""
+        if self._device is not None or storage is None or self._highest is not None:
+            return
+        device = getattr(storage, "device", None)
+        if device not in (None, "auto") and torch.device(device) != self.device:
+            self._device = torch.device(device)
+            self._init()
+
+    # ----------------------------------------------------------------------------- draws
+    def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``batch_size`` slots drawn with probability :math:`P(j)`, and ``priority_weight``."""
+        checks.sampleable_size(storage, type(self).__name__)
+        tree = self.tree
+        uniform = torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=tree.sums.device)
+        slot, weight = self._draw(tree.sums, tree.mins, uniform, self._beta_tensor, tree.depth)
+        return slot, {"priority_weight": weight}
+
+    # ----------------------------------------------------------------------------- writes
+    @torch.no_grad()
+    def update_priority(
+        self,
+        index: int | torch.Tensor,
+        priority: float | torch.Tensor,
+        *,
+        storage: Storage | None = None,
+    ) -> None:
+        """Stores :math:`(|\\delta_j| + \\epsilon)^\\alpha` at slots ``index`` and raises the running
+        maximum; refuses (nothing written) an index outside ``0..len(storage)-1``, a non-integer or
+        N-d index, a priority that is NaN, inf or negative, or neither one number nor one per index."""
+        self._place(storage)
+        index = torch.as_tensor(index, device=self.device)
+        priority = torch.as_tensor(priority).detach()
+        size = self._max_capacity if storage is None else len(storage)
+        checks.check_slots(index, size, type(self).__name__)
+        index = index.reshape(-1)
+        highest = checks.check_priority(priority.cpu(), index.numel())
+        if index.numel() == 0:
+            return
+        priority = priority.to(self.device, self.dtype).reshape(-1).expand(index.numel())
+        self._write(self.tree.sums, self.tree.mins, index, priority, self._eps, self._alpha, self.tree.depth)
+        if self._highest is None or highest > self._highest[0]:
+            self._highest = (highest, int(index[int(priority.argmax())]))
+
+    @property
+    def default_priority(self) -> float:
+        """The raw running maximum priority (1 before any write): what a new item gets."""
+        return 1.0 if self._highest is None else self._highest[0]
+
+    def _empty(self) -> None:
+        self._init()
+
+    # ----------------------------------------------------------------------------- state
+    def state_dict(self) -> dict[str, Any]:
+        """Plain data (numbers and tensors; loads with ``torch.load(weights_only=True)``)."""
+        return {
+            "_schema_version": self._STATE_SCHEMA_VERSION,
+            "_alpha": self._alpha,
+            "_beta": self._beta,
+            "_eps": self._eps,
+            "_max_priority": (None, None) if self._highest is None else self._highest,
+            "tree": self.tree.state_dict(),
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Loads :meth:`state_dict`; a state of another capacity is refused with nothing changed."""
+        self.tree.load_state_dict(state_dict["tree"])
+        self._alpha, self._eps = state_dict["_alpha"], state_dict["_eps"]
+        self.beta = state_dict["_beta"]
+        highest, slot = state_dict["_max_priority"]
+        self._highest = None if highest is None else (float(highest), int(slot))
+
+    def dumps(self, path: str | Path) -> None:
+        path = Path(path).absolute()
+        path.mkdir(parents=True, exist_ok=True)
+        torch.save(self.state_dict(), path / STATE_FILE)
+
+    def loads(self, path: str | Path) -> None:
+        self.load_state_dict(torch.load(Path(path).absolute() / STATE_FILE, weights_only=True))
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(alpha={self._alpha}, beta={self._beta}, eps={self._eps}, "
+            f"compile={self.compiled})"
+        )
