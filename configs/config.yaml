@@ -48,6 +48,7 @@ logger:
 checkpoint:
   every_frames: 20_000
   keep_last: 2
+  trust_pickle: false      # resume=true refuses a checkpoint file that holds pickled objects (docs/training.md)
 
 ray:                       # collector.backend=ray / replay.backend=ray (docs/distributed.md)
   address: null            # null: a private Ray on this machine (loopback); auto | ray://host:port

@@ -104,17 +104,27 @@ def priority_eps(sampler: PrioritizedSampler) -> float:
     return sampler._eps
 
 
-def collector_state(collector: Collector) -> tuple[Any, TensorDictBase, dict]:
-    """``(gymnasium env, carried step, trajectory-id counter state)`` of a single-env collector,
-    for a resume mid-episode. ``Collector.state_dict`` keeps none of the three: not the env's
-    RNG and episode, not the step it carries to the next batch, and ``load_state_dict`` starts a
-    new trajectory id."""
-    return collector.env.base_env._env, collector._carrier, collector._traj_pool.state_dict()
+def training_env(collector: Collector) -> Any:
+    """The gymnasium env (or vector env) a single-env collector steps: ``GymWrapper`` keeps it in
+    ``_env``, with no public read."""
+    return collector.env.base_env._env
 
 
-def load_collector_state(collector: Collector, env: Any, carrier: TensorDictBase, trajectories: dict) -> None:
-    """Puts back what :func:`collector_state` returned."""
+def set_training_env(collector: Collector, env: Any) -> None:
+    """Replaces what :func:`training_env` returns (a checkpoint of torchrl-impper 0.2 held the env
+    object itself)."""
     collector.env.base_env._env = env
+
+
+def collector_state(collector: Collector) -> tuple[TensorDictBase, dict]:
+    """``(carried step, trajectory-id counter state)`` of a single-env collector, for a resume
+    mid-episode. ``Collector.state_dict`` keeps neither: not the step it carries to the next batch,
+    and ``load_state_dict`` starts a new trajectory id."""
+    return collector._carrier, collector._traj_pool.state_dict()
+
+
+def load_collector_state(collector: Collector, carrier: TensorDictBase, trajectories: dict) -> None:
+    """Puts back what :func:`collector_state` returned."""
     collector._carrier = carrier
     collector._traj_pool.load_state_dict(trajectories)
 

@@ -272,6 +272,8 @@ def test_resume_skips_a_damaged_latest_checkpoint(part, how, straight_600, tmp_p
     assert f"resume: skipped {latest} (" in out
     if part == "manifest.json":
         assert "no readable checkpoint manifest" in out
+    elif part == "replay":  # its torch file is no longer one: refused before anything loads
+        assert f"{part}/sampler/impper_sampler.pt holds more than data (not a torch.save zip file" in out
     else:
         assert "CheckpointError" in out and part in out  # the reason names the component
     assert f"resume: continuing from {older} (200 frames)" in out
@@ -370,6 +372,32 @@ def test_n_step_runs_resume_exactly(tmp_path):
     train_in_process(straight, "replay.n_steps=3")
     train_in_process(interrupted, "replay.n_steps=3", stop_at=400)
     resumed = train_in_process(interrupted, "replay.n_steps=3", "resume=true")
+    assert resumed.counters.frames == 600
+    assert logged_rows(interrupted) == logged_rows(straight)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "env",
+    [
+        ("env=hopper", "algo=td3"),
+        ("env=blind_cliffwalk",),
+        ("env=pong", "replay.capacity=200", "eval.max_steps=100"),
+    ],
+    ids=["mujoco", "cliffwalk", "atari"],
+)
+def test_each_env_kind_resumes_mid_episode_exactly(env, tmp_path, capsys):
+    """The training env mid-episode is saved as data, not pickled (issue #50, envs/state.py): MuJoCo's
+    integration state, the Cliffwalk's state, ALE's emulator state and CatFrames' last frames, each
+    with the generators that draw the next episode. A run stopped at 400 frames and resumed goes on
+    with its episode (no restart line) and logs every metric of the straight run, value for value.
+    CartPole (above) and MinAtar (test_frame_memory.py) are resumed the same way."""
+    straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    train_in_process(straight, *env)
+    train_in_process(interrupted, *env, stop_at=400)
+    capsys.readouterr()
+    resumed = train_in_process(interrupted, *env, "resume=true")
+    assert "its episode restarts" not in capsys.readouterr().out
     assert resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)
 

@@ -158,11 +158,13 @@ def test_sum_tree_and_eps_give_the_stored_priorities(built):
 
 def test_collector_state_round_trips(built):
     collector = built[Collector]
-    env, carrier, trajectories = compat.collector_state(collector)
+    env = compat.training_env(collector)
+    carrier, trajectories = compat.collector_state(collector)
     assert isinstance(env, gymnasium.Env) and isinstance(carrier, TensorDictBase)
-    compat.load_collector_state(collector, env, carrier.clone(), trajectories)
-    assert (collector._carrier == carrier).all()
-    assert compat.collector_state(collector)[2] == trajectories
+    compat.set_training_env(collector, env)
+    compat.load_collector_state(collector, carrier.clone(), trajectories)
+    assert compat.training_env(collector) is env and (collector._carrier == carrier).all()
+    assert compat.collector_state(collector)[1] == trajectories
 
 
 def test_multistep_frames_are_the_frames_held_back(built):

@@ -61,7 +61,7 @@ class BlindCliffwalkEnv(gym.Env):
         self.render_mode = render_mode
         self.observation_space = spaces.Box(0.0, 1.0, shape=(self.n,), dtype=np.float32)
         self.action_space = spaces.Discrete(2)
-        self._state: int | None = None
+        self.state: int | None = None  # None once the episode has ended (envs/state.py saves it)
 
     def _observation(self, state: int | None) -> np.ndarray:
         obs = np.zeros(self.n, dtype=np.float32)
@@ -71,18 +71,18 @@ class BlindCliffwalkEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)  # the dynamics are deterministic; this seeds self.np_random
-        self._state = 0
+        self.state = 0
         return self._observation(0), {}
 
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self._state is None:
+        if self.state is None:
             raise RuntimeError("BlindCliffwalkEnv.step after the episode ended: call reset() first")
         if not self.action_space.contains(action):
             raise ValueError(f"action={action!r} is not 0 or 1")
-        state, right = self._state, int(action) == right_action(self._state)
+        state, right = self.state, int(action) == right_action(self.state)
         goal = right and state == self.n - 1
-        self._state = state + 1 if right and not goal else None
-        return self._observation(self._state), float(goal), self._state is None, False, {}
+        self.state = state + 1 if right and not goal else None
+        return self._observation(self.state), float(goal), self.state is None, False, {}
 
 
 def register_blind_cliffwalk() -> None:

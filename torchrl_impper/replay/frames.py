@@ -60,6 +60,8 @@ import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import LazyTensorStorage
 
+from torchrl_impper.replay.state_file import load_state
+
 STACK_DIM = -3  # CatFrames(dim=-3): stacks are [N * c, H, W]
 REFERENCE_LIMIT = 127  # references are int8: hops in [-n, H], which in [-1, 2N]
 _FORMAT = 2  # checkpoint format: 2 keeps the references beside the items (1 kept them inside)
@@ -535,11 +537,11 @@ class FrameStorage(LazyTensorStorage):
         parts = None
         if count:
             parts = {
-                "items": TensorDict.load_memmap(path / "items"),
-                "frames": np.load(path / "frames.npy", mmap_mode="r"),
-                "references": np.load(path / "references.npy", mmap_mode="r"),
+                "items": TensorDict.load_memmap(path / "items", allow_pickle=False),
+                "frames": np.load(path / "frames.npy", mmap_mode="r", allow_pickle=False),
+                "references": np.load(path / "references.npy", mmap_mode="r", allow_pickle=False),
             }
-        self._restore(layout, torch.load(path / "aside.pt"), parts)
+        self._restore(layout, load_state(path / "aside.pt"), parts)
         self._bump_mutation_revision()
 
     def _empty(self) -> None:

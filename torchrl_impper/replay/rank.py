@@ -53,6 +53,7 @@ from torchrl_impper.replay.checks import (
     sampleable_size,
 )
 from torchrl_impper.replay.staleness import staleness
+from torchrl_impper.replay.state_file import load_state
 
 
 def _check_resort_after(value: float) -> float:
@@ -351,7 +352,7 @@ class RankBasedSampler(PrioritizedSampler):
         torch.save(self.state_dict(), path / "rank_sampler.pt")
 
     def loads(self, path: str | Path) -> None:
-        state = torch.load(Path(path).absolute() / "rank_sampler.pt", weights_only=False)
+        state = load_state(Path(path).absolute() / "rank_sampler.pt")
         self.load_state_dict(state)
 
     def __repr__(self) -> str:

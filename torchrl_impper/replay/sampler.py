@@ -44,6 +44,7 @@ from torchrl_impper.replay.checks import (
 )
 from torchrl_impper.replay.estimator import FreshSumEstimator, full_sweep, subsampled_sweep
 from torchrl_impper.replay.staleness import staleness
+from torchrl_impper.replay.state_file import load_state
 from torchrl_impper.replay.timestamps import SlotTimestamps
 
 
@@ -513,7 +514,7 @@ class ImpPERSampler(PrioritizedSampler):
         torch.save(self._impper_state(), Path(path).absolute() / "impper_sampler.pt")
 
     def loads(self, path: str | Path) -> None:
-        state = torch.load(Path(path).absolute() / "impper_sampler.pt", weights_only=False)
+        state = load_state(Path(path).absolute() / "impper_sampler.pt")
         self._check_loadable(state)
         super().loads(path)
         self._load_impper_state(state)

@@ -160,12 +160,12 @@ def local_collection(
         storing_device="cpu",
         auto_register_policy_transforms=False,
     )
-    env_state = EnvState(collector)
+    env_state = EnvState(collector, trust_pickle=cfg.checkpoint.trust_pickle)
 
     def after_resume(frames: int) -> str | None:
         if env_state.restored:
             return None
-        return "resume: this environment's state does not pickle; its episode restarts" + dropped_frames(cfg)
+        return f"resume: {env_state.unsaved}; its episode restarts" + dropped_frames(cfg)
 
     return Collection(
         collector, lambda: iter(collector), {"collector": collector, "env_state": env_state}, after_resume

@@ -10,9 +10,10 @@ from one.
   by an atomic rename, then ``checksums.json`` is written last
   (:mod:`~torchrl_impper.trainers.checksums`), and only then is the oldest beyond ``keep_last``
   removed.
-* **Continuing** (:meth:`RunCheckpoints.restore`): the newest checkpoint that verifies and loads,
-  each one skipped with a printed reason, fresh parts after a failed load; then every metric CSV
-  is cut back to its frame (:func:`cut_metrics`), so nothing is logged twice.
+* **Continuing** (:meth:`RunCheckpoints.restore`): the newest checkpoint that verifies, holds data
+  only (no pickle, :mod:`~torchrl_impper.trainers.data_files`) and loads, each one skipped with a
+  printed reason, fresh parts after a failed load; then every metric CSV is cut back to its frame
+  (:func:`cut_metrics`), so nothing is logged twice.
 
 What the command line does with ``resume=true`` (the run's own config, the overrides it may
 change) is :mod:`~torchrl_impper.trainers.resume`.
@@ -28,6 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.checkpoint import Checkpoint, CheckpointRotation, GlobalRNGState
 from torchrl.collectors import Collector
@@ -38,8 +40,12 @@ from torchrl_impper._torchrl_compat import (
     load_collector_state,
     multistep_frames,
     set_multistep_frames,
+    set_training_env,
+    training_env,
 )
+from torchrl_impper.envs.state import env_state, load_env_state
 from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
+from torchrl_impper.trainers.data_files import pickle_problem
 
 if TYPE_CHECKING:
     from torchrl_impper.trainers.parts import Parts
@@ -48,29 +54,83 @@ METRICS = Path("logs") / "metrics" / "scalars"  # in the run folder: the CSV log
 
 
 class EnvState:
-    """The training environment's internal state and the collector's carried step, for an exact
-    resume. Gymnasium environments that pickle (classic control, MuJoCo) restore exactly; others
-    (ALE) restart their episode on resume, which the trainer reports."""
+    """The training environment mid-episode and the collector's carried step, as data, for an
+    exact resume: each layer of the gymnasium env as numbers and arrays
+    (:mod:`torchrl_impper.envs.state`: classic control, MuJoCo, Atari, MinAtar, the Blind
+    Cliffwalk), the env transforms' buffers (``CatFrames``' last frames), the step the collector
+    carries to its next batch (observation, step count, episode reward, ...) and its trajectory-id
+    counter. Nothing of it is pickled. An env with a layer that has no data state (a vector env)
+    restarts its episode on resume, which the trainer reports (:attr:`unsaved` says why).
 
-    def __init__(self, collector: Collector) -> None:
-        self.collector = collector
+    A checkpoint of torchrl-impper 0.2 holds the env object, the carried step and the ids as one
+    pickle (:data:`PICKLED`): it loads only with ``trust_pickle`` (``checkpoint.trust_pickle``),
+    and is refused otherwise, naming the file."""
+
+    def __init__(self, collector: Collector, trust_pickle: bool = False) -> None:
+        self.collector, self.trust_pickle = collector, trust_pickle
         self.restored: bool | None = None
+        self.unsaved = "the checkpoint holds no state of the environment"
 
     def state_dict(self) -> dict[str, Any]:
-        try:
-            blob = pickle.dumps(collector_state(self.collector))
-        except (pickle.PicklingError, TypeError, AttributeError):
-            blob = None
-        return {"env_carrier_trajectories": blob}
+        env, unsaved = env_state(training_env(self.collector))
+        carrier, trajectories = collector_state(self.collector)
+        if env is not None and not all(isinstance(v, torch.Tensor) for v in carrier.values(True, True)):
+            env, unsaved = None, "the collector's carried step holds more than tensors"
+        if env is None:
+            return {"env": None, "unsaved": unsaved}
+        return {
+            "env": env,
+            "transforms": self.collector.env.state_dict(),
+            "carrier": carrier,
+            "carrier_batch_size": list(carrier.batch_size),
+            "trajectories": trajectories,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        """Restores the environment mid-episode. TorchRL's ``Collector.load_state_dict`` starts a
-        new trajectory id for a fresh episode; the episode continues here, so its counter is
-        restored as well."""
-        blob = state["env_carrier_trajectories"]
+        """Restores the environment mid-episode, in place. TorchRL's ``Collector.load_state_dict``
+        starts a new trajectory id for a fresh episode; the episode continues here, so its counter
+        is restored as well."""
+        if PICKLED in state:
+            self._load_pickled(state[PICKLED])
+            return
+        self.restored = state["env"] is not None
+        if not self.restored:
+            self.unsaved = state["unsaved"]
+            return
+        load_env_state(training_env(self.collector), state["env"])
+        self.collector.env.load_state_dict(state["transforms"])
+        carrier = tensordict_of(
+            state["carrier"], state["carrier_batch_size"], device=self.collector.env.device
+        )
+        load_collector_state(self.collector, carrier, state["trajectories"])
+
+    def _load_pickled(self, blob: bytes | None) -> None:
+        """What torchrl-impper 0.2 wrote: ``None`` where the env did not pickle, else the pickle."""
         self.restored = blob is not None
-        if self.restored:
-            load_collector_state(self.collector, *pickle.loads(blob))
+        if blob is None:
+            self.unsaved = "this environment did not pickle (a checkpoint of torchrl-impper 0.2)"
+            return
+        if not self.trust_pickle:
+            raise ValueError(
+                "its state.json holds the environment as a pickle (torchrl-impper 0.2 wrote it so), which "
+                "can run code when loaded: resume with checkpoint.trust_pickle=true only if you trust where "
+                "this run folder came from"
+            )
+        env, carrier, trajectories = pickle.loads(blob)  # checkpoint.trust_pickle=true: the user trusts it
+        set_training_env(self.collector, env)
+        load_collector_state(self.collector, carrier, trajectories)
+
+
+#: the key of torchrl-impper 0.2's env state: the env, the carried step and the ids, one pickle
+PICKLED = "env_carrier_trajectories"
+
+
+def tensordict_of(tree: Any, batch_size: list[int], device: Any = None) -> TensorDictBase:
+    """The TensorDict a ``state_dict`` entry held: TorchRL's checkpoint stores a TensorDict as its
+    nested dict of tensors and gives the dict back, so its batch size is saved beside it."""
+    if isinstance(tree, TensorDictBase):
+        return tree
+    return TensorDict(tree, batch_size=batch_size, device=device)
 
 
 class PendingFrames:
@@ -78,15 +138,14 @@ class PendingFrames:
     future arrives. Its ``state_dict`` does not keep them (a plain attribute), so a checkpoint
     holds them here: a resumed run writes the same transitions as one that never stopped.
 
-    TorchRL's checkpoint stores a TensorDict inside a ``state_dict`` as its nested dict of tensors
-    and gives the dict back, so the frames' batch size (``[T]``, or ``[num_envs, T]``) is kept
-    beside them and the TensorDict is rebuilt on load.
+    The frames' batch size (``[T]``, or ``[num_envs, T]``) is kept beside them, and the
+    TensorDict rebuilt on load (:func:`tensordict_of`).
 
     The frames are put back only where their episodes continue (``episodes_continue()``: the
     environment's state, loaded before them, was restored). Where the episodes restart (an
-    environment that does not pickle), the next batch starts new episodes, and joining the held
-    frames to it would make n-step windows that run across the restart without a done flag: they
-    are dropped, and the resume line says so (``trainers/build.py:dropped_frames``)."""
+    environment without a data state, :class:`EnvState`), the next batch starts new episodes, and
+    joining the held frames to it would make n-step windows that run across the restart without a
+    done flag: they are dropped, and the resume line says so (``trainers/build.py:dropped_frames``)."""
 
     def __init__(self, transform: MultiStepTransform, episodes_continue: Callable[[], bool]) -> None:
         self.transform, self.episodes_continue = transform, episodes_continue
@@ -104,7 +163,7 @@ class PendingFrames:
                     "batch size (written before torchrl-impper kept it), so they cannot be put back "
                     "exactly: start the run again in a new folder"
                 )
-            frames = TensorDict(frames, batch_size=state["batch_size"])
+            frames = tensordict_of(frames, state["batch_size"])
         set_multistep_frames(self.transform, frames if self.episodes_continue() else None)
 
 
@@ -134,10 +193,13 @@ def checkpoint_components(parts: Parts) -> dict[str, Any]:
 
 class RunCheckpoints:
     """The checkpoints of the run in ``run_dir`` (``checkpoints/``), ``keep_last`` of them kept;
-    ``say`` prints (and logs) what :meth:`restore` skips."""
+    ``say`` prints (and logs) what :meth:`restore` skips; ``trust_pickle``
+    (``checkpoint.trust_pickle``) loads a checkpoint whose files hold pickled objects."""
 
-    def __init__(self, run_dir: Path, keep_last: int, say: Callable[[str], None]) -> None:
-        self.run_dir, self.say = Path(run_dir), say
+    def __init__(
+        self, run_dir: Path, keep_last: int, say: Callable[[str], None], trust_pickle: bool = False
+    ) -> None:
+        self.run_dir, self.say, self.trust_pickle = Path(run_dir), say, trust_pickle
         self.rotation = CheckpointRotation(self.run_dir / "checkpoints", keep_last=keep_last)
 
     def save(self, checkpoint: Checkpoint, frames: int) -> Path:
@@ -159,7 +221,9 @@ class RunCheckpoints:
 
         Each checkpoint's files are first checked against its ``checksums.json`` (written last by
         :meth:`save`): one with a missing, extra, truncated or altered file, or without checksums,
-        is skipped before anything of it loads, with a printed reason naming the file. A
+        is skipped before anything of it loads, with a printed reason naming the file. So is one
+        with a file that holds more than data (a pickle that could run code when loaded,
+        :func:`~torchrl_impper.trainers.data_files.pickle_problem`), unless ``trust_pickle``. A
         checkpoint that verifies but does not load (a manifest or payload this version cannot
         read) is also skipped, and the next older one is tried on fresh parts: a failed load may
         have restored some components already (and TorchRL's ``PrioritizedSampler.loads`` cannot
@@ -186,7 +250,7 @@ class RunCheckpoints:
             raise FileNotFoundError(f"resume=true but no checkpoint in {directory} loads{found}")
         loaded_into = False  # whether a failed load may have restored some components already
         for path in reversed(recognised):
-            problem = checksum_problem(path)
+            problem = checksum_problem(path) or (None if self.trust_pickle else pickle_problem(path))
             if problem:  # before anything of it loads
                 self.say(f"resume: skipped {path} ({problem})")
                 failures.append(f"{path.name} ({problem})")

@@ -182,6 +182,7 @@ class LoggerConfig:
 class CheckpointConfig:
     every_frames: int = MISSING  # 0: only at the end and on SIGINT/SIGTERM
     keep_last: int = MISSING
+    trust_pickle: bool = MISSING  # resume loads pickled objects too (docs/training.md)
 
 
 @dataclass

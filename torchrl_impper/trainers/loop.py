@@ -136,7 +136,9 @@ class OffPolicyTrainer:
             experiment_name="metrics",
             **({"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}),
         )
-        self.checkpoints = RunCheckpoints(self.run_dir, cfg.checkpoint.keep_last, self.say)
+        self.checkpoints = RunCheckpoints(
+            self.run_dir, cfg.checkpoint.keep_last, self.say, trust_pickle=cfg.checkpoint.trust_pickle
+        )
         self.last_good_checkpoint: Path | None = None  # the last one this run wrote or resumed from
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")

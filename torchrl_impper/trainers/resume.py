@@ -38,6 +38,7 @@ ALLOWED_ON_RESUME = (
     "logger.project",
     "checkpoint.every_frames",
     "checkpoint.keep_last",
+    "checkpoint.trust_pickle",  # how a checkpoint is loaded, not what the run computes
 )
 SAVED_CONFIG = Path(".hydra") / "config.yaml"  # in the run folder, as Hydra wrote it at the start
 SAVED_OVERRIDES = Path(".hydra") / "overrides.yaml"
