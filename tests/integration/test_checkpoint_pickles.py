@@ -63,13 +63,13 @@ def pickled_field(path: Path, payload: WritesMarker) -> None:
     state.memmap(path)
 
 
-def pickled_env(path: Path, payload: WritesMarker) -> None:
+def pickled_env(path: Path, payload: WritesMarker | None) -> None:
     """The env-state component as torchrl-impper 0.2 wrote it (the env object pickled into its
-    state), by TorchRL's own state-dict adapter."""
+    state; ``None`` for an env that did not pickle), by TorchRL's own state-dict adapter."""
 
     class Legacy:
         def state_dict(self) -> dict:
-            return {PICKLED: pickle.dumps(payload)}
+            return {PICKLED: None if payload is None else pickle.dumps(payload)}
 
     shutil.rmtree(path)
     StateDictCheckpointAdapter().save(Legacy(), path, args=(), kwargs={})
@@ -196,3 +196,16 @@ def test_trust_pickle_may_be_given_with_resume(tmp_path):
     assert task == [*SHORT, "checkpoint.trust_pickle=true", "resume=true"]
     restored, changed = restored_config(compose_config(*task), tmp_path, task)
     assert restored.checkpoint.trust_pickle is True and changed == ["checkpoint.trust_pickle=True"]
+
+
+def test_a_checkpoint_of_0_2_without_its_env_continues_with_a_new_episode(stopped_at_400, tmp_path, capsys):
+    """Where torchrl-impper 0.2 saved no env (one that did not pickle), there is no pickle to
+    refuse: the run continues from that checkpoint and says its episode restarts."""
+    run_dir, _, latest = copy_of(stopped_at_400, tmp_path)
+    pickled_env(latest / CASES["env-state"][0], None)
+    write_checksums(latest)
+    capsys.readouterr()
+    path, _ = resume(run_dir)
+    assert path == latest
+    said = "resume: this environment did not pickle (a checkpoint of torchrl-impper 0.2); its episode"
+    assert f"{said} restarts" in capsys.readouterr().out
