@@ -103,6 +103,22 @@ def test_writes_keep_every_node_the_sum_and_min_of_its_children():
     assert tree.total() == pytest.approx(math.fsum(leaves), rel=1e-12)
 
 
+def test_a_write_of_a_whole_memory_at_once():
+    """A collector's batch, or a refill of every slot, in one write: duplicates resolved by a sort,
+    not a batch-by-batch table (200,000 slots would need 320 GB for that)."""
+    rng = np.random.default_rng(7)
+    n = 100_000
+    slots = np.concatenate([np.arange(n), rng.integers(0, n, n)])  # every slot, then repeats
+    values = rng.gamma(1.0, 1.0, 2 * n)
+    tree = TensorSumTree(n)
+    tree.write(torch.from_numpy(slots), torch.from_numpy(values))
+    unique, first_from_end = np.unique(slots[::-1], return_index=True)
+    leaves = np.zeros(n)
+    leaves[unique] = values[len(slots) - 1 - first_from_end]  # each slot's last value
+    np.testing.assert_array_equal(tree.leaves.numpy(), leaves)
+    assert tree.total() == pytest.approx(math.fsum(leaves), rel=1e-12)
+
+
 def test_state_round_trip_rebuilds_the_same_tree_and_refuses_another_capacity():
     tree = filled_tree(random_leaves(np.random.default_rng(3), 100))
     copy = TensorSumTree(100)

@@ -71,11 +71,15 @@ def write_leaves(
     >>> sums.tolist()[1:], mins.tolist()[1:]
     ([3.0, 1.0, 2.0, 1.0, 0.0, 0.0, 2.0], [1.0, 1.0, 2.0, 1.0, inf, inf, 2.0])
     """
-    # each occurrence of a leaf takes the value of its last occurrence: a scatter of duplicates
-    # is then the same whichever write lands
-    same = leaf[:, None] == leaf[None, :]
-    position = torch.arange(leaf.numel(), device=leaf.device)
-    value = value[torch.where(same, position[None, :], -1).amax(1)]
+    # every occurrence of a leaf takes the value of its last one (a stable sort keeps the
+    # occurrences in order), so a scatter of duplicates is the same whichever write lands
+    leaf, order = torch.sort(leaf, stable=True)
+    count = leaf.numel()
+    position = torch.arange(count, device=leaf.device)
+    group_end = torch.ones_like(leaf, dtype=torch.bool)
+    group_end[:-1] = leaf[1:] != leaf[:-1]
+    last = torch.where(group_end, position, count).flip(0).cummin(0).values.flip(0)
+    value = value[order[last]]
     node = leaf + (1 << depth)
     sums.index_put_((node,), value)
     mins.index_put_((node,), value)
@@ -98,12 +102,13 @@ _COMPILED: dict[Kernel, Kernel] = {}
 
 
 def compiled(kernel: Kernel) -> Kernel:
-    """``kernel`` through ``torch.compile``, one compiled function per kernel for the process
-    (dynamo specialises it per depth and batch size). A kernel's float hyper-parameters that change
-    while training (PER's annealed ``beta``) are 0-d tensors, so that a new value is not a new
-    specialisation."""
+    """``kernel`` through ``torch.compile``, one compiled function per kernel for the process.
+    Dynamo specialises it per depth; a second batch size (a write of a collector's batch beside
+    one of a sampled batch) compiles it once more with the size dynamic. A kernel's float
+    hyper-parameters that change while training (PER's annealed ``beta``) are 0-d tensors, so that
+    a new value is not a new specialisation."""
     if kernel not in _COMPILED:
-        _COMPILED[kernel] = torch.compile(kernel, fullgraph=True, dynamic=False)
+        _COMPILED[kernel] = torch.compile(kernel, fullgraph=True)
     return _COMPILED[kernel]
 
 
