@@ -52,6 +52,16 @@ of B plus a priority update, at N = 1e5 and 1e6 items, B = 32 and 256, for
 * ``impper_parts``: that buffer's sampler and storage called directly (``sampler.sample``,
   ``storage.get``, the info merged into the batch, ``sampler.update_priority``), to split the cost
   of the components from that of TorchRL's ``ReplayBuffer`` around them;
+* ``tensor_tree``: TorchRL's buffer over ``TensorPrioritizedSampler(N, 0.6, 0.4, compile=True)``
+  (the tensor sum tree, its draw and write compiled), the same calls as ``torchrl_per``;
+* ``tensor_tree_parts``: that sampler and storage called directly, as ``impper_parts``;
+* ``tensor_tree_eager``: the same sampler with ``compile=False``, called directly;
+* ``tensor_tree_kernels``: the compiled sampler's two kernels alone on its tree's tensors (uniforms
+  drawn, ``draw``, ``write_priorities``): what a fused step pays for the tree, without the
+  sampler's checks and the storage's gather;
+* ``tensor_tree_step``: one compiled ``write_then_draw`` a step on the same tree, the last batch's
+  priorities written, the next batch drawn and its rows gathered from the CartPole columns (what
+  cpprb's two calls do, in one compiled call);
 * ``cpprb``: ``PrioritizedReplayBuffer(N, env_dict, alpha=0.6)``: ``sample(B, beta=0.4)``, then
   ``update_priorities(indexes, priorities)``;
 
@@ -101,8 +111,10 @@ from torchrl import timeit
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, TensorDictReplayBuffer
 from torchrl.modules import OrnsteinUhlenbeckProcessModule
 
-from torchrl_impper import make_replay_buffer
+from torchrl_impper import TensorPrioritizedSampler, make_replay_buffer
 from torchrl_impper.analysis import environment
+from torchrl_impper.replay import tensor_sampler
+from torchrl_impper.replay.sum_tree import compiled
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer, _next_multiple
 
@@ -709,7 +721,17 @@ def training_markdown(results: dict[str, Any]) -> str:
 
 
 # ----------------------------------------------------------------------- replay micro-benchmark
-REPLAY_CANDIDATES = ("torchrl_per", "impper", "impper_parts", "cpprb")
+REPLAY_CANDIDATES = (
+    "torchrl_per",
+    "impper",
+    "impper_parts",
+    "tensor_tree",
+    "tensor_tree_parts",
+    "tensor_tree_eager",
+    "tensor_tree_kernels",
+    "tensor_tree_step",
+    "cpprb",
+)
 ALPHA, BETA = 0.6, 0.4  # configs/replay/base.yaml's
 REPLAY_NOTES = {
     "eps": "each memory keeps its own priority offset default: TorchRL's PrioritizedSampler and "
@@ -739,7 +761,8 @@ def cartpole_arrays(count: int, seed: int) -> dict[str, np.ndarray]:
 
 
 def replay_buffers(arrays: dict[str, np.ndarray], size: int, seed: int) -> dict[str, Any]:
-    """The three memories of ``size`` items, with the same data and the same stored priorities."""
+    """The memories of ``size`` items, with the same data and the same stored priorities, and
+    that data as plain columns (``columns``: obs, act, rew, next_obs, done) for the one-call step."""
     data = {key: value[np.arange(size) % len(value)] for key, value in arrays.items()}
     td = TensorDict(
         {
@@ -763,7 +786,16 @@ def replay_buffers(arrays: dict[str, np.ndarray], size: int, seed: int) -> dict[
     impper = make_replay_buffer(
         "impper", size, batch_size=32, alpha=ALPHA, beta=BETA, generator=torch.Generator().manual_seed(seed)
     )
-    for rb in (per, impper):
+    tensor_trees = {
+        name: TensorDictReplayBuffer(
+            storage=LazyTensorStorage(size),
+            sampler=TensorPrioritizedSampler(size, ALPHA, BETA, compile=compiled),
+            batch_size=32,
+            generator=torch.Generator().manual_seed(seed),
+        )
+        for name, compiled in (("tensor_tree", True), ("tensor_tree_eager", False))
+    }
+    for rb in (per, impper, *tensor_trees.values()):
         rb.extend(td)
         rb.update_priority(torch.arange(size), priorities)
     env_dict = {
@@ -776,11 +808,12 @@ def replay_buffers(arrays: dict[str, np.ndarray], size: int, seed: int) -> dict[
     fast = cpprb.PrioritizedReplayBuffer(size, env_dict, alpha=ALPHA)
     fast.add(**data)
     fast.update_priorities(np.arange(size), priorities.numpy().astype(np.float64))
-    return {"torchrl_per": per, "impper": impper, "cpprb": fast}
+    columns = tuple(torch.from_numpy(data[key]) for key in ("obs", "act", "rew", "next_obs", "done"))
+    return {"torchrl_per": per, "impper": impper, **tensor_trees, "columns": columns, "cpprb": fast}
 
 
 def parts_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor):
-    """The Imp-PER buffer's own components called directly, without TorchRL's ``ReplayBuffer``
+    """A buffer's own sampler and storage called directly, without TorchRL's ``ReplayBuffer``
     around them: what its sample + update costs apart from the buffer's Python path (locks,
     transforms, the info merge, ``update_tensordict_priority``'s reads)."""
     sampler, storage = rb.sampler, rb.storage
@@ -792,6 +825,39 @@ def parts_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tens
         sampler.update_priority(index, priority)
 
     return step
+
+
+def kernels_step(rb: TensorDictReplayBuffer, batch_size: int, priority: torch.Tensor):
+    """The tensor tree's compiled draw and write on its tensors, nothing around them."""
+    tree, draw, write = (
+        rb.sampler.tree,
+        compiled(tensor_sampler.draw),
+        compiled(tensor_sampler.write_priorities),
+    )
+    value, beta = priority.to(tree.sums.dtype), torch.tensor(BETA, dtype=tree.sums.dtype)
+
+    def step() -> None:
+        uniform = torch.rand(batch_size, dtype=tree.sums.dtype)
+        index, _ = draw(tree.sums, tree.mins, uniform, beta, tree.depth)
+        write(tree.sums, tree.mins, index, value, 1e-8, ALPHA, tree.depth)  # eps: the sampler's
+
+    return step
+
+
+def one_call_step(rb: TensorDictReplayBuffer, columns: tuple[torch.Tensor, ...], batch_size: int, priority):
+    """One compiled ``write_then_draw`` a step: the previous draw's priorities, the next draw and
+    its rows of ``columns``."""
+    tree, step = rb.sampler.tree, compiled(tensor_sampler.write_then_draw)
+    value, beta = priority.to(tree.sums.dtype), torch.tensor(BETA, dtype=tree.sums.dtype)
+    last = [torch.arange(batch_size)]
+
+    def run() -> None:
+        uniform = torch.rand(batch_size, dtype=tree.sums.dtype)
+        last[0], _, _ = step(
+            tree.sums, tree.mins, last[0], value, uniform, beta, 1e-8, ALPHA, tree.depth, columns
+        )
+
+    return run
 
 
 def cpprb_step(rb: cpprb.PrioritizedReplayBuffer, batch_size: int, priority: torch.Tensor):
@@ -816,6 +882,13 @@ def run_replay(args: argparse.Namespace) -> list[dict[str, Any]]:
                 "torchrl_per": buffer_step(buffers["torchrl_per"], batch_size, priority),
                 "impper": buffer_step(buffers["impper"], batch_size, priority),
                 "impper_parts": parts_step(buffers["impper"], batch_size, priority),
+                "tensor_tree": buffer_step(buffers["tensor_tree"], batch_size, priority),
+                "tensor_tree_parts": parts_step(buffers["tensor_tree"], batch_size, priority),
+                "tensor_tree_eager": parts_step(buffers["tensor_tree_eager"], batch_size, priority),
+                "tensor_tree_kernels": kernels_step(buffers["tensor_tree"], batch_size, priority),
+                "tensor_tree_step": one_call_step(
+                    buffers["tensor_tree"], buffers["columns"], batch_size, priority
+                ),
                 "cpprb": cpprb_step(buffers["cpprb"], batch_size, priority),
             }
             keys[name] = {"N": size, "B": batch_size}
@@ -832,23 +905,39 @@ def run_replay(args: argparse.Namespace) -> list[dict[str, Any]]:
     return rows
 
 
+REPLAY_LABELS = {
+    "torchrl_per": "TorchRL PER",
+    "impper": "ImpPERSampler",
+    "impper_parts": "its parts, no buffer",
+    "tensor_tree": "tensor tree, compiled",
+    "tensor_tree_parts": "its parts, no buffer",
+    "tensor_tree_eager": "tensor tree, eager, parts",
+    "tensor_tree_kernels": "tensor tree, kernels alone",
+    "tensor_tree_step": "tensor tree, one call a step",
+    "cpprb": "cpprb",
+}
+
+
 def replay_markdown(results: dict[str, Any]) -> str:
+    """Microseconds per sample + update, then each candidate's ratio to cpprb: median (range)
+    over rounds; the candidates a file holds (older files lack the tensor tree's)."""
+    held = [c for c in REPLAY_CANDIDATES if any(f"{c}_us" in row for row in results["replay"])]
+    compared = held[:-1]
     lines = [
-        "| N | B | TorchRL PER (µs) | ImpPERSampler (µs) | its parts, no buffer (µs) | cpprb (µs) "
-        "| PER / cpprb | Imp-PER / cpprb | parts / cpprb |",
-        "|---:|---:|---:|---:|---:|---:|---|---|---|",
+        "| N | B | "
+        + " | ".join(f"{REPLAY_LABELS[c]} (µs)" for c in held)
+        + " | "
+        + " | ".join(f"{REPLAY_LABELS[c]} / cpprb" for c in compared)
+        + " |",
+        "|---:|---:|" + "---:|" * len(held) + "---|" * len(compared),
     ]
     for row in results["replay"]:
-        candidates = [c for c in REPLAY_CANDIDATES if f"{c}_us" in row]  # older files: no parts
-        cells = [f"{row[f'{c}_us']['median']:.1f}" if c in candidates else "" for c in REPLAY_CANDIDATES]
-        ratios = []
-        for candidate in REPLAY_CANDIDATES[:-1]:
-            if candidate not in candidates:
-                ratios.append("")
-                continue
-            ratio = row[f"{candidate}/cpprb"]
-            ratios.append(f"{ratio['median']:.2f} ({ratio['min']:.2f}-{ratio['max']:.2f})")
-        lines.append(f"| {row['N']:.0e} | {row['B']} | " + " | ".join(cells + ratios) + " |")
+        cells = [f"{row[f'{c}_us']['median']:.1f}" if f"{c}_us" in row else "" for c in held]
+        for candidate in compared:
+            ratio = row.get(f"{candidate}/cpprb")
+            text = "" if ratio is None else f"{ratio['median']:.2f} ({ratio['min']:.2f}-{ratio['max']:.2f})"
+            cells.append(text)
+        lines.append(f"| {row['N']:.0e} | {row['B']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -13,7 +13,8 @@ from torchrl._torchrl import SumSegmentTreeFp64
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_impper import TensorPrioritizedSampler, TensorSumTree
-from torchrl_impper.replay.sum_tree import find_leaves, write_leaves
+from torchrl_impper.replay.sum_tree import compiled, find_leaves, write_leaves
+from torchrl_impper.replay.tensor_sampler import draw, write_priorities, write_then_draw
 
 F64 = torch.float64
 
@@ -284,3 +285,31 @@ def test_compiled_kernels_write_and_draw_as_the_eager_ones():
         fused.update_priority(b["index"], td)
     torch.testing.assert_close(eager.sampler.tree.sums, fused.sampler.tree.sums, rtol=1e-12, atol=0)
     assert torch.equal(eager.sampler.tree.mins, fused.sampler.tree.mins)
+
+
+@pytest.mark.parametrize("compile", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_one_step_kernel_is_the_write_then_the_draw(compile):
+    """``write_then_draw`` leaves the tree as ``write_priorities`` does, draws what ``draw`` draws
+    from that tree, and gathers each column's rows of the drawn slots."""
+    rng = np.random.default_rng(8)
+    n, batch = 300, 16
+    values = torch.from_numpy(rng.gamma(1.0, 1.0, n))
+    columns = (torch.randn(n, 4), torch.arange(n), torch.rand(n, 1) > 0.5)
+    fused, apart = TensorSumTree(n), TensorSumTree(n)
+    for tree in (fused, apart):
+        tree.write(torch.arange(n), values)
+    step = compiled(write_then_draw) if compile else write_then_draw
+    beta = torch.tensor(0.4, dtype=F64)
+    for _ in range(5):
+        slot = torch.from_numpy(rng.integers(0, n, batch))
+        priority = torch.from_numpy(rng.gamma(1.0, 1.0, batch))
+        uniform = torch.from_numpy(rng.random(batch))
+        drawn, weight, rows = step(
+            fused.sums, fused.mins, slot, priority, uniform, beta, 1e-8, 0.6, fused.depth, columns
+        )
+        write_priorities(apart.sums, apart.mins, slot, priority, 1e-8, 0.6, apart.depth)
+        expected, expected_weight = draw(apart.sums, apart.mins, uniform, beta, apart.depth)
+        assert torch.equal(drawn, expected)
+        torch.testing.assert_close(weight, expected_weight)
+        torch.testing.assert_close(fused.sums, apart.sums, rtol=1e-12, atol=0)
+        assert all(torch.equal(row, column[expected]) for row, column in zip(rows, columns, strict=True))

@@ -74,6 +74,39 @@ def write_priorities(
     write_leaves(sums, mins, slot, (priority.to(sums.dtype) + eps) ** alpha, depth)
 
 
+def write_then_draw(
+    sums: torch.Tensor,
+    mins: torch.Tensor,
+    slot: torch.Tensor,
+    priority: torch.Tensor,
+    uniform: torch.Tensor,
+    beta: torch.Tensor,
+    eps: float,
+    alpha: float,
+    depth: int,
+    columns: tuple[torch.Tensor, ...],
+) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, ...]]:
+    """One training step's replay traffic as one kernel: the last batch's priorities written
+    (:func:`write_priorities`), the next batch drawn (:func:`draw`) and its rows gathered from
+    the memory's ``columns`` (each indexed by slot on its first dimension). Returns the slots,
+    their weights and the gathered rows. Compiled, its fixed cost is paid once a step instead of
+    three times.
+
+    >>> f64 = torch.float64
+    >>> sums, mins = torch.zeros(8, dtype=f64), torch.full((8,), torch.inf, dtype=f64)
+    >>> write_priorities(sums, mins, torch.arange(4), torch.ones(4, dtype=f64), 1e-8, 1.0, 2)
+    >>> obs = torch.arange(4.0) * 10
+    >>> slot, weight, (rows,) = write_then_draw(
+    ...     sums, mins, torch.tensor([2]), torch.tensor([97.0], dtype=f64),
+    ...     torch.tensor([0.5, 0.99], dtype=f64), torch.tensor(0.0), 1e-8, 1.0, 2, (obs,))
+    >>> slot.tolist(), rows.tolist()  # slot 2 now holds 97 of the 100 units of mass
+    ([2, 3], [20.0, 30.0])
+    """
+    write_priorities(sums, mins, slot, priority, eps, alpha, depth)
+    drawn, weight = draw(sums, mins, uniform, beta, depth)
+    return drawn, weight, tuple(column[drawn] for column in columns)
+
+
 class TensorPrioritizedSampler(PrioritizedSampler):
     """TorchRL's proportional PER sampler on a tensor sum tree.
 
