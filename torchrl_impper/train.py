@@ -14,9 +14,10 @@ already) is one line on stderr. A single run's config, and every job of a ``-m``
 composed and validated before Hydra makes a folder, so a bad value leaves nothing behind (a bad
 sweep job is named by its number), and the job does not validate it again (:data:`CHECKED`);
 an error found while the run is built (an unknown environment) removes what the start wrote.
-Resuming a finished run prints its result and changes nothing. An error raised while training
-prints its full traceback, which also goes to ``<run_dir>/train.log``, and ends with a line
-naming the frame count and the last good checkpoint.
+Resuming a finished run prints its result and changes nothing. A run stopped by SIGINT or SIGTERM
+saves a checkpoint, says where, and exits with the signal's code (``128 + signum``: 130, 143). An
+error raised while training prints its full traceback, which also goes to
+``<run_dir>/train.log``, and ends with a line naming the frame count and the last good checkpoint.
 """
 
 from __future__ import annotations
@@ -131,6 +132,8 @@ def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
             named = any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra)
             _remove_start(run_dir, named=named)
         sys.exit(labelled(f"impper-train: error: {err}"))
+    if result["status"] == "stopped":  # its line named the checkpoint; the exit code, the signal
+        sys.exit(128 + int(result["signal"]))
     if result["status"] == "done" and not result.get("finished_before"):  # a stop has its own line
         report(run_dir, end_line(result))
     return result["eval_return"]

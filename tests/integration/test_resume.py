@@ -68,7 +68,7 @@ def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
         time.sleep(0.05)
     victim.send_signal(signal.SIGTERM)
     out, err = victim.communicate(timeout=120)
-    assert victim.returncode == 0, err[-2000:]
+    assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]  # the signal's exit code
     assert "stopped by signal 15" in out
     killed_at = int(out.split("checkpoint-")[1].split()[0].rstrip(";"))
     assert killed_at < 1200
@@ -172,7 +172,7 @@ def test_resume_accepts_the_runs_own_overrides_again_and_reporting_changes(tmp_p
     proc = subprocess.run(  # stopped at 200 frames as SIGTERM stops it (a finished run does not resume)
         [sys.executable, "-c", STOP_AT, *SHORT, f"hydra.run.dir={run_dir}"], capture_output=True, timeout=240
     )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.returncode == 128 + signal.SIGTERM, proc.stderr[-2000:]
     saved = saved_config_files(run_dir)
     proc = cli(*SHORT, f"hydra.run.dir={run_dir}", "resume=true", "logger.every_frames=100", "progress=false")
     assert proc.returncode == 0, proc.stderr[-2000:]

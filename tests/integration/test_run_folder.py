@@ -15,6 +15,7 @@ import importlib.util
 import json
 import math
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -150,7 +151,7 @@ def test_a_stop_says_where_and_how_to_resume_and_its_folder_is_kept_for_the_resu
         text=True,
         timeout=240,
     )
-    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.returncode == 128 + signal.SIGTERM, proc.stderr[-2000:]  # the signal's exit code
     last = proc.stdout.strip().splitlines()[-1]
     checkpoint = run_dir / "checkpoints" / "checkpoint-000000000200"
     assert last == (

@@ -37,7 +37,7 @@ from typing import Any, cast
 import torch
 import tqdm
 from torchrl import timeit
-from torchrl.checkpoint import Checkpoint
+from torchrl.checkpoint import Checkpoint, GlobalRNGState
 from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl.record.loggers import get_logger
 
@@ -46,6 +46,7 @@ from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
+from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
 from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.resume import (
     finished_message,
@@ -112,6 +113,7 @@ class Counters:
         self.updates = 0
         self.evaluations = 0
         self.train_seconds = 0.0  # wall-clock of the run so far, evaluations excluded
+        self.unfinished_evaluation = 0  # 1: a stop dropped the evaluation due at `frames`; resume runs it
 
     def state_dict(self) -> dict[str, float]:
         return dict(vars(self))
@@ -185,19 +187,38 @@ class OffPolicyTrainer:
 
     @torch.no_grad()
     def evaluate(self) -> float:
-        """Mean greedy return over ``eval.episodes`` episodes. Evaluation k reseeds the eval env
-        with ``seed + eval.reseed_stride * k``, so the result does not depend on how often
-        evaluation ran before."""
-        self.eval_env.set_seed(self.cfg.seed + self.cfg.eval.reseed_stride * (self.counters.evaluations + 1))
-        self.counters.evaluations += 1
+        """Mean greedy return over ``eval.episodes`` episodes of at most ``eval.max_steps`` steps,
+        each streamed (:func:`~.evaluation.greedy_episode`: memory independent of its length).
+        Evaluation k reseeds the eval env with ``seed + eval.reseed_stride * k``, so the result
+        does not depend on how often evaluation ran before.
+
+        A stop signal between two steps raises :class:`~.evaluation.EvaluationStopped` with the
+        evaluation count and the global RNG as they were before it, so that a checkpoint written
+        then resumes into the same evaluation, exactly."""
+        rng = GlobalRNGState()
+        before = rng.state_dict()
+        evaluation = self.counters.evaluations + 1
+        self.eval_env.set_seed(self.cfg.seed + self.cfg.eval.reseed_stride * evaluation)
         returns = []
         with set_exploration_type(ExplorationType.DETERMINISTIC):
-            for _ in range(self.cfg.eval.episodes):
-                rollout = self.eval_env.rollout(
-                    self.cfg.eval.max_steps, self.agent.greedy_policy, auto_cast_to_device=True
-                )
-                returns.append(float(rollout["next", "episode_reward"][-1]))
+            for episode in range(self.cfg.eval.episodes):
+                try:
+                    returns.append(self._greedy_episode().reward)
+                except EvaluationStopped as stop:
+                    rng.load_state_dict(before)
+                    raise EvaluationStopped(stop.steps, episodes=episode) from None
+        self.counters.evaluations = evaluation
         return sum(returns) / len(returns)
+
+    def _greedy_episode(self) -> Episode:
+        """One greedy evaluation episode, given up between two steps once a stop signal arrived."""
+        return greedy_episode(
+            self.eval_env,
+            self.agent.greedy_policy,
+            self.cfg.eval.max_steps,
+            self.device,
+            stopped=lambda: self._stop_signal is not None,
+        )
 
     def _log(self, metrics: dict[str, float]) -> None:
         for name, value in metrics.items():
@@ -253,9 +274,12 @@ class OffPolicyTrainer:
     def train(self) -> dict[str, Any]:
         """Runs to ``collector.total_frames`` (or the solved threshold, or a signal) and returns
         the frames, the last greedy return and the status: ``done`` (the budget, evaluated at its
-        end), ``solved`` or ``stopped`` (a signal; continue with ``resume=true``). A run that ends
-        by its own rule (done, solved) is marked finished (``finished.json``); resuming it prints
-        its result and changes nothing.
+        end), ``solved`` or ``stopped`` (a signal, also under ``signal``; continue with
+        ``resume=true``). A run that ends by its own rule (done, solved) is marked finished
+        (``finished.json``); resuming it prints its result and changes nothing.
+
+        SIGINT and SIGTERM stop the run at the end of the batch or between two evaluation steps
+        (an unfinished evaluation is dropped, said, and run again on resume), with a checkpoint.
 
         A new run (``resume=false``) in a folder that holds one (checkpoints, metric logs, the
         finished marker) raises ``ValueError`` before anything is written. An error while
@@ -269,13 +293,27 @@ class OffPolicyTrainer:
                 print(finished_message(self.run_dir, result), flush=True)
                 return {**result, "finished_before": True}
             self.resume()
-            if self.counters.frames >= cfg.collector.total_frames:  # stopped between its last save and end
-                return self._end_of_resumed_budget()
         else:
             problem = held_run_problem(self.run_dir, started=True)
             if problem:
                 raise ValueError(problem)
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            if self.counters.frames >= cfg.collector.total_frames:  # resumed, stopped at its end
+                result = self._end_of_resumed_budget()
+            else:
+                result = self._loop()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        if result["status"] != "stopped":  # done and solved have just saved: a checkpoint is set
+            write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
+        return result
+
+    def _loop(self) -> dict[str, Any]:
+        """The loop of :meth:`train` over the collector's batches, after the evaluation a stop
+        left unfinished (if any); returns :meth:`_result`."""
+        cfg = self.cfg
         self.say(self._budget())
         bar = tqdm.tqdm(
             total=cfg.collector.total_frames,
@@ -287,8 +325,15 @@ class OffPolicyTrainer:
             mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
         )
         self.start_cadence()
-        evaluated_at, status, shown = None, "stopped", None
+        evaluated_at, shown = None, None
         try:
+            if self.counters.unfinished_evaluation:  # a stop dropped it: it comes first, as it would have
+                logs = self._evaluation()
+                self._log(logs)
+                evaluated_at = self.counters.frames if logs else None
+                ending = self._ending(logs)
+                if ending is not None:
+                    return ending
             timeit.mark_start("collect")
             for data in self.parts.collection.batches():
                 timeit.mark_end("collect")
@@ -300,17 +345,13 @@ class OffPolicyTrainer:
                 if (self.last_train_return, self.last_eval_return) != shown:  # formatting costs
                     shown = (self.last_train_return, self.last_eval_return)
                     bar.set_postfix(train_return=shown[0], eval_return=shown[1], refresh=False)
-                message = self._stop_message(logs)
-                if message:
-                    self.say(message)
-                    status = "stopped" if self._stop_signal is not None else "solved"
-                    break
+                ending = self._ending(logs)
+                if ending is not None:
+                    return ending
                 timeit.mark_start("collect")
-            else:  # the budget is spent: its end is evaluated (unless it just was) and saved
-                if evaluated_at != self.counters.frames:
-                    self._final_evaluation()
-                self._save()
-                status = "done"
+            if evaluated_at != self.counters.frames:  # the budget is spent: its end is evaluated
+                self._log(self._evaluation())
+            return self._budget_end()
         except CollectorWorkerError as err:  # the learner's state is intact: save it
             self._failure(err)
             raise CollectorWorkerError(
@@ -322,34 +363,57 @@ class OffPolicyTrainer:
         finally:
             bar.close()
             self.collector.shutdown()
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
-        result = self._result(status)
-        if status != "stopped":  # done and solved have just saved: a checkpoint is set
-            write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
-        return result
 
     def _result(self, status: str) -> dict[str, Any]:
-        return {"status": status, "frames": self.counters.frames, "eval_return": self.last_eval_return}
+        result = {"status": status, "frames": self.counters.frames, "eval_return": self.last_eval_return}
+        return {**result, "signal": self._stop_signal} if status == "stopped" else result
+
+    def _ending(self, logs: dict[str, float]) -> dict[str, Any] | None:
+        """The result when the run ends here (a stop signal, ``eval.stop_return`` reached), its
+        checkpoint saved and its line said; ``None`` when it goes on."""
+        message = self._stop_message(logs)
+        if message is None:
+            return None
+        self.say(message)
+        return self._result("stopped" if self._stop_signal is not None else "solved")
+
+    def _budget_end(self) -> dict[str, Any]:
+        """The end of the budget, evaluated: saved as ``done``, or, when a stop dropped that
+        evaluation, as the stop (``stopped``; the resumed run evaluates it)."""
+        if self.counters.unfinished_evaluation:
+            self.say(self._stopped())
+            return self._result("stopped")
+        self._save()
+        return self._result("done")
 
     def _end_of_resumed_budget(self) -> dict[str, Any]:
         """What is left of a run resumed at its budget: the evaluation of its end (unless its logs
-        hold it), a checkpoint and the finished marker."""
+        hold it) and the checkpoint of :meth:`_budget_end`."""
         self._clock = time.perf_counter()
         evaluated = last_logged(self.run_dir / METRICS, "eval/return")
-        if evaluated is None or evaluated[0] != self.counters.frames:
-            self._final_evaluation()
-        self._save()
-        result = self._result("done")
-        write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
-        return result
+        if evaluated is None or evaluated[0] != self.counters.frames or self.counters.unfinished_evaluation:
+            self._log(self._evaluation())
+        return self._budget_end()
 
-    def _final_evaluation(self) -> None:
-        """The evaluation at the end of the budget, logged at its frame as the periodic ones are."""
+    def _evaluation(self) -> dict[str, float]:
+        """Evaluates now, the clock of ``time/train_seconds`` paused; returns ``time/train_seconds``
+        and ``eval/return`` to log at this frame. A stop signal during it drops it, says so in one
+        line and returns nothing to log; ``counters.unfinished_evaluation`` then tells a resume
+        from the stop's checkpoint to run it first."""
         self.counters.train_seconds += time.perf_counter() - self._clock
-        self.last_eval_return = self.evaluate()
-        self._log({"time/train_seconds": self.counters.train_seconds, "eval/return": self.last_eval_return})
-        self._clock = time.perf_counter()
+        try:
+            self.last_eval_return = self.evaluate()
+        except EvaluationStopped as stop:
+            self.counters.unfinished_evaluation = 1
+            self.say(
+                f"evaluation at {self.counters.frames} frames dropped unfinished by signal "
+                f"{self._stop_signal} (after {stop}); it runs again on resume"
+            )
+            return {}
+        finally:
+            self._clock = time.perf_counter()
+        self.counters.unfinished_evaluation = 0
+        return {"time/train_seconds": self.counters.train_seconds, "eval/return": self.last_eval_return}
 
     def start_cadence(self) -> None:
         """Sets the next log, evaluation and checkpoint frames from the counters and starts the
@@ -392,11 +456,7 @@ class OffPolicyTrainer:
         if self._due("log", cadence.log_every):
             logs.update(self._periodic_metrics())
         if self._due("eval", cadence.eval_every):
-            now = time.perf_counter()
-            self.counters.train_seconds += now - self._clock
-            logs["time/train_seconds"] = self.counters.train_seconds
-            self.last_eval_return = logs["eval/return"] = self.evaluate()
-            self._clock = time.perf_counter()
+            logs.update(self._evaluation())
         self._log(logs)
         if cadence.checkpoint_every and self._due("checkpoint", cadence.checkpoint_every):
             self._save()
@@ -443,10 +503,7 @@ class OffPolicyTrainer:
     def _stop_message(self, logs: dict[str, float]) -> str | None:
         """Saves and explains a stop by signal or by reaching ``eval.stop_return``."""
         if self._stop_signal is not None:
-            return (
-                f"stopped by signal {self._stop_signal} at {self.counters.frames} frames: checkpoint "
-                f"{self._save()}; resume with impper-train hydra.run.dir={self.run_dir} resume=true"
-            )
+            return self._stopped()
         threshold = self.cfg.eval.stop_return if "eval/return" in logs else None
         if threshold is not None and logs["eval/return"] >= threshold:
             self._save()
@@ -455,6 +512,13 @@ class OffPolicyTrainer:
                 f"at {self.counters.frames} frames"
             )
         return None
+
+    def _stopped(self) -> str:
+        """Saves the checkpoint of a stop by signal; says where it is and how to resume."""
+        return (
+            f"stopped by signal {self._stop_signal} at {self.counters.frames} frames: checkpoint "
+            f"{self._save()}; resume with impper-train hydra.run.dir={self.run_dir} resume=true"
+        )
 
     def _periodic_metrics(self) -> dict[str, float]:
         metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}

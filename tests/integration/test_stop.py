@@ -1,0 +1,130 @@
+"""A stop during an evaluation (issue #46): SIGTERM a few seconds into a long final evaluation ends
+the real CLI within seconds, with the signal's exit code and a verified checkpoint, and the
+resumed run evaluates the dropped evaluation again and ends as the uninterrupted run does; a stop
+in a periodic evaluation is run again first on resume, exactly."""
+
+from __future__ import annotations
+
+import itertools
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.integration.helpers import MEASURED, cli, compose_config, scalars
+from tests.integration.test_resume import start
+from torchrl_impper.trainers.checksums import checksum_problem
+from torchrl_impper.trainers.loop import OffPolicyTrainer
+
+pytestmark = pytest.mark.slow
+
+# Pong (an untrained greedy policy loses points at random no-op starts, so the return depends on
+# the global RNG): 200 frames, then the only evaluation, of 1,500 steps (about 15 s here)
+FINAL = [
+    "debug=smoke",
+    "env=pong",
+    "collector.total_frames=200",
+    "eval.every_frames=1000000",
+    "eval.max_steps=1500",
+    "checkpoint.every_frames=0",
+    "logger.every_frames=100",
+]
+
+
+DROPPED = "evaluation at 200 frames dropped unfinished by signal 15 (after 0 whole episodes"
+
+
+def deterministic(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if not k.startswith(MEASURED)}
+
+
+def wait_for_row(path: Path, frames: int, proc, timeout: float = 180) -> None:
+    """Waits until ``path`` (a metric CSV) holds the row of ``frames``."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if path.exists() and any(line.startswith(f"{frames},") for line in path.read_text().split()):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no row at {frames} frames in {path} (exit {proc.poll()})")
+
+
+def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exactly(tmp_path):
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    reference = start(straight, args=FINAL)
+    victim = start(stopped, args=FINAL)
+    # the last batch's metrics are logged before the final evaluation starts
+    wait_for_row(stopped / "logs" / "metrics" / "scalars" / "memory" / "rss_bytes.csv", 200, victim)
+    time.sleep(5)
+    sent = time.time()
+    victim.send_signal(signal.SIGTERM)
+    out, err = victim.communicate(timeout=30)
+    assert time.time() - sent < 10
+    assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]
+    dropped, line = out.strip().splitlines()[-2:]
+    assert dropped.startswith(
+        "evaluation at 200 frames dropped unfinished by signal 15 (after 0 whole episodes and "
+    )
+    steps = int(dropped.split(" and ")[1].split()[0])
+    assert 0 < steps < 1500 and dropped.endswith("steps of the next); it runs again on resume")
+    checkpoint = stopped / "checkpoints" / "checkpoint-000000000200"
+    assert line == (
+        f"stopped by signal 15 at 200 frames: checkpoint {checkpoint}; "
+        f"resume with impper-train hydra.run.dir={stopped} resume=true"
+    )
+    assert checksum_problem(checkpoint) is None and not (stopped / "finished.json").exists()
+    assert not (stopped / "logs" / "metrics" / "scalars" / "eval" / "return.csv").exists()
+
+    proc = cli(f"hydra.run.dir={stopped}", "resume=true")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"resume: continuing from {checkpoint} (200 frames)" in proc.stdout
+    _, err = reference.communicate(timeout=240)
+    assert reference.returncode == 0, err[-2000:]
+    metrics = deterministic(scalars(stopped))
+    assert metrics == deterministic(scalars(straight))
+    assert metrics["eval/return"][0][0] == 200 and metrics["eval/return"][0][1] < 0
+    assert (stopped / "finished.json").exists()
+
+
+def stopped_in_evaluation(run_dir: Path, *overrides: str, at_step: int) -> OffPolicyTrainer:
+    """Trains debug=smoke CartPole in this process, stopped as SIGTERM stops it at the
+    ``at_step``-th step of its first evaluation (the handler's flag, set at a known step)."""
+    trainer = OffPolicyTrainer(compose_config(*SHORT, *overrides), run_dir)
+    taken, step = itertools.count(1), trainer.eval_env.step
+
+    def step_then_stop(td):
+        if next(taken) == at_step:
+            trainer._stop_signal = signal.SIGTERM
+        return step(td)
+
+    trainer.eval_env.step = step_then_stop
+    try:
+        result = trainer.train()
+    finally:
+        trainer.close()
+    assert (result["status"], result["frames"], result["signal"]) == ("stopped", 200, signal.SIGTERM)
+    return trainer
+
+
+SHORT = ["debug=smoke", "checkpoint.every_frames=0", "logger.every_frames=50"]  # evaluations at 200, 400
+
+
+def train(run_dir: Path, *overrides: str) -> dict:
+    trainer = OffPolicyTrainer(compose_config(*SHORT, *overrides), run_dir)
+    try:
+        return trainer.train()
+    finally:
+        trainer.close()
+
+
+def test_a_periodic_evaluation_a_stop_dropped_runs_first_on_resume(tmp_path, capsys):
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    assert train(straight)["status"] == "done"
+    trainer = stopped_in_evaluation(stopped, at_step=3)
+    assert trainer.counters.unfinished_evaluation == 1 and trainer.counters.evaluations == 0
+    out = capsys.readouterr().out
+    assert f"{DROPPED} and 3 steps of the next); it runs again on resume\n" in out
+    assert "eval/return" not in scalars(stopped)
+
+    assert train(stopped, "resume=true")["status"] == "done"
+    assert deterministic(scalars(stopped)) == deterministic(scalars(straight))
