@@ -100,6 +100,7 @@ VALUE_KINDS: dict[str, Callable[[Any], bool]] = {
     "int": lambda value: isinstance(value, int) and not isinstance(value, bool),
     "float": lambda value: isinstance(value, float),
     "generator or None": lambda value: value is None or isinstance(value, torch.Generator),
+    "device or None": lambda value: value is None or isinstance(value, torch.device),
     "storage": lambda value: isinstance(value, Storage),
     "tensordict": lambda value: isinstance(value, TensorDictBase),
     "tensordict or None": lambda value: value is None or isinstance(value, TensorDictBase),
