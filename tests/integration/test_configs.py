@@ -152,6 +152,29 @@ def test_bad_values_fail_validation(override, match):
 
 
 @pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        (
+            ("+collector.total_frame=3000",),
+            r"^collector.total_frame is read by no .* did you mean collector.total_frames\?$",
+        ),
+        (("+seeds=1",), r"^seeds is read by no part of the run .*: did you mean seed\?$"),
+        (("+algo.eps_frame=10",), r"did you mean algo.eps_frames\?$"),
+        (
+            ("algo=ddpg", "env=inverted_pendulum", "+algo.eps_frames=10"),
+            r"^algo.eps_frames is read by no part",
+        ),
+        (("+zzzq=1",), r"^zzzq is read by no part of the run \(a key added with \+\): drop it$"),
+    ],
+)
+def test_a_key_no_part_of_the_run_reads_is_refused(overrides, match):
+    """``+key=value`` gets past Hydra's struct mode; a key no schema declares is refused, naming
+    the nearest declared one (issue #46: ``+collector.total_frame=3000`` started a full run)."""
+    with pytest.raises(ValueError, match=match):
+        validate(compose_config(*overrides))
+
+
+@pytest.mark.parametrize(
     ("preset", "launcher"),
     [
         ("impper_joblib", "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"),

@@ -21,9 +21,12 @@ out: their defaults live here and nowhere else.
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import importlib.util
 import os
 import re
+import typing
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, cast
@@ -212,6 +215,27 @@ class TrainConfig:
     progress: bool = MISSING  # tqdm progress bar
 
 
+ALGO_SCHEMAS = {"dqn": DQNConfig, "ddpg": DDPGConfig, "td3": TD3Config, "sac": SACConfig}
+
+
+def unknown_keys(node: DictConfig, schema: type, path: str = "") -> list[tuple[str, list[str]]]:
+    """The keys of ``node`` that ``schema`` (a dataclass) does not declare, searched through its
+    nested schemas (``algo`` by ``algo.name``), each with the closest declared names. Hydra's
+    struct mode refuses such a key, but a ``+key=value`` adds it, and no part of the run reads it;
+    the replay components' nodes (typed ``Any``) are checked against their constructors instead."""
+    hints = typing.get_type_hints(schema)
+    if schema is TrainConfig and node.algo.name in ALGO_SCHEMAS:
+        hints["algo"] = ALGO_SCHEMAS[node.algo.name]
+    names = [item.name for item in dataclasses.fields(schema)]
+    found = []
+    for key in map(str, node):
+        if key not in hints:
+            found.append((f"{path}{key}", difflib.get_close_matches(key, names, n=1)))
+        elif dataclasses.is_dataclass(hints[key]) and isinstance(node[key], DictConfig):
+            found += unknown_keys(node[key], cast(type, hints[key]), f"{path}{key}.")
+    return found
+
+
 def _path_part(text: str) -> str:
     return str(text).replace("/", "-")
 
@@ -237,7 +261,7 @@ def register_configs() -> None:
     store.store(name="train_schema", node=TrainConfig)
     # outside any group (configs/algo/<name>.yaml takes /algo_<name>_schema@_here_), so that
     # --help lists only the algorithms among the algo choices, and no component group
-    for name, schema in (("dqn", DQNConfig), ("ddpg", DDPGConfig), ("td3", TD3Config), ("sac", SACConfig)):
+    for name, schema in ALGO_SCHEMAS.items():
         store.store(name=f"algo_{name}_schema", node=schema)
     for name, node in COMPONENT_NODES.items():
         store.store(name=name, node=node)
@@ -257,6 +281,10 @@ def _choice(name: str, value: Any, choices: tuple) -> None:
 
 def validate(cfg: Any) -> None:
     """Value checks Hydra's types cannot express; raises ``ValueError`` naming the field."""
+    for key, near in unknown_keys(cfg, TrainConfig)[:1]:
+        section = key.rpartition(".")[0]
+        hint = f"did you mean {section + '.' if section else ''}{near[0]}?" if near else "drop it"
+        raise ValueError(f"{key} is read by no part of the run (a key added with +): {hint}")
     algo, env, replay, col = cfg.algo, cfg.env, cfg.replay, cfg.collector
     _choice("algo.name", algo.name, ALGOS)
     _choice("env.kind", env.kind, tuple(ENV_MAKERS))
