@@ -13,11 +13,12 @@ and a draw and a priority write are one kernel each (:func:`draw`, :func:`write_
 tensors in and out, which run eager or through ``torch.compile`` (``compile=True``) and which a
 larger compiled step can call inline.
 
-When to use which (docs/benchmarks.md measures both): with ``compile=False`` each call runs some
-60 small eager ops (a descent of :math:`\\lceil\\log_2 N\\rceil` levels), so on a CPU without a
-compiler TorchRL's C++ trees (:class:`~torchrl_impper.CheckedPrioritizedSampler`, what
-``replay=per`` uses) are faster; compiled, the cost is one kernel plus ``torch.compile``'s fixed
-cost per call, and on CUDA the trees stay on the device.
+When to use which (docs/benchmarks.md measures both): eager, a draw is 13 small ops per level of
+the descent; compiled, each call pays ``torch.compile``'s fixed cost (dynamo's guards and the
+wrappers around the kernel). On a CPU, through this sampler's two calls, TorchRL's C++ trees
+(:class:`~torchrl_impper.CheckedPrioritizedSampler`, what ``replay=per`` uses) are faster either
+way; the tensor tree is for a memory on CUDA, where it stays on the device, and for a step compiled
+as a whole, which calls the kernels inline and pays the fixed cost once.
 
 Differences from TorchRL's sampler, all deliberate: the uniform numbers come from the buffer's
 ``torch.Generator`` or else from torch's global RNG (TorchRL's CPU path uses NumPy's), so a run is
