@@ -1,11 +1,13 @@
-"""A stop during an evaluation (issue #46): SIGTERM a few seconds into a long final evaluation ends
-the real CLI within seconds, with the signal's exit code and a verified checkpoint, and the
-resumed run evaluates the dropped evaluation again and ends as the uninterrupted run does; a stop
-in a periodic evaluation is run again first on resume, exactly."""
+"""A stop during an evaluation or a sweep (issue #46): SIGTERM a few seconds into a long final
+evaluation ends the real CLI within seconds, with the signal's exit code and a verified checkpoint,
+and the resumed run evaluates the dropped evaluation again and ends as the uninterrupted run does;
+a stop in a periodic evaluation is run again first on resume, and a stop inside an Imp-PER sweep
+or an oracle refresh is swept again and its batch finished on resume, exactly."""
 
 from __future__ import annotations
 
 import itertools
+import re
 import signal
 import time
 from pathlib import Path
@@ -20,19 +22,24 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer
 pytestmark = pytest.mark.slow
 
 # Pong (an untrained greedy policy loses points at random no-op starts, so the return depends on
-# the global RNG): 200 frames, then the only evaluation, of 1,500 steps (about 15 s here)
+# the global RNG; it loses the game in about 1,000 steps): 200 frames, then the only evaluation,
+# three episodes of up to 1,500 steps (about 25 s here)
 FINAL = [
     "debug=smoke",
     "env=pong",
     "collector.total_frames=200",
     "eval.every_frames=1000000",
+    "eval.episodes=3",
     "eval.max_steps=1500",
     "checkpoint.every_frames=0",
     "logger.every_frames=100",
 ]
 
 
-DROPPED = "evaluation at 200 frames dropped unfinished by signal 15 (after 0 whole episodes"
+DROPPED = (
+    r"evaluation at 200 frames dropped unfinished by signal 15 \(after (?P<episodes>\d) whole episodes and "
+    r"(?P<steps>\d+) steps of the next\); it runs again on resume"
+)
 
 
 def deterministic(metrics: dict) -> dict:
@@ -62,11 +69,9 @@ def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exa
     assert time.time() - sent < 10
     assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]
     dropped, line = out.strip().splitlines()[-2:]
-    assert dropped.startswith(
-        "evaluation at 200 frames dropped unfinished by signal 15 (after 0 whole episodes and "
-    )
-    steps = int(dropped.split(" and ")[1].split()[0])
-    assert 0 < steps < 1500 and dropped.endswith("steps of the next); it runs again on resume")
+    said = re.fullmatch(DROPPED, dropped)
+    assert said is not None, dropped
+    assert int(said["episodes"]) < 3 and int(said["episodes"]) + int(said["steps"]) > 0
     checkpoint = stopped / "checkpoints" / "checkpoint-000000000200"
     assert line == (
         f"stopped by signal 15 at 200 frames: checkpoint {checkpoint}; "
@@ -123,8 +128,41 @@ def test_a_periodic_evaluation_a_stop_dropped_runs_first_on_resume(tmp_path, cap
     trainer = stopped_in_evaluation(stopped, at_step=3)
     assert trainer.counters.unfinished_evaluation == 1 and trainer.counters.evaluations == 0
     out = capsys.readouterr().out
-    assert f"{DROPPED} and 3 steps of the next); it runs again on resume\n" in out
+    said = re.search(DROPPED, out)
+    assert said is not None and (said["episodes"], said["steps"]) == ("0", "3")
     assert "eval/return" not in scalars(stopped)
 
     assert train(stopped, "resume=true")["status"] == "done"
+    assert deterministic(scalars(stopped)) == deterministic(scalars(straight))
+
+
+@pytest.mark.parametrize("scheme", [("replay=impper",), ("replay=oracle",)])
+def test_a_sweep_a_stop_gave_up_is_swept_again_and_its_batch_finished_on_resume(scheme, tmp_path, capsys):
+    """The schedule's 20th step (the second gradient step of the batch at 200 frames) sweeps the
+    200 items in batches of 64 (an Imp-PER refit, an oracle refresh); the stop comes during the
+    first."""
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    assert train(straight, *scheme, "replay.sweep_batch_size=64")["status"] == "done"
+    trainer = OffPolicyTrainer(compose_config(*SHORT, *scheme, "replay.sweep_batch_size=64"), stopped)
+    schedule = trainer.schedule
+    td_error = schedule.td_error_fn
+
+    def td_error_then_stop(data):
+        if schedule.steps == 20:
+            trainer._stop_signal = signal.SIGTERM
+        return td_error(data)
+
+    schedule.td_error_fn = td_error_then_stop
+    try:
+        result = trainer.train()
+    finally:
+        trainer.close()
+    assert (result["status"], result["frames"], result["signal"]) == ("stopped", 200, signal.SIGTERM)
+    assert trainer.counters.pending_updates == 1 and schedule.steps == 19 and trainer.counters.updates == 19
+    said = capsys.readouterr().out
+    assert "sweep at gradient step 20 given up by signal 15 (64 of " in said
+    assert " items swept); the resumed run sweeps again and finishes the batch\n" in said
+    assert "evaluation at 200" not in said  # the batch's evaluation is not reached: it comes on resume
+
+    assert train(stopped, *scheme, "replay.sweep_batch_size=64", "resume=true")["status"] == "done"
     assert deterministic(scalars(stopped)) == deterministic(scalars(straight))

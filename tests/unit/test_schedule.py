@@ -8,6 +8,8 @@ import torch
 
 from tests.pipelines import dqn_loss, transitions
 from torchrl_impper import ImpPERLoss, impper_state, make_replay_buffer, make_schedule, sweep_td_error
+from torchrl_impper._torchrl_compat import sum_tree
+from torchrl_impper.replay.schedule import SweepStopped
 
 
 @pytest.fixture
@@ -25,6 +27,45 @@ def test_sweep_equals_one_batch_over_the_whole_memory(dqn_buffer):
     whole = loss.td_error(rb.storage[:].clone())
     assert chunked.shape == (150,)
     torch.testing.assert_close(chunked, whole)
+
+
+def stored(rb) -> np.ndarray:
+    """The sum-tree's stored priorities of the filled slots."""
+    return np.asarray(sum_tree(rb.sampler)[np.arange(len(rb))])
+
+
+@pytest.mark.parametrize(
+    ("scheme", "options"),
+    [
+        ("impper", {"refit_every": 10, "predict_every": 4}),
+        ("impper", {"refit_every": 10, "predict_every": 4, "sweep_fraction": 0.5}),
+        ("oracle", {"refresh_every": 5}),
+    ],
+)
+def test_a_sweep_given_up_for_a_stop_leaves_the_schedule_and_the_rng_as_before(dqn_buffer, scheme, options):
+    """``stopped`` is asked before each of the sweep's batches; once it says yes the step raises
+    SweepStopped with the step count, the subset generator, the global RNG (drawn from by the TD
+    error, as SAC's is) and the stored priorities as they were before the step."""
+    rb, loss = dqn_buffer
+    batches = []
+
+    def drawing_td_error(data):
+        batches.append(len(data))
+        torch.rand(1)
+        return loss.td_error(data)
+
+    schedule = make_schedule(scheme, rb, drawing_td_error, sweep_batch_size=32, **options)
+    schedule.stopped = lambda: len(batches) == 2
+    rng, priorities = torch.get_rng_state(), stored(rb)
+    generator = schedule.generator.get_state() if scheme == "impper" else None
+    with pytest.raises(SweepStopped, match=r"^64 of \d+ items swept$"):
+        schedule.step()
+    assert schedule.steps == 0 and torch.equal(torch.get_rng_state(), rng)
+    if generator is not None:
+        assert torch.equal(schedule.generator.get_state(), generator)
+    np.testing.assert_array_equal(stored(rb), priorities)
+    schedule.stopped = lambda: False
+    assert schedule.step() is not None and schedule.steps == 1  # the step runs again, whole
 
 
 def test_impper_schedule_sweeps_first_then_every_k_and_predicts_every_d(dqn_buffer, monkeypatch):

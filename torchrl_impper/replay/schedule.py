@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 from tensordict import TensorDictBase
+from torchrl.checkpoint import GlobalRNGState
 from torchrl.data import ReplayBuffer
 
 from torchrl_impper._torchrl_compat import priority_eps, sum_tree
@@ -37,6 +38,16 @@ from torchrl_impper.replay.staleness import staleness
 TDErrorFn = Callable[[TensorDictBase], torch.Tensor]
 
 
+class SweepStopped(Exception):
+    """A sweep given up between two of its batches because a stop was asked for (``stopped()``);
+    a schedule's :meth:`~ReplaySchedule.step` raises it with the schedule and the global RNG as
+    they were before that step, so the step can run again from a checkpoint written then."""
+
+
+def _never() -> bool:
+    return False
+
+
 @torch.no_grad()
 def sweep_td_error(
     replay_buffer: ReplayBuffer,
@@ -45,18 +56,22 @@ def sweep_td_error(
     batch_size: int = 1024,
     device: torch.device | str | None = None,
     index: torch.Tensor | None = None,
+    stopped: Callable[[], bool] = _never,
 ) -> torch.Tensor:
     """Fresh ``|td_error|`` of every stored item in slot order (or of the slots ``index``, in its
     order), computed in batches; a CPU tensor of length ``len(storage)`` (or ``len(index)``).
 
     Reads contiguous slices of the storage (views, no gather) or, with ``index``, gathers
     ``batch_size`` slots at a time, and applies the buffer's sampling transform so the network
-    sees what ``rb.sample()`` would give it.
+    sees what ``rb.sample()`` would give it. ``stopped`` is asked before each batch; raises
+    :class:`SweepStopped` when it says yes (a sweep of a 1e6 Atari memory takes minutes).
     """
     storage, transform = replay_buffer.storage, replay_buffer.transform
     size = len(storage) if index is None else len(index)
     chunks = []
     for start in range(0, size, batch_size):
+        if stopped():
+            raise SweepStopped(f"{start:,} of {size:,} items swept")
         end = min(size, start + batch_size)
         data = storage.get(slice(start, end) if index is None else index[start:end])
         if len(transform):
@@ -90,6 +105,7 @@ class ReplaySchedule:
 
     def __init__(self) -> None:
         self.steps = 0
+        self.stopped: Callable[[], bool] = _never  # asked between a sweep's batches (the trainer's stop flag)
 
     @classmethod
     def check_options(cls, **options: Any) -> dict[str, Any]:
@@ -100,9 +116,14 @@ class ReplaySchedule:
         return {name: cls.OPTION_CHECKS.get(name, _as_given)(name, value) for name, value in given.items()}
 
     def step(self) -> dict[str, float] | None:
-        """Advances one training step; returns sweep diagnostics on steps that swept."""
+        """Advances one training step; returns sweep diagnostics on steps that swept. A sweep
+        given up for a stop raises :class:`SweepStopped`, the step count as before the step."""
         self.steps += 1
-        return self._on_step()
+        try:
+            return self._on_step()
+        except SweepStopped:
+            self.steps -= 1
+            raise
 
     def _on_step(self) -> dict[str, float] | None:
         return None
@@ -134,14 +155,23 @@ class _SweepingSchedule(ReplaySchedule):
         self.device = device
 
     def sweep(self, index: torch.Tensor | None = None) -> torch.Tensor:
-        """Fresh ``|td_error|`` of the whole memory, or of the slots ``index``."""
-        return sweep_td_error(
-            self.replay_buffer,
-            self.td_error_fn,
-            batch_size=self.sweep_batch_size,
-            device=self.device,
-            index=index,
-        )
+        """Fresh ``|td_error|`` of the whole memory, or of the slots ``index``; given up for a
+        stop (:class:`SweepStopped`) with the global RNG as before it (a TD error may draw:
+        SAC's and TD3's target actions)."""
+        rng = GlobalRNGState()
+        before = rng.state_dict()
+        try:
+            return sweep_td_error(
+                self.replay_buffer,
+                self.td_error_fn,
+                batch_size=self.sweep_batch_size,
+                device=self.device,
+                index=index,
+                stopped=self.stopped,
+            )
+        except SweepStopped:
+            rng.load_state_dict(before)
+            raise
 
 
 class ImpPERSchedule(_SweepingSchedule):
@@ -238,8 +268,14 @@ class ImpPERSchedule(_SweepingSchedule):
         sampler = self.replay_buffer.sampler
         if self._sweep_fraction == 1.0:
             return sampler.refit(self.sweep())
+        drawn_from = self.generator.get_state()
         index = self.draw_subset()
-        return sampler.refit(self.sweep(index), index=index)
+        try:
+            fresh = self.sweep(index)
+        except SweepStopped:  # the subset is drawn again when the step runs again
+            self.generator.set_state(drawn_from)
+            raise
+        return sampler.refit(fresh, index=index)
 
     def draw_subset(self) -> torch.Tensor:
         """The slots a sub-sampled sweep evaluates: from each fragment of the sampler's

@@ -44,6 +44,7 @@ from torchrl.record.loggers import get_logger
 from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
+from torchrl_impper.replay.schedule import SweepStopped
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
@@ -114,6 +115,7 @@ class Counters:
         self.evaluations = 0
         self.train_seconds = 0.0  # wall-clock of the run so far, evaluations excluded
         self.unfinished_evaluation = 0  # 1: a stop dropped the evaluation due at `frames`; resume runs it
+        self.pending_updates = 0  # the gradient steps of the batch at `frames` a sweep given up left
 
     def state_dict(self) -> dict[str, float]:
         return dict(vars(self))
@@ -151,6 +153,7 @@ class OffPolicyTrainer:
         self.device, self.env, self.eval_env = parts.device, parts.env, parts.eval_env
         self.agent, self.update, self.replay = parts.agent, parts.update, parts.replay
         self.schedule = parts.schedule
+        self.schedule.stopped = lambda: self._stop_signal is not None  # between a sweep's batches
         self.beta_scheduler, self.collector = parts.beta_scheduler, parts.collection.collector
         self.counters = Counters()
         self.checkpoint = Checkpoint(**checkpoint_components(parts), counters=self.counters)
@@ -299,7 +302,7 @@ class OffPolicyTrainer:
                 raise ValueError(problem)
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
-            if self.counters.frames >= cfg.collector.total_frames:  # resumed, stopped at its end
+            if self.counters.frames >= cfg.collector.total_frames and not self.counters.pending_updates:
                 result = self._end_of_resumed_budget()
             else:
                 result = self._loop()
@@ -311,8 +314,8 @@ class OffPolicyTrainer:
         return result
 
     def _loop(self) -> dict[str, Any]:
-        """The loop of :meth:`train` over the collector's batches, after the evaluation a stop
-        left unfinished (if any); returns :meth:`_result`."""
+        """The loop of :meth:`train` over the collector's batches, after what a stop left undone
+        (:meth:`_held_work`); returns :meth:`_result`."""
         cfg = self.cfg
         self.say(self._budget())
         bar = tqdm.tqdm(
@@ -325,17 +328,16 @@ class OffPolicyTrainer:
             mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
         )
         self.start_cadence()
-        evaluated_at, shown = None, None
+        shown = None
         try:
-            if self.counters.unfinished_evaluation:  # a stop dropped it: it comes first, as it would have
-                logs = self._evaluation()
-                self._log(logs)
-                evaluated_at = self.counters.frames if logs else None
-                ending = self._ending(logs)
-                if ending is not None:
-                    return ending
+            ending, evaluated_at = self._held_work()
+            if ending is not None:
+                return ending
             timeit.mark_start("collect")
-            for data in self.parts.collection.batches():
+            batches = (
+                self.parts.collection.batches() if self.counters.frames < cfg.collector.total_frames else ()
+            )
+            for data in batches:
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
                 if "eval/return" in logs:
@@ -363,6 +365,20 @@ class OffPolicyTrainer:
         finally:
             bar.close()
             self.collector.shutdown()
+
+    def _held_work(self) -> tuple[dict[str, Any] | None, int | None]:
+        """What a stop left undone at the checkpoint's frame, run first on resume as the run would
+        have: the batch's gradient steps from the sweep given up and its cadence, or the
+        evaluation dropped. Returns the run's result if it ends there, and the frame evaluated."""
+        if self.counters.pending_updates:
+            first = self.cadence.updates_per_batch - self.counters.pending_updates
+            logs = self._learn_and_report({}, first)
+        elif self.counters.unfinished_evaluation:
+            logs = self._evaluation()
+            self._log(logs)
+        else:
+            return None, None
+        return self._ending(logs), self.counters.frames if "eval/return" in logs else None
 
     def _result(self, status: str) -> dict[str, Any]:
         result = {"status": status, "frames": self.counters.frames, "eval_return": self.last_eval_return}
@@ -418,12 +434,15 @@ class OffPolicyTrainer:
     def start_cadence(self) -> None:
         """Sets the next log, evaluation and checkpoint frames from the counters and starts the
         clocks, as :meth:`train` does before its first batch (a script that feeds batches to
-        :meth:`_iteration` itself, such as ``benchmarks/bench_speed.py``, calls it first)."""
+        :meth:`_iteration` itself, such as ``benchmarks/bench_speed.py``, calls it first). A batch
+        a stop held (``counters.pending_updates``) has not yet run its cadence: it counts from the
+        frame before it."""
         c = self.cadence
+        since = self.counters.frames - (c.frames_per_batch if self.counters.pending_updates else 0)
         self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
         self._estimated = False
         self._next = {
-            name: _next_multiple(self.counters.frames, every)
+            name: _next_multiple(since, every)
             for name, every in (
                 ("log", c.log_every),
                 ("eval", c.eval_every),
@@ -443,16 +462,28 @@ class OffPolicyTrainer:
             self.replay.extend(data)  # [T] or [num_envs, T]: the writer stores it time-major
         self.counters.frames += frames
         self.agent.exploration_step(frames)
-        if self.counters.frames > cadence.init_random_frames:
-            log_due = self.counters.frames >= self._next["log"]
-            last = cadence.updates_per_batch - 1
-            for step in range(cadence.updates_per_batch):
-                self.agent.loss.report_diagnostics = log_due and step == last
-                logs.update(self.train_step())
         finished = None if data is None else data["next", "done"].squeeze(-1)
         if finished is not None and finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
             logs["train/episode_return"] = self.last_train_return
+        return self._learn_and_report(logs, first_step=0)
+
+    def _learn_and_report(self, logs: dict[str, float], first_step: int) -> dict[str, float]:
+        """The batch's gradient steps from ``first_step`` on, then its logging, evaluation and
+        checkpoint on cadence. A sweep given up for a stop (:class:`SweepStopped`) holds the batch
+        at its step (:meth:`_hold_batch`); the resumed run goes on from there."""
+        cadence = self.cadence
+        if self.counters.frames > cadence.init_random_frames:
+            log_due = self.counters.frames >= self._next["log"]
+            last = cadence.updates_per_batch - 1
+            for step in range(first_step, cadence.updates_per_batch):
+                self.agent.loss.report_diagnostics = log_due and step == last
+                try:
+                    logs.update(self.train_step())
+                except SweepStopped as stop:
+                    self._hold_batch(logs, step, stop)
+                    return logs
+        self.counters.pending_updates = 0
         if self._due("log", cadence.log_every):
             logs.update(self._periodic_metrics())
         if self._due("eval", cadence.eval_every):
@@ -461,6 +492,18 @@ class OffPolicyTrainer:
         if cadence.checkpoint_every and self._due("checkpoint", cadence.checkpoint_every):
             self._save()
         return logs
+
+    def _hold_batch(self, logs: dict[str, float], step: int, stop: SweepStopped) -> None:
+        """Notes the batch's gradient steps from ``step`` on as pending (the step's schedule and
+        the global RNG are as before it), logs its episode return now (the resumed run does not
+        have the batch) and says so in one line."""
+        self.counters.pending_updates = self.cadence.updates_per_batch - step
+        if "train/episode_return" in logs:
+            self._log({"train/episode_return": logs["train/episode_return"]})
+        self.say(
+            f"sweep at gradient step {self.counters.updates + 1} given up by signal {self._stop_signal} "
+            f"({stop}); the resumed run sweeps again and finishes the batch"
+        )
 
     def _budget(self) -> str:
         """The frame budget and where the run may stop early, said as the loop starts."""
