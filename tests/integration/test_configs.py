@@ -8,6 +8,7 @@ from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
+from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
 GROUPS = {
@@ -172,6 +173,12 @@ def test_a_key_no_part_of_the_run_reads_is_refused(overrides, match):
     the nearest declared one (issue #46: ``+collector.total_frame=3000`` started a full run)."""
     with pytest.raises(ValueError, match=match):
         validate(compose_config(*overrides))
+
+
+def test_hydras_own_node_is_not_an_unknown_key():
+    """A job composed with Hydra's config (a sweep's, ``compose_job(with_hydra=True)``) carries
+    ``hydra``, which the run's schema does not declare and the check leaves alone."""
+    validate(compose_job(["replay=per"], with_hydra=True))
 
 
 @pytest.mark.parametrize(

@@ -226,6 +226,8 @@ def unknown_keys(node: DictConfig, schema: type, path: str = "") -> list[tuple[s
     hints = typing.get_type_hints(schema)
     if schema is TrainConfig and node.algo.name in ALGO_SCHEMAS:
         hints["algo"] = ALGO_SCHEMAS[node.algo.name]
+    if schema is TrainConfig:
+        hints["hydra"] = Any  # Hydra's own node, in a config composed with it (a sweep's jobs)
     names = [item.name for item in dataclasses.fields(schema)]
     found = []
     for key in map(str, node):
