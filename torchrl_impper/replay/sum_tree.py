@@ -11,8 +11,7 @@ the leaves as float addition in tree order gives it). An unwritten leaf holds ``
 ``m = inf``.
 
 The two kernels take tensors and a Python ``int`` (the depth) and nothing else, so the same code runs
-eager, alone under ``torch.compile`` (:class:`TensorSumTree` with ``compile=True``), or inlined
-into a larger compiled step:
+eager, alone under ``torch.compile`` (:func:`compiled`), or inlined into a larger compiled step:
 
 * :func:`find_leaves` -- the inverse CDF: for each mass :math:`u \\in [0, s_1)`, the leaf ``i`` with
   :math:`\\sum_{j<i} s_j < u \\le \\sum_{j \\le i} s_j`, by a descent of ``d`` levels (a gather and a
@@ -120,7 +119,6 @@ class TensorSumTree:
         dtype: the trees' float type (float64 by default: at :math:`N = 10^6` float32 sums lose the
             smallest priorities' mass).
         device: where the trees live (the memory's device).
-        compile: run the kernels through ``torch.compile`` (the first call of each compiles it).
 
     Examples:
         >>> tree = TensorSumTree(5)
@@ -137,18 +135,14 @@ class TensorSumTree:
         *,
         dtype: torch.dtype = torch.float64,
         device: torch.device | str | None = None,
-        compile: bool = False,
     ) -> None:
         if not dtype.is_floating_point:
             raise ValueError(f"the trees need a float dtype, got dtype={dtype}.")
         self.capacity = capacity
         self.depth = tree_depth(capacity)
-        self.compiled = compile
         nodes = 2 << self.depth
         self.sums = torch.zeros(nodes, dtype=dtype, device=device)
         self.mins = torch.full((nodes,), math.inf, dtype=dtype, device=device)
-        self._find = compiled(find_leaves) if compile else find_leaves
-        self._write = compiled(write_leaves) if compile else write_leaves
 
     @property
     def leaves(self) -> torch.Tensor:
@@ -165,12 +159,12 @@ class TensorSumTree:
         return float(self.mins[1])
 
     def find(self, mass: torch.Tensor) -> torch.Tensor:
-        """:func:`find_leaves` on this tree."""
-        return self._find(self.sums, mass.to(self.sums.dtype), self.depth)
+        """:func:`find_leaves` on this tree (eager)."""
+        return find_leaves(self.sums, mass.to(self.sums.dtype), self.depth)
 
     def write(self, leaf: torch.Tensor, value: torch.Tensor) -> None:
-        """:func:`write_leaves` on this tree (``value``: one per leaf)."""
-        self._write(self.sums, self.mins, leaf, value.to(self.sums.dtype), self.depth)
+        """:func:`write_leaves` on this tree (eager; ``value``: one per leaf)."""
+        write_leaves(self.sums, self.mins, leaf, value.to(self.sums.dtype), self.depth)
 
     def reset(self) -> None:
         """Every leaf unwritten again."""
