@@ -11,7 +11,8 @@ The data path, one module per step::
              ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
         -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta;
                                                objectives/adapters.py: what each TorchRL loss weights)
-        -> optimizer
+        -> optimizer                         (trainers/fused_step.py: FusedStep, loss -> grad -> clip
+                                               -> Adam as one compiled graph)
         -> rb.update_tensordict_priority()    (|td| written back, slots re-stamped)
 """
 
@@ -49,6 +50,7 @@ from torchrl_impper.replay import (
     sweep_td_error,
 )
 from torchrl_impper.schemes import REPLAY_SCHEMES, make_replay_buffer, make_schedule
+from torchrl_impper.trainers.fused_step import FusedStep
 
 __version__ = _version("torchrl-impper")
 
@@ -59,6 +61,7 @@ __all__ = [
     "REPLAY_SCHEMES",
     "CheckedPrioritizedSampler",
     "FrameStorage",
+    "FusedStep",
     "GatherStorage",
     "ImpPERLoss",
     "IMPPER_STATE_FIELDS",

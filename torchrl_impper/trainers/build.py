@@ -45,7 +45,7 @@ from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
-from torchrl_impper.trainers.update import GradientStep
+from torchrl_impper.trainers.update import learner_step
 
 AGENTS = {"dqn": make_dqn_agent, "ddpg": make_ddpg_agent, "td3": make_td3_agent, "sac": make_sac_agent}
 
@@ -74,7 +74,7 @@ def build(cfg: DictConfig) -> Parts:
             num_steps=learning_batches * col.updates_per_batch,
         )
     collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent.policy, replay, device)
-    update = GradientStep(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
+    update = learner_step(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
 

@@ -14,6 +14,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_impper.replay.schedule import ReplaySchedule
 from torchrl_impper.trainers.agent import Agent
+from torchrl_impper.trainers.fused_step import FusedStep
 from torchrl_impper.trainers.update import GradientStep
 
 
@@ -44,7 +45,7 @@ class Parts:
     env: EnvBase
     eval_env: EnvBase
     agent: Agent
-    update: GradientStep  # the agent's loss -> backward -> clip -> optimizer step, maybe compiled
+    update: GradientStep | FusedStep  # loss -> gradients -> clip -> optimizer step (update.py)
     replay: Any  # a TensorDictReplayBuffer, or a RemoteReplayBuffer in Ray mode
     schedule: ReplaySchedule
     beta_scheduler: LinearScheduler | None  # None when the sampler has no beta (uniform replay)

@@ -35,6 +35,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_impper.trainers.agent import Agent
+from torchrl_impper.trainers.fused_step import FusedStep
 
 
 class GradientStep:
@@ -64,3 +65,13 @@ class GradientStep:
         self.agent.optimizer.step()
         self.agent.optimizer.zero_grad(set_to_none=True)
         return out
+
+
+def learner_step(agent: Agent, *, compile: bool, mode: str | None = None) -> GradientStep | FusedStep:
+    """The trainers' step: compiled, the whole step as one graph (:class:`FusedStep`) where the
+    agent's optimiser is one ``torch.optim.Adam`` (DQN, DDPG, SAC), else the compiled loss and
+    backward with the optimiser eager (TD3's delayed actor updates); eager, :class:`GradientStep`
+    (PyTorch's fused Adam kernel, the arithmetic of the runs made before the fused step)."""
+    if compile and type(agent.optimizer) is torch.optim.Adam:
+        return FusedStep(agent.loss, agent.optimizer, agent.loss_keys, agent.grad_clip, mode=mode)
+    return GradientStep(agent, compile=compile, mode=mode)

@@ -1,0 +1,201 @@
+"""The fused gradient step: Adam and the clip against their definitions, the step against the
+eager loss -> backward -> clip -> torch.optim.Adam, its refusals, and its optimiser state."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import OneHot
+from torchrl.modules import MLP, QValueActor
+from torchrl.objectives import DQNLoss
+
+from torchrl_impper import FusedStep, ImpPERLoss
+from torchrl_impper.trainers.fused_step import adam_update, clip_to_total_norm
+
+B, OBS, ACTIONS = 8, 3, 2
+
+
+def textbook_adam(theta, grads, lr, beta1, beta2, eps):
+    """Kingma and Ba's Algorithm 1 with PyTorch's placement of eps, in float64 Python numbers."""
+    m = v = 0.0
+    for t, g in enumerate(grads, start=1):
+        m = beta1 * m + (1 - beta1) * g
+        v = beta2 * v + (1 - beta2) * g * g
+        theta -= lr / (1 - beta1**t) * m / (math.sqrt(v) / math.sqrt(1 - beta2**t) + eps)
+    return theta
+
+
+def test_adam_update_is_the_textbook_rule():
+    grads = [0.3, -1.2, 0.05, 2.0]
+    p, m, v, t = (
+        [torch.tensor([1.5], dtype=torch.float64)],
+        [torch.zeros(1, dtype=torch.float64)],
+        [torch.zeros(1, dtype=torch.float64)],
+        [torch.tensor(0.0)],
+    )
+    for g in grads:
+        adam_update(
+            p, [torch.tensor([g], dtype=torch.float64)], m, v, t, lr=0.01, beta1=0.9, beta2=0.99, eps=1e-3
+        )
+    assert float(t[0]) == len(grads)
+    assert float(p[0]) == pytest.approx(textbook_adam(1.5, grads, 0.01, 0.9, 0.99, 1e-3), rel=1e-12)
+
+
+def test_clip_scales_by_the_total_norm_only_above_the_bound():
+    grads = [torch.tensor([3.0, 0.0]), torch.tensor([[4.0]])]
+    clipped, norm = clip_to_total_norm(grads, 1.0)
+    assert float(norm) == 5.0
+    assert clipped[0].tolist() == pytest.approx([3 / (5 + 1e-6), 0.0]) and clipped[1].item() == pytest.approx(
+        4 / (5 + 1e-6)
+    )
+    kept, _ = clip_to_total_norm(grads, 10.0)  # below the bound: unchanged
+    assert kept[0].tolist() == [3.0, 0.0] and kept[1].item() == 4.0
+
+
+def dqn(correction: str = "none", lr: float = 1e-2, **adam):
+    torch.manual_seed(0)
+    spec = OneHot(ACTIONS)
+    actor = QValueActor(
+        MLP(in_features=OBS, out_features=ACTIONS, num_cells=[16]), in_keys=["obs"], spec=spec
+    )
+    inner = DQNLoss(actor, action_space=spec, delay_value=True, double_dqn=True)
+    inner.make_value_estimator(gamma=0.9)
+    loss = ImpPERLoss(inner, correction=correction)
+    optimizer = torch.optim.Adam(inner.value_network_params.values(True, True), lr=lr, eps=1e-4, **adam)
+    return loss, optimizer
+
+
+def batch(seed: int, with_weights: bool = False) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    done = torch.rand(B, 1, generator=g) < 0.2
+    td = TensorDict(
+        obs=torch.randn(B, OBS, generator=g),
+        action=torch.eye(ACTIONS)[torch.randint(ACTIONS, (B,), generator=g)],
+        index=torch.arange(B),  # not read by the loss: it stays out of the step's entry
+        next=TensorDict(
+            obs=torch.randn(B, OBS, generator=g),
+            reward=torch.randn(B, 1, generator=g),
+            done=done,
+            terminated=done,
+        ),
+        batch_size=[B],
+    )
+    if with_weights:
+        td["priority_weight"] = torch.rand(B, generator=g) + 0.5
+    return td
+
+
+def eager_reference(loss, optimizer, data, clip):
+    out = loss(data)
+    out["loss"].backward()
+    torch.nn.utils.clip_grad_norm_(list(loss.parameters()), clip)
+    optimizer.step()
+    optimizer.zero_grad(set_to_none=True)
+    return out
+
+
+@pytest.mark.parametrize("correction", ["none", "per"])
+def test_the_step_is_the_eager_update(correction):
+    """Five steps with a clip that binds: the parameters, Adam's state, the loss and the |td|
+    written into the batch equal those of loss -> backward -> clip_grad_norm_ -> torch.optim.Adam."""
+    loss, optimizer = dqn(correction)
+    ref_loss, ref_opt = dqn(correction)
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=0.5, compile=False)
+    for seed in range(5):
+        data, ref_data = batch(seed, correction == "per"), batch(seed, correction == "per")
+        out = step(data)
+        ref = eager_reference(ref_loss, ref_opt, ref_data, 0.5)
+        torch.testing.assert_close(out["loss"], ref["loss"].detach(), rtol=1e-6, atol=1e-7)
+        torch.testing.assert_close(data["td_error"], ref_data["td_error"], rtol=1e-6, atol=1e-7)
+    for p, q in zip(loss.parameters(), ref_loss.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-7)
+    state, ref_state = optimizer.state_dict()["state"], ref_opt.state_dict()["state"]
+    assert state.keys() == ref_state.keys()
+    for key in state:
+        assert float(state[key]["step"]) == float(ref_state[key]["step"]) == 5
+        torch.testing.assert_close(
+            state[key]["exp_avg_sq"], ref_state[key]["exp_avg_sq"], rtol=1e-5, atol=1e-9
+        )
+
+
+def test_torch_adam_resumes_from_the_steps_state():
+    """The step keeps torch.optim.Adam's own state: an Adam loaded from its state_dict goes on."""
+    loss, optimizer = dqn()
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=10.0, compile=False)
+    for seed in range(3):
+        step(batch(seed))
+    fresh_loss, _ = dqn()
+    fresh_loss.load_state_dict(loss.state_dict())  # (new parameter objects: a new Adam over them)
+    fresh_opt = torch.optim.Adam(
+        fresh_loss.loss_module.value_network_params.values(True, True), lr=1e-2, eps=1e-4
+    )
+    fresh_opt.load_state_dict(copy.deepcopy(optimizer.state_dict()))  # load_state_dict shares tensors
+    step(batch(3))
+    eager_reference(fresh_loss, fresh_opt, batch(3), 10.0)
+    for p, q in zip(loss.parameters(), fresh_loss.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-7)
+    assert float(fresh_opt.state_dict()["state"][0]["step"]) == 4
+
+
+def test_compiled_step_matches_the_eager_one():
+    loss, optimizer = dqn("per")
+    ref_loss, ref_opt = dqn("per")
+    compiled = FusedStep(loss, optimizer, ("loss",), grad_clip=0.5)
+    eager = FusedStep(ref_loss, ref_opt, ("loss",), grad_clip=0.5, compile=False)
+    for seed in range(3):
+        loss.report_diagnostics = ref_loss.report_diagnostics = seed == 1  # both graphs
+        a, b = compiled(batch(seed, True)), eager(batch(seed, True))
+        torch.testing.assert_close(a["loss"], b["loss"], rtol=1e-5, atol=1e-6)
+        assert ("ess" in a.keys()) == (seed == 1) == ("ess" in b.keys())
+    for p, q in zip(loss.parameters(), ref_loss.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("make", "error", "words"),
+    [
+        (lambda p: torch.optim.SGD(p, lr=0.1), TypeError, "got SGD"),
+        (lambda p: torch.optim.Adam(p, weight_decay=0.1), ValueError, "weight_decay=0.1"),
+        (lambda p: torch.optim.Adam(p, amsgrad=True), ValueError, "amsgrad=True"),
+    ],
+)
+def test_an_optimiser_it_does_not_run_is_refused_untouched(make, error, words):
+    loss, _ = dqn()
+    optimizer = make(loss.loss_module.value_network_params.values(True, True))
+    with pytest.raises(error, match=words):
+        FusedStep(loss, optimizer, ("loss",), grad_clip=1.0, compile=False)
+    assert not optimizer.state  # no state was made
+
+
+def test_a_bad_clip_is_refused():
+    loss, optimizer = dqn()
+    with pytest.raises(ValueError, match="grad_clip=0"):
+        FusedStep(loss, optimizer, ("loss",), grad_clip=0, compile=False)
+
+
+def test_a_batch_without_a_key_the_loss_reads_changes_nothing():
+    loss, optimizer = dqn()
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=1.0, compile=False)
+    step(batch(0))
+    before = [p.clone() for p in loss.parameters()]
+    bad = batch(1).exclude("obs")
+    with pytest.raises(KeyError, match="obs"):
+        step(bad)
+    assert all(torch.equal(p, q) for p, q in zip(loss.parameters(), before, strict=True))
+    assert float(optimizer.state_dict()["state"][0]["step"]) == 1
+
+
+def test_a_tensor_without_gradient_in_a_group_is_left_as_adam_leaves_it():
+    """DDPG's actor group holds its action bounds, which need no gradient: Adam skips them."""
+    loss, _ = dqn()
+    bound = torch.ones(1)
+    params = [*loss.loss_module.value_network_params.values(True, True), bound]
+    optimizer = torch.optim.Adam(params, lr=1e-2)
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=1.0, compile=False)
+    step(batch(0))
+    assert bound.tolist() == [1.0] and bound not in optimizer.state
+    assert float(optimizer.state[params[0]]["step"]) == 1

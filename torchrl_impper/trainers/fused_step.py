@@ -1,0 +1,256 @@
+"""The learner's whole gradient step as one compiled graph with plain tensors at its entry.
+
+::
+
+    batch leaves (plain tensors) -> TensorDict -> loss (ImpPERLoss over TorchRL's loss)
+        -> torch.autograd.grad -> clip to the total norm -> Adam on the optimiser's own state
+        -> the loss's outputs and the fresh |td|
+
+:class:`~torchrl_impper.trainers.update.GradientStep` compiles the loss and its backward and
+leaves the optimiser eager, because ``torch.optim``'s ``step`` breaks a graph on purpose; each
+piece then pays ``torch.compile``'s fixed cost (guards, wrappers) and the TensorDict entry guards
+every key. Here the step is one function that dynamo traces whole (``fullgraph=True``, with
+``torch._dynamo.config.trace_autograd_ops`` on while it is called, so that ``autograd.grad`` is
+part of the graph), and Adam is written as tensor ops (:func:`adam_update`) on the state tensors
+that ``torch.optim.Adam`` keeps: its ``state_dict`` is the same, so a checkpoint taken on either
+path resumes on the other.
+
+The gradient clip is ``torch.nn.utils.clip_grad_norm_``'s rule,
+
+.. math::  g \\leftarrow g \\cdot \\min\\left(1, \\frac{c}{\\lVert g \\rVert_2 + 10^{-6}}\\right),
+           \\qquad \\lVert g \\rVert_2 = \\Big(\\sum_k \\lVert g_k \\rVert_2^2\\Big)^{1/2},
+
+and Adam (Kingma and Ba, 2015, in PyTorch's form: no weight decay, no AMSGrad) is
+
+.. math::
+
+    m \\leftarrow \\beta_1 m + (1 - \\beta_1) g, \\qquad
+    v \\leftarrow \\beta_2 v + (1 - \\beta_2) g^2, \\qquad
+    \\theta \\leftarrow \\theta - \\frac{\\eta}{1 - \\beta_1^t}
+        \\frac{m}{\\sqrt{v} / \\sqrt{1 - \\beta_2^t} + \\epsilon} .
+
+What it does not do, and who does: sampling, the priority write, the replay schedule and the
+target-network update stay with the caller (the trainers' loop), at their own cadence. TD3's
+delayed actor step (two optimisers on a counter) is not an Adam over one set of groups, so
+``algo=td3`` keeps :class:`~torchrl_impper.trainers.update.GradientStep`.
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable, Sequence
+from typing import Any, cast
+
+import torch
+import torch._dynamo
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+
+from torchrl_impper.objectives import ImpPERLoss
+
+CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_'s offset of the total norm
+
+
+def clip_to_total_norm(
+    grads: Sequence[torch.Tensor], max_norm: float
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """``grads`` scaled by :math:`\\min(1, c / (\\lVert g \\rVert_2 + 10^{-6}))`, and the norm.
+
+    >>> grads, norm = clip_to_total_norm([torch.tensor([3.0]), torch.tensor([4.0])], 1.0)
+    >>> float(norm), [round(float(g), 4) for g in grads]
+    (5.0, [0.6, 0.8])
+    """
+    norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
+    scale = (max_norm / (norm + CLIP_EPS)).clamp(max=1.0)
+    return torch._foreach_mul(list(grads), scale), norm
+
+
+def adam_update(
+    params: list[torch.Tensor],
+    grads: list[torch.Tensor],
+    exp_avg: list[torch.Tensor],
+    exp_avg_sq: list[torch.Tensor],
+    steps: list[torch.Tensor],
+    *,
+    lr: float,
+    beta1: float,
+    beta2: float,
+    eps: float,
+) -> None:
+    """One Adam step of one parameter group, in place (the formula of the module docstring).
+
+    ``steps`` are the 0-d step counters ``torch.optim.Adam`` keeps per parameter; they advance
+    together, so the bias corrections are read from the first.
+
+    >>> p, g = [torch.tensor([1.0])], [torch.tensor([0.5])]
+    >>> m, v, t = [torch.zeros(1)], [torch.zeros(1)], [torch.tensor(0.0)]
+    >>> adam_update(p, g, m, v, t, lr=0.1, beta1=0.9, beta2=0.999, eps=1e-8)
+    >>> round(float(p[0]), 6), float(t[0])  # the first step moves by lr * sign(g)
+    (0.9, 1.0)
+    """
+    torch._foreach_add_(steps, 1.0)
+    step = steps[0].double()  # the bias corrections in float64, as torch.optim.Adam computes them
+    torch._foreach_lerp_(exp_avg, grads, 1.0 - beta1)
+    torch._foreach_mul_(exp_avg_sq, beta2)
+    torch._foreach_addcmul_(exp_avg_sq, grads, grads, 1.0 - beta2)
+    denom = torch._foreach_div(torch._foreach_sqrt(exp_avg_sq), torch.sqrt(1.0 - beta2**step))
+    torch._foreach_add_(denom, eps)
+    update = torch._foreach_div(exp_avg, denom)
+    torch._foreach_mul_(update, -lr / (1.0 - beta1**step))
+    torch._foreach_add_(params, update)
+
+
+# torch.optim.Adam's options this step implements, at the values it implements them for
+ADAM_OPTIONS = {"weight_decay": 0, "amsgrad": False, "maximize": False, "differentiable": False}
+
+
+def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
+    """The optimiser's groups, checked, with their state tensors made (as ``Adam`` makes them
+    at its first step: zero moments, a float32 step counter on the parameter's device)."""
+    if type(optimizer) is not torch.optim.Adam:
+        raise TypeError(
+            f"FusedStep runs torch.optim.Adam's update, got {type(optimizer).__name__}: use "
+            "GradientStep for another optimiser (TD3's delayed actor updates included)."
+        )
+    for index, group in enumerate(optimizer.param_groups):
+        for name, value in ADAM_OPTIONS.items():
+            if group[name] != value:
+                raise ValueError(
+                    f"FusedStep's Adam has no {name}: param group {index} sets {name}={group[name]!r}; "
+                    f"use {name}={value!r} or GradientStep."
+                )
+        if isinstance(group["lr"], torch.Tensor):
+            raise ValueError(f"param group {index} has a tensor lr: FusedStep needs a float lr.")
+    for group in optimizer.param_groups:
+        for p in group["params"]:
+            if p.requires_grad and not optimizer.state.get(p):  # (get: the state is a defaultdict)
+                optimizer.state[p] = {
+                    "step": torch.zeros((), dtype=torch.float32, device=p.device),
+                    "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
+                    "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
+                }
+    return optimizer.param_groups
+
+
+def _own_code(function: types.FunctionType) -> types.FunctionType:
+    """``function`` with a code object of its own. Dynamo keeps compiled graphs per code object
+    and checks a call against each entry in turn: steps sharing one would look through each
+    other's guards on every call and, past dynamo's recompile limit (eight), stop compiling."""
+    return types.FunctionType(
+        function.__code__.replace(), function.__globals__, function.__name__, function.__defaults__
+    )
+
+
+class FusedStep:
+    """One gradient step (loss, gradients, clip, Adam) as one ``torch.compile`` graph.
+
+    Args:
+        loss: the wrapped loss; its output keys ``loss_keys`` are summed for the gradient.
+        optimizer: a ``torch.optim.Adam`` (or TorchRL's ``group_optimizers`` of several) over the
+            parameters to train, without weight decay, AMSGrad or ``maximize``; its state is the
+            one updated, so its ``state_dict`` checkpoints this step.
+        loss_keys: the output keys summed for the gradient (``("loss",)`` for DQN).
+        grad_clip: the max total gradient norm.
+
+    Keyword Args:
+        compile: trace the step with ``torch.compile(fullgraph=True)``; ``False`` runs the same
+            function eagerly (for debugging: same arithmetic, no fusion).
+        mode: ``torch.compile``'s ``mode`` (``None``: its default; ``"reduce-overhead"``: CUDA
+            graphs on a GPU).
+
+    Calling it with a sampled batch (a TensorDict with the keys the loss reads) runs the step,
+    writes the fresh :math:`|\\tilde\\delta|` into the batch under the loss's priority key (for
+    ``rb.update_tensordict_priority(batch)``) and returns the loss's output TensorDict (detached).
+    The graph's entry is the batch's leaves that the loss reads (``loss.in_keys``), as plain
+    tensors: the other entries (``index``, timestamps) never reach the graph or its guards. The
+    keys are fixed by the first batch; a later batch without one of them raises tensordict's
+    ``KeyError`` before the step runs.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.modules import MLP, QValueActor
+        >>> from torchrl.objectives import DQNLoss
+        >>> from torchrl.data import OneHot
+        >>> spec = OneHot(2)
+        >>> actor = QValueActor(MLP(in_features=3, out_features=2, num_cells=[8]), in_keys=["obs"], spec=spec)
+        >>> inner = DQNLoss(actor, action_space=spec, delay_value=True)
+        >>> loss = ImpPERLoss(inner, correction="none")
+        >>> opt = torch.optim.Adam(inner.value_network_params.values(True, True), lr=1e-3)
+        >>> step = FusedStep(loss, opt, ("loss",), grad_clip=10.0, compile=False)
+        >>> batch = TensorDict(obs=torch.randn(4, 3), action=torch.eye(2)[[0, 1, 0, 1]],
+        ...     next=TensorDict(obs=torch.randn(4, 3), reward=torch.ones(4, 1),
+        ...     done=torch.zeros(4, 1, dtype=torch.bool), terminated=torch.zeros(4, 1, dtype=torch.bool)),
+        ...     batch_size=[4])
+        >>> out = step(batch)
+        >>> batch["td_error"].shape, float(opt.state_dict()["state"][0]["step"])
+        (torch.Size([4, 1]), 1.0)
+    """
+
+    def __init__(
+        self,
+        loss: ImpPERLoss,
+        optimizer: torch.optim.Optimizer,
+        loss_keys: Sequence[str],
+        grad_clip: float,
+        *,
+        compile: bool = True,
+        mode: str | None = None,
+    ) -> None:
+        if not grad_clip > 0:
+            raise ValueError(f"grad_clip must be > 0, got grad_clip={grad_clip}.")
+        self.loss = loss
+        self.optimizer = optimizer
+        self.groups = _adam_groups(optimizer)
+        self.loss_keys = tuple(loss_keys)
+        self.grad_clip = float(grad_clip)
+        self.compiled = compile
+        # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
+        self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
+        self._keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
+        step = types.MethodType(_own_code(FusedStep._step), self)
+        self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
+
+    def _step(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The traced function: the loss's outputs (detached) and the fresh |td|."""
+        batch = TensorDict({}, batch_size=[batch_size])
+        for key, leaf in zip(cast(tuple, self._keys), leaves, strict=True):
+            batch.set(key, leaf)
+        out = self.loss(batch)
+        total = sum(out[key] for key in self.loss_keys)
+        grads = torch.autograd.grad(total, self.params, allow_unused=True)
+        with torch.no_grad():
+            # a parameter the loss does not reach gets no update, as torch.optim skips grad=None
+            used = [(p, g) for p, g in zip(self.params, grads, strict=True) if g is not None]
+            clipped, _ = clip_to_total_norm([g for _, g in used], self.grad_clip)
+            grad_of = {id(p): g for (p, _), g in zip(used, clipped, strict=True)}
+            for group in self.groups:
+                params = [p for p in group["params"] if id(p) in grad_of]
+                states = [self.optimizer.state[p] for p in params]
+                beta1, beta2 = group["betas"]
+                adam_update(
+                    params,
+                    [grad_of[id(p)] for p in params],
+                    [s["exp_avg"] for s in states],
+                    [s["exp_avg_sq"] for s in states],
+                    [s["step"] for s in states],
+                    lr=group["lr"],
+                    beta1=beta1,
+                    beta2=beta2,
+                    eps=group["eps"],
+                )
+        return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDict:
+        if self._keys is None:  # the loss's inputs that the batch holds (DDPG lists next actions)
+            held = set(batch.keys(True, True))
+            self._keys = tuple(key for key in self.loss.in_keys if key in held)
+        leaves = [batch.get(key) for key in self._keys]
+        config = torch._dynamo.config
+        before, config.trace_autograd_ops = config.trace_autograd_ops, True
+        try:
+            out, abs_td = self._fn(batch.batch_size[0], *leaves)
+        finally:
+            config.trace_autograd_ops = before
+        batch.set(self.loss.priority_key, abs_td)
+        return TensorDict(out, batch_size=[])
