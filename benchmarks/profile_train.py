@@ -48,6 +48,7 @@ PARTS = (
     ("optimizer step", ("Optimizer.profile_hook_step.<locals>.wrapper optimizer.py",), None),
     ("loss backward (autograd)", ("Tensor.backward _tensor.py",), None),
     ("loss forward and clipping (GradientStep)", ("GradientStep.__call__ update.py",), None),
+    ("the fused step: loss, gradients, clip, Adam (FusedStep)", ("FusedStep.__call__ fused_step.py",), None),
     ("target update", ("ForeachSoftUpdate.step", "ForeachHardUpdate.step"), None),
     ("metrics, logging", ("OffPolicyTrainer._periodic_metrics", "OffPolicyTrainer._log"), None),
 )

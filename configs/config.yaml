@@ -16,7 +16,7 @@ resume: false            # continue from the newest checkpoint in the run folder
 progress: true           # tqdm progress bar
 
 compile:                   # TorchRL's sota-implementations keys and default (trainers/update.py)
-  compile: false           # true: torch.compile the learner's loss and backward (the MuJoCo presets;
+  compile: false           # true: torch.compile the learner's step, Adam included (the MuJoCo presets;
                            # the first steps compile, seconds to a minute on a CPU: docs/training.md)
   compile_mode: null       # torch.compile's mode (null: its default)
 

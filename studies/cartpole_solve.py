@@ -7,6 +7,11 @@ whether it solved, the final greedy return and the mean per-call timings the tra
 results file is not redone. Writes ``results/cartpole_solve/cartpole_solve.json``.
 
     python studies/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
+    python studies/cartpole_solve.py --replays impper --overrides compile.compile=true \\
+        --out results/cartpole_solve/cartpole_solve_compiled.json --runs-dir runs/cartpole_solve_compiled
+
+A run records its ``overrides``; the file's runs are those of one set of overrides (one ``--out``
+per set).
 """
 
 from __future__ import annotations
@@ -24,9 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TIMINGS = ("sample", "priority_update", "learner", "sum_model", "collect")
 
 
-def one_run(replay: str, seed: int, runs_dir: Path) -> dict:
+def one_run(replay: str, seed: int, runs_dir: Path, overrides: list[str]) -> dict:
     run_dir = runs_dir / f"{replay}_s{seed}"
-    proc, seconds = train_in_subprocess([f"replay={replay}", f"seed={seed}", "progress=false"], run_dir)
+    proc, seconds = train_in_subprocess(
+        [f"replay={replay}", f"seed={seed}", "progress=false", *overrides], run_dir
+    )
     if proc.returncode:
         raise RuntimeError(f"{' '.join(proc.args)} failed:\n{proc.stderr[-3000:]}")
     scalars = read_scalars(run_dir)
@@ -34,6 +41,7 @@ def one_run(replay: str, seed: int, runs_dir: Path) -> dict:
     return {
         "replay": replay,
         "seed": seed,
+        "overrides": overrides,
         "wall_seconds": seconds,
         "frames": int(frames[-1]),
         "solved": "solved:" in proc.stdout,
@@ -53,6 +61,9 @@ def main() -> None:
         "--out", type=Path, default=ROOT / "results" / "cartpole_solve" / "cartpole_solve.json"
     )
     parser.add_argument("--runs-dir", type=Path, default=ROOT / "runs" / "cartpole_solve")
+    parser.add_argument(
+        "--overrides", nargs="*", default=[], help="more impper-train overrides, e.g. compile.compile=true"
+    )
     args = parser.parse_args()
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
     done = {(r["replay"], r["seed"]) for r in results["runs"]}
@@ -63,7 +74,7 @@ def main() -> None:
         for replay in args.replays:
             if (replay, seed) in done:
                 continue
-            results["runs"].append(one_run(replay, seed, args.runs_dir))
+            results["runs"].append(one_run(replay, seed, args.runs_dir, args.overrides))
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps(results, indent=1))
             run = results["runs"][-1]

@@ -18,7 +18,7 @@ The data path, one module per step::
 
 from importlib.metadata import version as _version
 
-from torchrl_impper._console import quiet_torchrl_logger
+from torchrl_impper._console import quiet_known_noise, quiet_torchrl_logger
 from torchrl_impper.objectives import (
     ImpPERLoss,
     LossAdapter,
@@ -56,6 +56,7 @@ __version__ = _version("torchrl-impper")
 
 # TorchRL's INFO lines only where asked (RL_LOGGING_LEVEL), its colour codes only on a terminal
 quiet_torchrl_logger()
+quiet_known_noise()  # two third-party lines a compiled run printed, by name (_console.py)
 
 __all__ = [
     "REPLAY_SCHEMES",

@@ -13,6 +13,10 @@ imported, changes two things and nothing else:
   (https://no-color.org); elsewhere a line reads ``2026-12-21 00:12:22,419 [torchrl][INFO]
   Initialized ...``.
 
+Two third-party lines that every compiled run printed and that ask nothing of the user are
+dropped by name, nothing else (:func:`quiet_known_noise`, also at import; :data:`KNOWN_NOISE`
+lists them with their source).
+
 In a ``-m`` sweep the jobs of a parallel launcher (joblib) print into one terminal at once, so
 every line a job prints (:func:`labelled`, and its progress bar) starts with ``[job N]``, Hydra's
 ``hydra.job.num``, the number the sweep's own checks name a bad job by. A single run prints no
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+import warnings
 from collections.abc import Mapping
 
 import torchrl  # noqa: F401  (sets its logger up first)
@@ -58,6 +63,40 @@ def quiet_torchrl_logger(environ: Mapping[str, str] = os.environ) -> logging.Log
         if isinstance(handler, logging.StreamHandler) and not isinstance(formatter, PlainUnlessTerminal):
             handler.setFormatter(PlainUnlessTerminal(handler, formatter or logging.Formatter()))
     return logger
+
+
+# (where it comes from, the start of its text, why it is noise)
+KNOWN_NOISE = (
+    (
+        "FutureWarning from torch's config module, when tensordict reads the flag",
+        "torch._dynamo.config.inline_inbuilt_nn_modules is deprecated",
+        "tensordict 0.14.3 reads a flag torch 2.14 keeps only to warn about (it is always True)",
+    ),
+    (
+        "the torch.utils.cpp_extension logger, when Inductor imports it",
+        "No CUDA runtime is found",
+        "a CPU run on a machine with CUDA_HOME: nothing of CUDA is used",
+    ),
+)
+CPP_EXTENSION_LOGGER = "torch.utils.cpp_extension"
+
+
+class _DropStartingWith(logging.Filter):
+    def __init__(self, start: str) -> None:
+        super().__init__()
+        self.start = start
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith(self.start)
+
+
+def quiet_known_noise() -> None:
+    """Drops the lines of :data:`KNOWN_NOISE`, each by its own text and source. Idempotent."""
+    (_, deprecated, _), (_, no_cuda, _) = KNOWN_NOISE
+    warnings.filterwarnings("ignore", message=deprecated.replace(".", r"\."), category=FutureWarning)
+    logger = logging.getLogger(CPP_EXTENSION_LOGGER)
+    if not any(isinstance(f, _DropStartingWith) for f in logger.filters):
+        logger.addFilter(_DropStartingWith(no_cuda))
 
 
 def set_job_label(num: int | None) -> None:

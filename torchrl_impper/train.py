@@ -135,7 +135,7 @@ def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
     if result["status"] == "stopped":  # its line named the checkpoint; the exit code, the signal
         sys.exit(128 + int(result["signal"]))
     if result["status"] == "done" and not result.get("finished_before"):  # a stop has its own line
-        report(run_dir, end_line(result))
+        report(run_dir, f"{end_line(result)}; run folder {run_dir}")
     return result["eval_return"]
 
 

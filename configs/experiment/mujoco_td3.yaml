@@ -19,4 +19,4 @@ eval:
   max_steps: 1_000
   stop_return: null
 compile:
-  compile: true             # the learner's loss and backward through torch.compile (docs/training.md)
+  compile: true             # the learner's loss and backward through torch.compile (TD3's Adams stay eager) (docs/training.md)

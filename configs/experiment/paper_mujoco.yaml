@@ -41,4 +41,4 @@ logger:
 checkpoint:
   every_frames: 100_000
 compile:
-  compile: true             # not in the paper: the learner's loss and backward through torch.compile (docs/training.md)
+  compile: true             # not in the paper: the learner's step through torch.compile (docs/training.md)

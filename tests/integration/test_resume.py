@@ -342,6 +342,8 @@ def test_a_compiled_run_resumes_exactly(tmp_path):
     resumed = train_in_process(interrupted, "compile.compile=true", "resume=true")
     assert resumed.update.compiled and resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)
+    said = (straight / "train.log").read_text()  # the compile's cost, said and kept out of the rate
+    assert "compiled the learner's step in" in said and "seconds spent compiling are left out" in said
 
 
 @pytest.mark.slow

@@ -53,9 +53,13 @@ def one_line_error(proc: subprocess.CompletedProcess) -> str:
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory) -> tuple[Path, str]:
     run_dir = tmp_path_factory.mktemp("finished") / "run"
-    proc = cli(*FINISHED, f"hydra.run.dir={run_dir}")
+    proc = cli(*FINISHED, f"hydra.run.dir={run_dir}", "progress=true")
     assert proc.returncode == 0, proc.stderr[-2000:]
+    BARS[run_dir] = [line for line in proc.stderr.splitlines() if "frames" in line and "eval_return" in line]
     return run_dir, proc.stdout
+
+
+BARS: dict[Path, list[str]] = {}  # the finished run's progress-bar lines (its stderr)
 
 
 @pytest.mark.slow
@@ -64,8 +68,10 @@ def test_the_end_of_the_budget_is_evaluated_and_the_end_line_says_done(finished)
     evaluations = scalars(run_dir)["eval/return"]
     assert [frame for frame, _ in evaluations] == [200, 300]  # the cadence's, then the budget's end
     assert [frame for frame, _ in scalars(run_dir)["time/train_seconds"]] == [200, 300]
-    last = f"done: 300 frames, greedy return {evaluations[-1][1]:.1f}"
+    last = f"done: 300 frames, greedy return {evaluations[-1][1]:.1f}; run folder {run_dir}"
     assert out.strip().splitlines()[-1] == last
+    # the bar's last line shows that same return (the budget's end is evaluated after the loop)
+    assert f"eval_return={evaluations[-1][1]:.3g}" in BARS[run_dir][-1].replace(" ", ""), BARS[run_dir]
     assert (run_dir / "train.log").read_text().splitlines()[-1] == last
     marker = json.loads((run_dir / "finished.json").read_text())
     assert marker == {
@@ -95,7 +101,7 @@ def test_resuming_a_finished_run_prints_its_result_and_changes_nothing(finished)
     before = snapshot(run_dir)
     proc = cli(f"hydra.run.dir={run_dir}", "resume=true")
     assert proc.returncode == 0, proc.stderr[-2000:]
-    result = out.strip().splitlines()[-1]
+    result = out.strip().splitlines()[-1].split("; run folder ")[0]
     assert proc.stdout.strip() == (
         f"resume: {run_dir} is finished ({result}); nothing to continue, nothing changed: start a new run "
         "in another folder"

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 import torchrl_impper  # noqa: F401  (quiets TorchRL's logger)
-from torchrl_impper._console import PlainUnlessTerminal, quiet_torchrl_logger
+from torchrl_impper._console import KNOWN_NOISE, PlainUnlessTerminal, quiet_torchrl_logger
 
 WRITE_AND_WARN = (
     "import torch, torchrl_impper, logging; from torchrl.data import LazyTensorStorage; "
@@ -64,3 +64,29 @@ def test_quieting_twice_wraps_once():
     formatters = [h.formatter for h in logger.handlers]
     assert [h.formatter for h in quiet_torchrl_logger().handlers] == formatters
     assert not any(isinstance(f.coloured, PlainUnlessTerminal) for f in formatters)
+
+
+# Inductor imports cpp_extension (its logger warns); tensordict reads the deprecated flag as here
+NOISY = (
+    "import torch; torch.compile(lambda x: x * 2)(torch.ones(2)); "
+    "torch._dynamo.config.inline_inbuilt_nn_modules"
+)
+
+
+def noise(first: str) -> str:
+    env = {**os.environ, "CUDA_HOME": "/usr/local"}  # the message needs a CUDA_HOME and no CUDA
+    proc = subprocess.run([sys.executable, "-c", first + NOISY], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stderr
+
+
+@pytest.mark.slow
+def test_the_known_third_party_noise_is_dropped_by_name_only():
+    """Without the package both lines print (so the test can fail); with it neither does, and
+    another FutureWarning still prints."""
+    (_, deprecated, _), (_, no_cuda, _) = KNOWN_NOISE
+    bare = noise("")
+    assert deprecated in bare and no_cuda in bare
+    quiet = noise("import torchrl_impper, warnings; warnings.warn('other', FutureWarning); ")
+    assert deprecated not in quiet and no_cuda not in quiet
+    assert "FutureWarning: other" in quiet

@@ -14,7 +14,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_impper import FusedStep, ImpPERLoss
-from torchrl_impper.trainers.fused_step import adam_update, clip_to_total_norm
+from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm
 
 B, OBS, ACTIONS = 8, 3, 2
 
@@ -199,3 +199,14 @@ def test_a_tensor_without_gradient_in_a_group_is_left_as_adam_leaves_it():
     step(batch(0))
     assert bound.tolist() == [1.0] and bound not in optimizer.state
     assert float(optimizer.state[params[0]]["step"]) == 1
+
+
+def test_the_compile_clock_counts_the_calls_that_compiled_only():
+    clock = CompileClock()
+    double = torch.compile(lambda x: x * 2.0)
+    clock(double, torch.ones(3))
+    compiled = clock.seconds
+    assert compiled > 0
+    clock(double, torch.ones(3))  # cached: not counted
+    clock(torch.add, torch.ones(3), 1.0)  # eager: not counted
+    assert clock.seconds == compiled

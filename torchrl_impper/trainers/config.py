@@ -190,8 +190,9 @@ class CheckpointConfig:
 
 @dataclass
 class CompileConfig:
-    """TorchRL's ``sota-implementations`` keys: ``compile.compile`` runs the learner's loss and
-    backward through ``torch.compile`` (:mod:`~torchrl_impper.trainers.update`)."""
+    """TorchRL's ``sota-implementations`` keys: ``compile.compile`` runs the learner's step
+    through ``torch.compile``, as one graph where the optimiser is one Adam
+    (:mod:`~torchrl_impper.trainers.update`)."""
 
     compile: bool = MISSING
     compile_mode: str | None = MISSING  # torch.compile's mode: null (its default), max-autotune, ...

@@ -37,6 +37,7 @@ delayed actor step (two optimisers on a counter) is not an Adam over one set of 
 
 from __future__ import annotations
 
+import time
 import types
 from collections.abc import Callable, Sequence
 from typing import Any, cast
@@ -45,6 +46,7 @@ import torch
 import torch._dynamo
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
+from torch._dynamo.utils import counters
 
 from torchrl_impper.objectives import ImpPERLoss
 
@@ -62,7 +64,7 @@ def clip_to_total_norm(
     """
     norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
     scale = (max_norm / (norm + CLIP_EPS)).clamp(max=1.0)
-    return torch._foreach_mul(list(grads), scale), norm
+    return list(torch._foreach_mul(list(grads), scale)), norm
 
 
 def adam_update(
@@ -132,10 +134,29 @@ def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
     return optimizer.param_groups
 
 
-def _own_code(function: types.FunctionType) -> types.FunctionType:
+class CompileClock:
+    """Wall seconds of the calls during which ``torch.compile`` traced and compiled (the first
+    call of each graph, and any recompile), so that a rate measured over a run can leave them out
+    and the run can say what compiling cost. A call compiled when dynamo's count of the graphs it
+    made moved (``counters["stats"]["unique_graphs"]``; a graph read back from Inductor's disk
+    cache is traced again and counts too)."""
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+
+    def __call__(self, fn: Callable[..., Any], *args: Any) -> Any:
+        graphs, start = counters["stats"]["unique_graphs"], time.perf_counter()
+        out = fn(*args)
+        if counters["stats"]["unique_graphs"] != graphs:
+            self.seconds += time.perf_counter() - start
+        return out
+
+
+def _own_code(function: Callable[..., Any]) -> types.FunctionType:
     """``function`` with a code object of its own. Dynamo keeps compiled graphs per code object
     and checks a call against each entry in turn: steps sharing one would look through each
     other's guards on every call and, past dynamo's recompile limit (eight), stop compiling."""
+    assert isinstance(function, types.FunctionType)
     return types.FunctionType(
         function.__code__.replace(), function.__globals__, function.__name__, function.__defaults__
     )
@@ -210,6 +231,7 @@ class FusedStep:
         self._keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
         step = types.MethodType(_own_code(FusedStep._step), self)
         self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
+        self.compile_clock = CompileClock()
 
     def _step(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """The traced function: the loss's outputs (detached) and the fresh |td|."""
@@ -249,7 +271,7 @@ class FusedStep:
         config = torch._dynamo.config
         before, config.trace_autograd_ops = config.trace_autograd_ops, True
         try:
-            out, abs_td = self._fn(batch.batch_size[0], *leaves)
+            out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
         finally:
             config.trace_autograd_ops = before
         batch.set(self.loss.priority_key, abs_td)

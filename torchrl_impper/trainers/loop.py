@@ -340,19 +340,18 @@ class OffPolicyTrainer:
             for data in batches:
                 timeit.mark_end("collect")
                 logs = self._iteration(data)
+                self._report_compile()
                 if "eval/return" in logs:
                     evaluated_at = self.counters.frames
                 self._estimate()
-                bar.update(self.counters.frames - bar.n)
-                if (self.last_train_return, self.last_eval_return) != shown:  # formatting costs
-                    shown = (self.last_train_return, self.last_eval_return)
-                    bar.set_postfix(train_return=shown[0], eval_return=shown[1], refresh=False)
+                shown = self._show(bar, shown)
                 ending = self._ending(logs)
                 if ending is not None:
                     return ending
                 timeit.mark_start("collect")
             if evaluated_at != self.counters.frames:  # the budget is spent: its end is evaluated
                 self._log(self._evaluation())
+                self._show(bar, shown)  # the bar's last line shows the return the end line gives
             return self._budget_end()
         except CollectorWorkerError as err:  # the learner's state is intact: save it
             self._failure(err)
@@ -365,6 +364,15 @@ class OffPolicyTrainer:
         finally:
             bar.close()
             self.collector.shutdown()
+
+    def _show(self, bar: tqdm.tqdm, shown: tuple[float, float] | None) -> tuple[float, float]:
+        """Moves the bar to the frame count and, when they changed (formatting costs), shows the
+        last training and greedy returns; returns what it shows."""
+        bar.update(self.counters.frames - bar.n)
+        returns = (self.last_train_return, self.last_eval_return)
+        if returns != shown:
+            bar.set_postfix(train_return=returns[0], eval_return=returns[1], refresh=False)
+        return returns
 
     def _held_work(self) -> tuple[dict[str, Any] | None, int | None]:
         """What a stop left undone at the checkpoint's frame, run first on resume as the run would
@@ -439,8 +447,9 @@ class OffPolicyTrainer:
         frame before it."""
         c = self.cadence
         since = self.counters.frames - (c.frames_per_batch if self.counters.pending_updates else 0)
-        self._rate_from: tuple[int, int, float] | None = None  # gradient steps, frames, clock
+        self._rate_from: tuple[int, int, float, float] | None = None  # steps, frames, clock, compiling
         self._estimated = False
+        self._compile_said = self.update.compile_clock.seconds
         self._next = {
             name: _next_multiple(since, every)
             for name, every in (
@@ -520,22 +529,33 @@ class OffPolicyTrainer:
         counters = self.counters
         if self._estimated or counters.updates == 0:
             return
-        now = time.perf_counter()
+        now, compiling = time.perf_counter(), self.update.compile_clock.seconds
         if self._rate_from is None:
-            self._rate_from = (counters.updates, counters.frames, now)
+            self._rate_from = (counters.updates, counters.frames, now, compiling)
             return
-        updates, frames, since = self._rate_from
+        updates, frames, since, compiled = self._rate_from
         batches = (counters.updates - updates) // self.cfg.collector.updates_per_batch
         if batches < ESTIMATE_AFTER[0] and now - since < ESTIMATE_AFTER[1]:
             return
-        rate = (counters.frames - frames) / (now - since)
+        rate = (counters.frames - frames) / max(now - since - (compiling - compiled), 1e-9)
         left = self.cfg.collector.total_frames - counters.frames
         self.say(
             f"estimate: {rate:,.0f} frames/s over {batches} learning batches, so about "
             f"{duration(left / rate)} for the remaining {left:,} frames (a rough estimate: evaluations "
-            "ahead and a changing machine load are not in it)"
+            "ahead and a changing machine load are not in it, and the seconds spent compiling are "
+            "left out of the rate)"
         )
         self._estimated = True
+
+    def _report_compile(self) -> None:
+        """Says how long the learner's step took to trace and compile, once per compile."""
+        seconds = self.update.compile_clock.seconds
+        if seconds > self._compile_said:
+            self.say(
+                f"compiled the learner's step in {seconds - self._compile_said:.1f} s (torch.compile: "
+                "once per graph; compile.compile=false runs eager)"
+            )
+            self._compile_said = seconds
 
     def _due(self, name: str, every: int) -> bool:
         if self.counters.frames < self._next[name]:
@@ -552,7 +572,7 @@ class OffPolicyTrainer:
             self._save()
             return (
                 f"solved: greedy return {logs['eval/return']:.1f} >= {threshold} "
-                f"at {self.counters.frames} frames"
+                f"at {self.counters.frames} frames; run folder {self.run_dir}"
             )
         return None
 

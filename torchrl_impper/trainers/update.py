@@ -1,4 +1,4 @@
-"""One gradient step of the learner, eager or through ``torch.compile``.
+"""One gradient step of the learner: eager, compiled in pieces, or fused into one graph.
 
 ::
 
@@ -7,15 +7,17 @@
     clip_grad_norm_(params, grad_clip)
     optimizer.step(); optimizer.zero_grad(set_to_none=True)
 
-With ``compile.compile=true`` the first three lines run through ``torch.compile`` (TorchRL's
-losses are written for it; TorchRL's ``sota-implementations`` compile their update under the
-same ``compile.compile`` / ``compile.compile_mode`` keys): the loss's forward and its backward
-become Inductor kernels. The optimiser stays eager, in PyTorch's fused Adam kernel
-(:func:`~torchrl_impper.trainers.agent.adam`): TD3's delayed actor step is Python control flow
-on a counter, which a graph would recompile for. Sampling, the priority write, the schedule and
-the target update stay outside too: they read and write the sum-trees and counters. Dynamo keeps
-one graph per value of ``loss.report_diagnostics`` (the step before a log computes the
-diagnostics).
+:func:`learner_step` picks the trainers' step. With ``compile.compile=true`` and one Adam over
+every trained parameter (DQN, DDPG, SAC) it is :class:`~.fused_step.FusedStep`: the four lines
+as one ``torch.compile`` graph, Adam included. Otherwise it is :class:`GradientStep`: with
+``compile.compile=true`` (TD3) the first three lines run through ``torch.compile`` and the
+optimiser stays eager, in PyTorch's fused Adam kernel (:func:`~torchrl_impper.trainers.agent.adam`):
+TD3's delayed actor step is Python control flow on a counter, which a graph would recompile for;
+with ``compile.compile=false`` all of it is eager. TorchRL's ``sota-implementations`` compile
+their update under the same ``compile.compile`` / ``compile.compile_mode`` keys. Sampling, the
+priority write, the schedule and the target update stay outside: they read and write the
+sum-trees and counters. Dynamo keeps one graph per value of ``loss.report_diagnostics`` (the
+step before a log computes the diagnostics).
 
 What compiling changes: the same arithmetic in fused kernels, so values differ from the eager
 step's by float rounding (within ``rtol=1e-5`` after six steps,
@@ -35,7 +37,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_impper.trainers.agent import Agent
-from torchrl_impper.trainers.fused_step import FusedStep
+from torchrl_impper.trainers.fused_step import CompileClock, FusedStep
 
 
 class GradientStep:
@@ -52,6 +54,7 @@ class GradientStep:
         self.params = list(agent.loss.parameters())
         self.compiled = compile
         self._backward = torch.compile(self.backward, mode=mode) if compile else self.backward
+        self.compile_clock = CompileClock()
 
     def backward(self, batch: TensorDictBase) -> Any:
         """The loss on ``batch``, its gradients, clipped to ``grad_clip``; returns the output."""
@@ -61,7 +64,7 @@ class GradientStep:
         return out
 
     def __call__(self, batch: TensorDictBase) -> Any:
-        out = self._backward(batch)
+        out = self.compile_clock(self._backward, batch)
         self.agent.optimizer.step()
         self.agent.optimizer.zero_grad(set_to_none=True)
         return out
