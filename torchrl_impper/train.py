@@ -22,6 +22,7 @@ error raised while training prints its full traceback, which also goes to
 
 from __future__ import annotations
 
+import difflib
 import os
 import shutil
 import sys
@@ -37,10 +38,10 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.conf import HydraConf
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
-from hydra.errors import HydraException
+from hydra.errors import HydraException, MissingConfigException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
-from omegaconf.errors import OmegaConfBaseException
+from omegaconf.errors import ConfigAttributeError, OmegaConfBaseException
 
 from torchrl_impper._console import labelled, set_job_label
 from torchrl_impper.config_nodes import CONFIG_DIR
@@ -193,17 +194,45 @@ def _first_line(err: BaseException) -> str:
     return str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
 
 
+def composition_error(err: BaseException) -> str:
+    """Hydra's error for a command line that does not compose, as one line with what to type:
+
+    * an option no config group has (``replay=perr``): the group's options, and the nearest;
+    * a key the config does not have (``collector.total_frame=3000``): the nearest key of its
+      section in the default config (Hydra's own advice, ``+key=value``, adds a key nothing reads);
+    * a value of the wrong type (``seed=abc``, ``seed=``): the key and OmegaConf's reason.
+
+    Read from the errors' fields (the missing file and its options; the OmegaConf cause's
+    ``full_key``), not from their text; any other error gives its first line."""
+    if isinstance(err, MissingConfigException) and err.options and err.missing_cfg_file:
+        group, _, value = err.missing_cfg_file.rpartition("/")
+        near = difflib.get_close_matches(value, err.options, n=1)
+        hint = f"; did you mean {group}={near[0]}?" if near else ""
+        return f"{group}={value} is not an option of {group} (one of: {', '.join(err.options)}){hint}"
+    cause = err.__cause__
+    if isinstance(cause, ConfigAttributeError) and cause.full_key:
+        section, _, key = str(cause.full_key).rpartition(".")
+        node = compose_job([])
+        names = list(OmegaConf.select(node, section) or {}) if section else list(node)
+        near = difflib.get_close_matches(key, names, n=1)
+        hint = f"did you mean {section + '.' if section else ''}{near[0]}?" if near else "drop it"
+        return f"{cause.full_key} is not a key of the config: {hint}"
+    if isinstance(cause, OmegaConfBaseException) and getattr(cause, "full_key", None):
+        return f"{cause.full_key}: {_first_line(cause)}"
+    return _first_line(err)
+
+
 def checked_arguments(argv: list[str]) -> tuple[list[str], bool]:
     """The command line Hydra runs for one run's ``argv``, checked before Hydra makes the run
     folder, and whether its config was validated: the composed config is validated, and
     ``resume=true`` gets the run's own overrides
     (:func:`~torchrl_impper.trainers.resume.resume_arguments`; the job validates the run's own
-    config). Raises ``ValueError`` (one line). A command line that does not compose goes to
-    Hydra as it is, for Hydra's own message."""
+    config). Raises ``ValueError`` (one line; :func:`composition_error` for a command line that
+    does not compose)."""
     try:
         cfg = compose_job(argv)
-    except (HydraException, OmegaConfBaseException):
-        return argv, False
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ValueError(composition_error(err)) from None
     if cfg.resume:
         return resume_arguments(argv, compose_job), False
     run_dir = _named_run_dir(argv)
@@ -235,7 +264,7 @@ def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
             [cast(str, o.input_line) for o in parsed if not o.is_sweep_override()], with_hydra=True
         )
     except (HydraException, OmegaConfBaseException) as err:
-        raise ValueError(_first_line(err)) from None
+        raise ValueError(composition_error(err)) from None
     if shared.hydra.sweeper._target_ != f"{BasicSweeper.__module__}.{BasicSweeper.__name__}":
         return None
     params = [f"{key}={value}" for key, value in (shared.hydra.sweeper.get("params") or {}).items()]
@@ -274,9 +303,9 @@ def checked_sweep(argv: Sequence[str]) -> bool:
             if problem:
                 raise ValueError(problem)
         except (HydraException, OmegaConfBaseException, ValueError) as err:
+            reason = _first_line(err) if isinstance(err, ValueError) else composition_error(err)
             raise ValueError(
-                f"sweep job {num} of {len(jobs)} ({label}): {_first_line(err).rstrip('.')}; "
-                "no job was started"
+                f"sweep job {num} of {len(jobs)} ({label}): {reason.rstrip('.')}; no job was started"
             ) from None
     return True
 

@@ -30,7 +30,9 @@ from torchrl_impper.trainers.config import validate
         ),
         (
             ["replay=uniform,perr"],
-            "sweep job 1 of 2 (replay=perr): In 'config': Could not find 'replay/perr'; no job was started",
+            "sweep job 1 of 2 (replay=perr): replay=perr is not an option of replay (one of: base, impper, "
+            "impper_rank, impper_sn, laber, oracle, oracle_rank, per, per_rank, uniform); did you mean "
+            "replay=per?; no job was started",
         ),
         (
             ["seed=0,1", "collector.total_frames=400,100"],

@@ -8,7 +8,7 @@ from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
-from torchrl_impper.train import compose_job
+from torchrl_impper.train import checked_arguments, compose_job
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
 GROUPS = {
@@ -298,3 +298,37 @@ def test_algo_fused_adam_reaches_every_optimiser(algo, env, fused):
     assert len(groups) == {"dqn": 1, "ddpg": 2, "td3": 2, "sac": 3}[algo]
     assert [bool(group["fused"]) for group in groups] == [fused] * len(groups)
     assert all(isinstance(optimiser, torch.optim.Adam) for optimiser in optimisers)
+
+
+@pytest.mark.parametrize(
+    ("argument", "line"),
+    [
+        (
+            "replay=perr",
+            r"^replay=perr is not an option of replay \(one of: .*uniform\); did you mean replay=per\?$",
+        ),
+        (
+            "algo=dqnn",
+            r"^algo=dqnn is not an option of algo \(one of: ddpg, dqn, sac, td3\); did you mean algo=dqn\?$",
+        ),
+        (
+            "env=does_not_exist",
+            r"^env=does_not_exist is not an option of env \(one of: acrobot, .*walker2d\)$",
+        ),
+        (
+            "collector.total_frame=3000",
+            r"^collector.total_frame is not a key of the config: did you mean "
+            r"collector.total_frames\?$",
+        ),
+        ("seed=", r"^seed: Value '' of type 'str' could not be converted to Integer$"),
+        (
+            "eval.episodes=1.5",
+            r"^eval.episodes: Value '1.5' of type 'float' could not be converted to Integer$",
+        ),
+    ],
+)
+def test_hydras_composition_errors_are_one_line_with_what_to_type(argument, line):
+    """Hydra printed these as blocks (25 options and the search path; a 6-line conversion
+    error) or advised ``+key=value``, which adds a key nothing reads (issue #46)."""
+    with pytest.raises(ValueError, match=line):
+        checked_arguments([argument])
