@@ -1,4 +1,4 @@
-"""``studies/plot.py`` and the data-utilization summary on a user's own (tiny) Hydra sweep."""
+"""``impper-report`` and the data-utilization summary on a user's own (tiny) Hydra sweep."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import importlib.util
 import itertools
 import json
 import math
+import shutil
 import subprocess
 import sys
 from collections import Counter
@@ -29,18 +30,36 @@ def sweep(tmp_path_factory) -> Path:
     return folder
 
 
+def report(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """``impper-report`` as a user runs it (the installed command)."""
+    command = shutil.which("impper-report")
+    assert command, "impper-report is not installed: pip install -e .[dev]"
+    return subprocess.run([command, *args], capture_output=True, text=True, timeout=timeout)
+
+
 @pytest.mark.slow
-def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_path):
+def test_report_prints_one_row_per_scheme_with_the_iqm_of_the_runs(sweep):
+    proc = report(str(sweep), "--reps", "50")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[0].startswith("| task | scheme | runs | last frame | final eval/return")
+    rows = {line.split(" | ")[1]: line for line in lines[2:]}
+    assert sorted(rows) == ["impper", "per"]
+    for scheme, members in group_runs(find_runs(sweep), "replay.name").items():
+        finals = sorted(run.curve("eval/return")[1][-1] for run in members)  # two runs: IQM = mean
+        cells = rows[scheme[0]].strip("| ").split(" | ")
+        assert cells[2:4] == ["2", "400"]
+        assert float(cells[4].split(" [")[0]) == pytest.approx(sum(finals) / 2, rel=1e-3)
+        low, high = map(float, cells[4].split(" [")[1].rstrip("]").split(", "))
+        assert finals[0] - 1e-9 <= low <= high <= finals[1] + 1e-9
+
+
+@pytest.mark.slow
+def test_report_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_path):
     out = tmp_path / "figures" / "curves.png"
-    proc = subprocess.run(
-        [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--out", str(out), "--reps", "50"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = report(str(sweep), "--plot", str(out), "--reps", "50")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert out.stat().st_size > 10_000  # a real PNG with drawn content
-    assert proc.stdout.count("runs, last IQM") == 2 and proc.stdout.count("at frame 400") == 2
     panels = json.loads(out.with_suffix(".json").read_text())["panels"]
     assert list(panels) == ["CartPole-v1"]
     groups = panels["CartPole-v1"]
@@ -51,27 +70,39 @@ def test_plot_script_draws_one_band_per_group_from_a_sweep_folder(sweep, tmp_pat
         assert all(lo <= mid <= hi for lo, mid, hi in bands)
 
 
+def test_a_curve_of_one_point_is_drawn_as_a_marker():
+    """A short budget logs one evaluation: a line of one point is invisible (issue #46)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from torchrl_impper.analysis.plotting import plot_iqm_curves
+
+    fig, ax = plt.subplots()
+    plot_iqm_curves(ax, {"per": (np.array([400]), np.array([[10.0], [12.0], [14.0]]))}, reps=20)
+    markers = [line for line in ax.get_lines() if line.get_marker() == "o"]
+    assert len(markers) == 1 and list(markers[0].get_xdata()) == [400]
+    plt.close(fig)
+
+
 @pytest.mark.slow
-def test_plot_script_marks_reference_values_and_names_a_bad_one(sweep, tmp_path):
+def test_report_marks_reference_values_and_names_a_bad_one(sweep, tmp_path):
     out = tmp_path / "curves.png"
-    command = [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--out", str(out), "--reps", "20"]
-    proc = subprocess.run([*command, "--reference", "CartPole-v1:per=475"], capture_output=True, text=True)
+    args = (str(sweep), "--plot", str(out), "--reps", "20")
+    proc = report(*args, "--reference", "CartPole-v1:per=475")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert json.loads(out.with_suffix(".json").read_text())["references"] == [["CartPole-v1", "per", 475.0]]
-    proc = subprocess.run([*command, "--reference", "CartPole-v1:oracle=1"], capture_output=True, text=True)
+    proc = report(*args, "--reference", "CartPole-v1:oracle=1")
     assert proc.returncode != 0 and "CartPole-v1:oracle" in proc.stderr
 
 
 @pytest.mark.slow
-def test_plot_script_names_a_missing_metric(sweep):
-    proc = subprocess.run(
-        [sys.executable, str(STUDIES / "plot.py"), str(sweep), "--metric", "eval/nope"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+def test_report_names_a_missing_metric(sweep):
+    proc = report(str(sweep), "--metric", "eval/nope")
     assert proc.returncode != 0
     assert "eval/nope" in proc.stderr and "eval/return" in proc.stderr
+    assert proc.stderr.count("\n") == 1  # one line
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,5 @@
-"""Reading run folders and aggregating results: the tools behind ``studies/`` and plots."""
+"""Reading run folders and aggregating results: the tools behind ``studies/`` and
+``impper-report`` (:mod:`.report`)."""
 
 from torchrl_impper.analysis.machine import environment, rss_bytes
 
