@@ -16,8 +16,9 @@ resume: false            # continue from the newest checkpoint in the run folder
 progress: true           # tqdm progress bar
 
 compile:                   # TorchRL's sota-implementations keys and default (trainers/update.py)
-  compile: false           # true: torch.compile the learner's step, Adam included (the MuJoCo presets;
-                           # the first steps compile, seconds to a minute on a CPU: docs/training.md)
+  compile: true            # torch.compile the learner's step, Adam included (trainers/fused_step.py); the
+                           # first steps compile, about 25 s for CartPole on this CPU, said in one line:
+                           # docs/training.md. false: eager (debugging; the presets of short runs)
   compile_mode: null       # torch.compile's mode (null: its default)
 
 collector:

@@ -110,7 +110,15 @@ class Cell:
     ceiling: float | None = None
 
 
-_DQN = ("algo=dqn", "algo.eps_frames=5000", "eval.every_frames=2000", "eval.episodes=5")
+# eager: the study's DQN runs were made before compile.compile=true became the default, and a rerun
+# reproduces them only on the same arithmetic (small_ddpg, the DDPG cells' preset, is eager too)
+_DQN = (
+    "algo=dqn",
+    "algo.eps_frames=5000",
+    "eval.every_frames=2000",
+    "eval.episodes=5",
+    "compile.compile=false",
+)
 _DDPG = ("experiment=small_ddpg", "eval.every_frames=1000", "eval.episodes=5")
 # MountainCar: rl-baselines3-zoo's tuned DQN (batch 128, lr 4e-3, 256x256, target every 600, 20%
 # epsilon decay to 0.07, train every 16 frames), scaled to fit 2 cores: 1e5 frames (zoo: 1.2e5) and
@@ -119,6 +127,7 @@ _DDPG = ("experiment=small_ddpg", "eval.every_frames=1000", "eval.episodes=5")
 # (1 seed) stayed at -200, so frames were kept and the costly updates cut.
 _MOUNTAINCAR = (
     "algo=dqn",
+    "compile.compile=false",  # eager, as its runs were made (see _DQN)
     "env=mountaincar",
     "collector.frames_per_batch=16",
     "collector.updates_per_batch=2",

@@ -213,3 +213,21 @@ def unchecked_tensordict(tree: dict[str, Any], batch_size: torch.Size) -> Tensor
         },
         batch_size=batch_size,
     )
+
+
+def set_trace_autograd_ops(on: bool) -> bool:
+    """Sets dynamo's ``trace_autograd_ops`` (torch 2.14: with it, ``torch.autograd.grad`` inside a
+    compiled function is traced into its graph instead of breaking it; no public setting does
+    this) and returns the value it had. Read when a function is traced, not when it runs."""
+    config = torch._dynamo.config
+    before = config.trace_autograd_ops
+    config.trace_autograd_ops = on
+    return before
+
+
+def compiled_graph_count() -> int:
+    """How many graphs dynamo has made in this process (``counters["stats"]["unique_graphs"]``,
+    which ``torch._dynamo.utils`` keeps and no public function reports)."""
+    from torch._dynamo.utils import counters
+
+    return counters["stats"]["unique_graphs"]

@@ -31,3 +31,5 @@ collector:
 eval:
   stop_return: null
 progress: false
+compile:
+  compile: false              # a linear Q and runs of a few thousand updates: compiling would cost more than it saves

@@ -44,3 +44,5 @@ logger:
   every_frames: 1_000
 checkpoint:
   every_frames: 50_000
+compile:
+  compile: false            # the MinAtar CNN is not measured compiled here: compile.compile=true to try it

@@ -40,3 +40,5 @@ logger:
   every_frames: 10_000
 checkpoint:
   every_frames: 500_000
+compile:
+  compile: false            # the Nature CNN is not measured compiled here: compile.compile=true to try it

@@ -23,3 +23,6 @@ eval:
   episodes: 5
   max_steps: 1_000
   stop_return: null
+compile:
+  compile: false            # compiled, DDPG's 256x256 step was no faster on Walker2d (docs/benchmarks.md) and
+                            # these runs are short: the compile would not pay

@@ -144,12 +144,15 @@ def test_replay_base_is_not_a_scheme():
         ("replay.schedule.sweep_fraction=nan", r"replay.schedule: .*sweep_fraction=nan"),
         ("algo.gamma=1.5", "algo.gamma=1.5"),
         ("compile.compile_mode=fast", r"compile.compile_mode='fast' is not one of"),
-        ("compile.compile_mode=max-autotune", r"compile_mode=max-autotune is read only when compiling"),
+        (
+            "compile.compile=false compile.compile_mode=max-autotune",
+            r"compile_mode=max-autotune is read only when compiling",
+        ),
     ],
 )
 def test_bad_values_fail_validation(override, match):
     with pytest.raises(ValueError, match=match):
-        validate(compose_config(override))
+        validate(compose_config(*override.split(" ")))
 
 
 @pytest.mark.parametrize(

@@ -43,11 +43,10 @@ from collections.abc import Callable, Sequence
 from typing import Any, cast
 
 import torch
-import torch._dynamo
 from tensordict import TensorDict, TensorDictBase
 from tensordict.utils import NestedKey
-from torch._dynamo.utils import counters
 
+from torchrl_impper._torchrl_compat import compiled_graph_count, set_trace_autograd_ops
 from torchrl_impper.objectives import ImpPERLoss
 
 CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_'s offset of the total norm
@@ -64,7 +63,7 @@ def clip_to_total_norm(
     """
     norm = torch.linalg.vector_norm(torch.stack([torch.linalg.vector_norm(g) for g in grads]))
     scale = (max_norm / (norm + CLIP_EPS)).clamp(max=1.0)
-    return list(torch._foreach_mul(list(grads), scale)), norm
+    return [g * scale for g in grads], norm
 
 
 def adam_update(
@@ -90,16 +89,14 @@ def adam_update(
     >>> round(float(p[0]), 6), float(t[0])  # the first step moves by lr * sign(g)
     (0.9, 1.0)
     """
-    torch._foreach_add_(steps, 1.0)
+    for t in steps:
+        t.add_(1.0)
     step = steps[0].double()  # the bias corrections in float64, as torch.optim.Adam computes them
-    torch._foreach_lerp_(exp_avg, grads, 1.0 - beta1)
-    torch._foreach_mul_(exp_avg_sq, beta2)
-    torch._foreach_addcmul_(exp_avg_sq, grads, grads, 1.0 - beta2)
-    denom = torch._foreach_div(torch._foreach_sqrt(exp_avg_sq), torch.sqrt(1.0 - beta2**step))
-    torch._foreach_add_(denom, eps)
-    update = torch._foreach_div(exp_avg, denom)
-    torch._foreach_mul_(update, -lr / (1.0 - beta1**step))
-    torch._foreach_add_(params, update)
+    step_size, root_correction = lr / (1.0 - beta1**step), torch.sqrt(1.0 - beta2**step)
+    for p, g, m, v in zip(params, grads, exp_avg, exp_avg_sq, strict=True):  # one kernel compiled
+        m.lerp_(g, 1.0 - beta1)
+        v.mul_(beta2).addcmul_(g, g, value=1.0 - beta2)
+        p.sub_(step_size * m / (v.sqrt() / root_correction + eps))
 
 
 # torch.optim.Adam's options this step implements, at the values it implements them for
@@ -138,16 +135,16 @@ class CompileClock:
     """Wall seconds of the calls during which ``torch.compile`` traced and compiled (the first
     call of each graph, and any recompile), so that a rate measured over a run can leave them out
     and the run can say what compiling cost. A call compiled when dynamo's count of the graphs it
-    made moved (``counters["stats"]["unique_graphs"]``; a graph read back from Inductor's disk
-    cache is traced again and counts too)."""
+    made moved (:func:`~torchrl_impper._torchrl_compat.compiled_graph_count`; a graph read back
+    from Inductor's disk cache is traced again and counts too)."""
 
     def __init__(self) -> None:
         self.seconds = 0.0
 
     def __call__(self, fn: Callable[..., Any], *args: Any) -> Any:
-        graphs, start = counters["stats"]["unique_graphs"], time.perf_counter()
+        graphs, start = compiled_graph_count(), time.perf_counter()
         out = fn(*args)
-        if counters["stats"]["unique_graphs"] != graphs:
+        if compiled_graph_count() != graphs:
             self.seconds += time.perf_counter() - start
         return out
 
@@ -229,11 +226,13 @@ class FusedStep:
         # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
         self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
         self._keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
-        step = types.MethodType(_own_code(FusedStep._step), self)
+        step = types.MethodType(_own_code(FusedStep._whole_step), self)
         self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
         self.compile_clock = CompileClock()
 
-    def _step(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+    def _whole_step(
+        self, batch_size: int, *leaves: torch.Tensor
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """The traced function: the loss's outputs (detached) and the fresh |td|."""
         batch = TensorDict({}, batch_size=[batch_size])
         for key, leaf in zip(cast(tuple, self._keys), leaves, strict=True):
@@ -268,11 +267,10 @@ class FusedStep:
             held = set(batch.keys(True, True))
             self._keys = tuple(key for key in self.loss.in_keys if key in held)
         leaves = [batch.get(key) for key in self._keys]
-        config = torch._dynamo.config
-        before, config.trace_autograd_ops = config.trace_autograd_ops, True
+        before = set_trace_autograd_ops(True)
         try:
             out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
         finally:
-            config.trace_autograd_ops = before
+            set_trace_autograd_ops(before)
         batch.set(self.loss.priority_key, abs_td)
         return TensorDict(out, batch_size=[])
