@@ -1,6 +1,6 @@
 # @package _global_
 # The Blind Cliffwalk positive control (Schaul et al. 2016, section 3.1, Fig. 1; issue #12), as
-# studies/cliffwalk_study.py runs it: a linear Q on the one-hot state, learnt from a memory that
+# scripts/studies/cliffwalk_study.py runs it: a linear Q on the one-hot state, learnt from a memory that
 # holds every transition (envs.blind_cliffwalk_memory, filled once by the script; no collector
 # runs), Q-learning without a target network. The script sets env.n, algo.gamma = 1 - 1/n (the
 # paper's) and replay.capacity = 2^(n+1) - 2 (the memory's size).

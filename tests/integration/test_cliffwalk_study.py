@@ -1,4 +1,4 @@
-"""The Blind Cliffwalk study's summary (studies/cliffwalk_study.py) on hand-made runs: the rank
+"""The Blind Cliffwalk study's summary (scripts/studies/cliffwalk_study.py) on hand-made runs: the rank
 study's probabilities and verdict (docs/results.md section 9c), from the rule's definition."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-STUDIES = Path(__file__).resolve().parents[2] / "studies"
+STUDIES = Path(__file__).resolve().parents[2] / "scripts" / "studies"
 
 
 @pytest.fixture(scope="module")

@@ -112,11 +112,11 @@ def test_an_episode_needs_a_step():
 
 
 def peak_run(way: str, steps: int) -> dict:
-    """``benchmarks/eval_memory.py``'s run of one ``steps``-step evaluation episode ``way`` on the
+    """``scripts/benchmarks/eval_memory.py``'s run of one ``steps``-step evaluation episode ``way`` on the
     paper's Atari preset (Breakout), in a fresh process: its peak RSS (``peak_mb``), its return
     and, for ``rollout``, its steps."""
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "eval_memory.py"), "--one", way, str(steps)],
+        [sys.executable, str(ROOT / "scripts" / "benchmarks" / "eval_memory.py"), "--one", way, str(steps)],
         capture_output=True,
         text=True,
         timeout=300,

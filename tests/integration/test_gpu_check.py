@@ -1,4 +1,5 @@
-"""``benchmarks/gpu_check.sh``: fails fast without CUDA; its CPU dry run writes the whole results file."""
+"""``scripts/benchmarks/gpu_check.sh``: fails fast without CUDA; its CPU dry run writes the whole
+results file."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "gpu_check.sh"
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "benchmarks" / "gpu_check.sh"
 
 
 def gpu_check(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:

@@ -19,7 +19,7 @@ import pytest
 from tests.integration.helpers import cli
 from torchrl_impper.analysis.runs import find_runs, group_runs
 
-STUDIES = Path(__file__).resolve().parents[2] / "studies"
+STUDIES = Path(__file__).resolve().parents[2] / "scripts" / "studies"
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,7 @@ def study():
     return module
 
 
-RANK_RUNS = STUDIES.parent / "results" / "rank_study" / "runs" / "rank_cartpole"  # issue #36's runs
+RANK_RUNS = STUDIES.parents[1] / "results" / "rank_study" / "runs" / "rank_cartpole"  # issue #36's runs
 
 
 def test_the_study_report_groups_every_scheme_of_a_cell(study):

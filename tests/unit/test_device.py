@@ -1,7 +1,7 @@
 """The loss wrapper, the sampler's batches and the sweeps with the network on an accelerator.
 
 Runs on ``IMPPER_TEST_DEVICE`` (default ``cuda``) and is skipped where that device is absent, so
-the default CPU test run skips it; ``benchmarks/gpu_check.sh`` runs it on a GPU, and its CPU dry run
+the default CPU test run skips it; ``scripts/benchmarks/gpu_check.sh`` runs it on a GPU, and its CPU dry run
 (``--device cpu``, ``tests/integration/test_gpu_check.py``) runs it on the CPU. Every test
 compares the device's results with the same computation on the CPU: close, not equal (CUDA
 kernels round differently).

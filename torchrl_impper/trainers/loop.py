@@ -442,7 +442,7 @@ class OffPolicyTrainer:
     def start_cadence(self) -> None:
         """Sets the next log, evaluation and checkpoint frames from the counters and starts the
         clocks, as :meth:`train` does before its first batch (a script that feeds batches to
-        :meth:`_iteration` itself, such as ``benchmarks/bench_speed.py``, calls it first). A batch
+        :meth:`_iteration` itself, such as ``scripts/benchmarks/bench_speed.py``, calls it first). A batch
         a stop held (``counters.pending_updates``) has not yet run its cadence: it counts from the
         frame before it."""
         c = self.cadence

@@ -17,8 +17,8 @@ The results file keeps every run and is rewritten after each one, so the study r
 stopped: a (scheme, n, seed) already in it is not run again. The summary (bootstrap CIs) is
 written at the end; ``--seeds`` with no new work only rewrites it.
 
-    python studies/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
-    python studies/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
+    python scripts/studies/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
+    python scripts/studies/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
         --out results/rank_study/cliffwalk.json          # issue #36
 """
 
@@ -41,7 +41,7 @@ from torchrl_impper.envs import blind_cliffwalk_memory, blind_cliffwalk_q_star
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
 RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank")  # issue #36 (docs/results.md section 9)
 

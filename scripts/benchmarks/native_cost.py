@@ -9,7 +9,7 @@ hyperparameters (the Hydra config's, ``configs/``):
   default ``RoundRobinWriter``) and the bare ``DQNLoss`` reading ``priority_weight`` itself
   (``use_prioritized_weights=True``, ``reduction="mean"``);
 * ``per_wrapper``: the same buffer, the loss through ``ImpPERLoss(correction="per")`` (the ``per``
-  column of ``benchmarks/loop_cost.py``);
+  column of ``scripts/benchmarks/loop_cost.py``);
 * ``impper``: ``TensorDictReplayBuffer(LazyTensorStorage, ImpPERSampler, TimestampWriter)``,
   ``ImpPERLoss(DQNLoss)`` and ``ImpPERSchedule.step()`` every iteration.
 
@@ -35,22 +35,22 @@ from ``PrioritizedSampler``), of ``ImpPERLoss(DQNLoss)`` (an ``ImpPERSampler`` b
 inner loss with ``reduction="none"`` and a plain ``.mean()`` (what any wrapper pays at least), on
 one fixed batch each, in interleaved blocks.
 
-    python benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
-    python benchmarks/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
+    python scripts/benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --rounds 21 --updates 200 --loss
+    python scripts/benchmarks/native_cost.py --cases cartpole:32 --rounds 3 --updates 20 --out /tmp/smoke.json
 
 A task names its config overrides (``TASKS``); the agent is the trainers' own for its
 ``algo`` (``trainers/build.py:AGENTS``), so ``walker`` (``experiment=paper_mujoco``) times
 ``DDPGLoss`` the same three ways, its ``loss_actor`` and ``loss_value`` summed for backward (the
 wrapper's Imp-PER weights on the critic only, as the preset has them):
 
-    python benchmarks/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
+    python scripts/benchmarks/native_cost.py --cases walker:32 walker:256 --rounds 11 --updates 100 --loss \
         --loss-calls 150 --out results/native_cost/native_cost_ddpg.json
 
 ``--compile`` runs every candidate's forward + backward through ``torch.compile``, as the trainers'
 ``compile.compile=true`` does (compiled before the timed rounds), so the wrapper's overhead is taken
 against TorchRL's loss compiled the same way:
 
-    python benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
+    python scripts/benchmarks/native_cost.py --cases cartpole:32 cartpole:256 --loss --compile \
         --out results/native_cost/native_cost_compiled.json
 """
 
@@ -83,13 +83,13 @@ from torchrl_impper.envs import make_env
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CANDIDATES = ("native_per", "per_wrapper", "impper")
 NEVER = 10**15  # a refit period no measurement reaches
 TASKS = {
     "cartpole": [],
     "pong": ["env=pong"],
-    "walker": ["experiment=paper_mujoco", "env=walker2d", "compile.compile=false"],  # DDPG
+    "walker": ["experiment=paper_mujoco", "env=walker2d"],  # DDPG
 }
 
 
@@ -133,8 +133,9 @@ class Loop:
 
 
 def config(task: str, batch_size: int, device: str, extra: list[str]) -> Any:
-    overrides = [*TASKS[task], f"replay.batch_size={batch_size}", f"device={device}", *extra]
-    return compose_job(overrides)
+    # the trainers' own step eager, as for the committed results (--compile compiles the candidates)
+    overrides = [*TASKS[task], f"replay.batch_size={batch_size}", f"device={device}", "compile.compile=false"]
+    return compose_job([*overrides, *extra])
 
 
 def collect(cfg: Any, frames: int) -> list[TensorDictBase]:

@@ -13,7 +13,7 @@ interleaved rounds of back-to-back calls (``bench_sampler.py``'s ``interleave``)
 
 Usage::
 
-    python benchmarks/compile_call_cost.py --out results/bench_speed/compile_call_cost.json
+    python scripts/benchmarks/compile_call_cost.py --out results/bench_speed/compile_call_cost.json
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The MuJoCo pilots (issues #20, #34): the cost of one training step of each scheme on the paper's
 MuJoCo cells, to size a study (docs/results.md sections 7 and 8) before it runs.
 
-Each pilot run is the study cell's own command (``studies/data_utilization.py``, cells
+Each pilot run is the study cell's own command (``scripts/studies/data_utilization.py``, cells
 ``paper_*``, ``table8_*``) cut to ``init_random_frames + steps`` frames, with an evaluation (the
 cell's episodes) every ``steps / 2`` frames. From ``time/train_seconds`` (evaluations excluded):
 
@@ -15,11 +15,12 @@ The projected run is ``init_random_frames`` warm-up frames, the remaining frames
 1,000-step limit (Reacher's episodes end at 50), each step costed as a warm-up frame (an env step
 and a small actor forward). Runs go ``--jobs`` at a time, as the study will.
 
-    python studies/mujoco_pilot.py --jobs 2 --steps 2500 \
+    python scripts/studies/mujoco_pilot.py --jobs 2 --steps 2500 \
         --cells paper_walker2d paper_hopper paper_inverted_pendulum   # results/mujoco_study/mujoco_pilot.json
-    python studies/mujoco_pilot.py --jobs 2 --steps 4000 \
+    python scripts/studies/mujoco_pilot.py --jobs 2 --steps 4000 \
         --out results/table8/table8_pilot.json   # issue #34's
-    python studies/mujoco_pilot.py --jobs 2 --steps 4000 --cells table8_humanoid --replays uniform impper \
+    python scripts/studies/mujoco_pilot.py --jobs 2 --steps 4000 --cells table8_humanoid \
+        --replays uniform impper \
         --out results/table8/table8_pilot_humanoid.json     # what Humanoid would cost
 """
 
@@ -38,7 +39,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
 from torchrl_impper.train import compose_job
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EPISODE_LIMIT = {"Reacher-v5": 50}  # gymnasium's TimeLimit where it is below eval.max_steps
 
 

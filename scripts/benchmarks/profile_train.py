@@ -6,9 +6,10 @@ process for ``--seconds`` while the loop goes on, and sums the samples by the pa
 each falls in (the innermost listed frame of each stack wins, so a part excludes the parts it calls;
 "other" is the loop's own code and whatever no part names). A benchmark, not a test::
 
-    python benchmarks/profile_train.py --overrides replay=uniform \\
+    python scripts/benchmarks/profile_train.py --overrides replay=uniform \\
         --out results/profile_train/profile_cartpole.json
-    python benchmarks/profile_train.py --overrides experiment=paper_mujoco env=walker2d replay=impper \\
+    python scripts/benchmarks/profile_train.py \\
+        --overrides experiment=paper_mujoco env=walker2d replay=impper \\
         --learning-starts 2000 --out results/profile_train/profile_walker_impper.json
 
 py-spy (``pip install py-spy``) must be allowed to read this process (root, or ptrace permitted).
@@ -33,7 +34,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # (part, the frames that mark it: "function file" as py-spy names them, the frame it must be called
 # under or None); the innermost marked frame of a stack names its part
 COLLECTOR = "Collector.rollout _single.py"

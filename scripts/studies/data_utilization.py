@@ -8,17 +8,17 @@ seed by seed so that a partial study stays balanced. ``--jobs`` runs that many a
 runners started later on the same runs directory share the remaining work (a lock per run). Each
 ``done.json`` records the run's wall-clock, command, machine, versions, commit and load average.
 
-    python studies/data_utilization.py run --jobs 2                  # every cell, 10 seeds
-    python studies/data_utilization.py run --cells cartpole --seeds 0 1
-    python studies/data_utilization.py report                       # tables + figures
+    python scripts/studies/data_utilization.py run --jobs 2                  # every cell, 10 seeds
+    python scripts/studies/data_utilization.py run --cells cartpole --seeds 0 1
+    python scripts/studies/data_utilization.py report                       # tables + figures
 
 Issue #12's regime search (docs/results.md section 6B) keeps its runs in the repository, so these
 resume it and regenerate its report (``--replays oracle`` for stage B2):
 
-    python studies/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
+    python scripts/studies/data_utilization.py run --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 \
         acrobot_spl32 acrobot_spl8 acrobot_spl2 minatar_breakout --seeds 0 1 2 --jobs 2 \
         --runs-dir results/regime_search/runs
-    python studies/data_utilization.py report --runs-dir results/regime_search/runs \
+    python scripts/studies/data_utilization.py report --runs-dir results/regime_search/runs \
         --cells cartpole_spl32 cartpole_spl8 cartpole_spl2 acrobot_spl32 acrobot_spl8 \
         acrobot_spl2 minatar_breakout --out results/regime_search/regime_search.json
 
@@ -50,7 +50,7 @@ from torchrl_impper.analysis.plotting import plot_iqm_curves
 from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, group_runs, train_in_subprocess
 from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")

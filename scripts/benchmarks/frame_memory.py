@@ -30,13 +30,13 @@ load average included; see docs/benchmarks.md, "The frame memory"):
 
 ::
 
-    python benchmarks/frame_memory.py sizes --frames 1000
-    python benchmarks/frame_memory.py timing --capacity 20000 --repeats 5
-    python benchmarks/frame_memory.py write --capacity 4000 --before cb76908
-    python benchmarks/frame_memory.py peak --frames 6000
-    python benchmarks/frame_memory.py full --capacity 1000000
-    python benchmarks/frame_memory.py dumps --capacity 200000
-    python benchmarks/frame_memory.py shortened --run-dir runs/atari_shortened
+    python scripts/benchmarks/frame_memory.py sizes --frames 1000
+    python scripts/benchmarks/frame_memory.py timing --capacity 20000 --repeats 5
+    python scripts/benchmarks/frame_memory.py write --capacity 4000 --before cb76908
+    python scripts/benchmarks/frame_memory.py peak --frames 6000
+    python scripts/benchmarks/frame_memory.py full --capacity 1000000
+    python scripts/benchmarks/frame_memory.py dumps --capacity 200000
+    python scripts/benchmarks/frame_memory.py shortened --run-dir runs/atari_shortened
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.config import validate
 
-RESULTS = Path(__file__).resolve().parents[1] / "results" / "frame_memory"
+RESULTS = Path(__file__).resolve().parents[2] / "results" / "frame_memory"
 WRITES = 100  # timing: 4-transition writes timed (the fill's last chunk)
 PONG = ["experiment=paper_atari", "env=pong", "replay=impper", "progress=false"]
 # issue #21's end-to-end run: 2e5 agent steps with the paper's memory (1e6 slots), K = 1e4 and

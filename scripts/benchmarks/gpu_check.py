@@ -4,16 +4,16 @@
    the loss wrapper, the sampler's batches, sweeps and a smoke run with the network on it), with
    ``IMPPER_TEST_DEVICE`` set to the device; counts from pytest's JUnit report.
 2. ``timing``: PER, native PER and Imp-PER side by side in one process on the Pong Nature CNN
-   (``benchmarks/loop_cost.py --device <device> --cases pong:32 --kinds per native_per impper``):
+   (``scripts/benchmarks/loop_cost.py --device <device> --cases pong:32 --kinds per native_per impper``):
    iterations per second, the median per-round ratios, the sweep amortised per step.
 3. ``sweep_throughput``: items per second of one sweep + refit of the memory at each
    ``--sweep-fractions`` value (from the same run: ``schedule.refit()`` timed apart).
 
-Usage (``benchmarks/gpu_check.sh`` is this script with the checkout on ``PYTHONPATH``)::
+Usage (``scripts/benchmarks/gpu_check.sh`` is this script with the checkout on ``PYTHONPATH``)::
 
-    benchmarks/gpu_check.sh                                # CUDA; writes $OUT/gpu_check.json
-    benchmarks/gpu_check.sh --out results.json --rounds 21 --updates 100
-    benchmarks/gpu_check.sh --device cpu --quick --task cartpole --out /tmp/dry.json   # CPU dry run
+    scripts/benchmarks/gpu_check.sh                                # CUDA; writes $OUT/gpu_check.json
+    scripts/benchmarks/gpu_check.sh --out results.json --rounds 21 --updates 100
+    scripts/benchmarks/gpu_check.sh --device cpu --quick --task cartpole --out /tmp/dry.json   # CPU dry run
 
 Without CUDA, ``--device cuda`` stops at once with a message and exit status 2, writing nothing.
 Each part runs in its own subprocess; one that fails is recorded (its exit status and output
@@ -34,7 +34,7 @@ import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TIMING_KINDS = ("per", "native_per", "impper")
 
 
@@ -181,7 +181,7 @@ def main() -> int:
         timing = run_part(
             [
                 sys.executable,
-                "benchmarks/loop_cost.py",
+                "scripts/benchmarks/loop_cost.py",
                 "--device",
                 args.device,
                 "--cases",

@@ -13,7 +13,7 @@ the checkout's even where the package is installed from elsewhere. Prints one li
 difference and exits 1 if there is any.
 
     git worktree add /tmp/before HEAD~3
-    python tools/refactor_check.py /tmp/before . --parts configs runs
+    python scripts/tools/refactor_check.py /tmp/before . --parts configs runs
 """
 
 from __future__ import annotations

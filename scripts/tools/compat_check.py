@@ -3,9 +3,9 @@
 The venv gets this checkout (``pip install -e ".[dev]"``) together with the requirements given,
 resolved in one pip call, so the set is whatever pip picks within pyproject.toml's ranges:
 
-    python tools/compat_check.py                                   # the newest set the ranges allow
-    python tools/compat_check.py -c constraints.txt                # the pinned set (CI's)
-    python tools/compat_check.py torch==2.15.0 torchrl==0.15.0 tensordict==0.15.7 torchvision==0.29.2
+    python scripts/tools/compat_check.py                                   # the newest set the ranges allow
+    python scripts/tools/compat_check.py -c constraints.txt                # the pinned set (CI's)
+    python scripts/tools/compat_check.py torch==2.15.0 torchrl==0.15.0 tensordict==0.15.7 torchvision==0.29.2
 
 It writes ``results/compat/<name>.json``: the versions pip installed, pytest's counts, the
 date, the machine and the command, for the table in docs/compatibility.md. The machine's own pip
@@ -25,7 +25,7 @@ from pathlib import Path
 
 from torchrl_impper.analysis import environment
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 REPORTED = ("torch", "torchvision", "torchrl", "tensordict", "gymnasium", "hydra-core", "numpy")
 
 

@@ -6,8 +6,8 @@ whether it solved, the final greedy return and the mean per-call timings the tra
 (sample / priority update / learner / sum model / collect). A run whose result is already in the
 results file is not redone. Writes ``results/cartpole_solve/cartpole_solve.json``.
 
-    python studies/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
-    python studies/cartpole_solve.py --replays impper --overrides compile.compile=true \\
+    python scripts/studies/cartpole_solve.py --seeds 0 1 2 3 4 --replays impper per
+    python scripts/studies/cartpole_solve.py --replays impper --overrides compile.compile=true \\
         --out results/cartpole_solve/cartpole_solve_compiled.json --runs-dir runs/cartpole_solve_compiled
 
 A run records its ``overrides``; the file's runs are those of one set of overrides (one ``--out``
@@ -25,7 +25,7 @@ from pathlib import Path
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.runs import read_scalars, train_in_subprocess
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TIMINGS = ("sample", "priority_update", "learner", "sum_model", "collect")
 
 

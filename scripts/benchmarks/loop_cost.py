@@ -12,7 +12,7 @@ median of per-round ratios to PER, to native PER and to rank-based PER (those me
 ``native_per`` is TorchRL's own PER path, the baseline a user of plain TorchRL compares with: the
 ``per`` trainer with its loss unwrapped, TorchRL's ``DQNLoss`` reading ``priority_weight`` itself
 (``use_prioritized_weights=True``, ``reduction="mean"``); ``per`` runs PER through
-``ImpPERLoss(correction="per")``. ``benchmarks/native_cost.py`` measures the same baseline in a plain
+``ImpPERLoss(correction="per")``. ``scripts/benchmarks/native_cost.py`` measures the same baseline in a plain
 TorchRL loop without the trainer.
 
 Imp-PER's sweeps (``impper`` and ``impper_rank``): the first step (untimed, before the rounds)
@@ -22,12 +22,14 @@ sweeps; inside the rounds the schedule only counts and predicts, and one sweep +
 (``replay.refit_every``) to every round: the sweep amortised per step. The oracle's refreshes
 (every R steps) stay inside its rounds.
 
-    python benchmarks/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
-    python benchmarks/loop_cost.py --rounds 9 --updates 50 --cases pong:32 \
+    python scripts/benchmarks/loop_cost.py --rounds 21 --updates 200 --cases cartpole:32 cartpole:256
+    python scripts/benchmarks/loop_cost.py --rounds 9 --updates 50 --cases pong:32 \
         --out results/loop_cost/loop_cost_pong.json
-    python benchmarks/loop_cost.py --cases pong:32 --kinds per native_per impper --sweep-fractions 1 0.3 0.1
-    python benchmarks/loop_cost.py --device cuda --cases pong:32 --kinds per native_per impper  # on a GPU
-    python benchmarks/loop_cost.py --cases cartpole:32 cartpole:256 --kinds per per_rank impper_rank \
+    python scripts/benchmarks/loop_cost.py --cases pong:32 --kinds per native_per impper \
+        --sweep-fractions 1 0.3 0.1
+    python scripts/benchmarks/loop_cost.py --device cuda --cases pong:32 \
+        --kinds per native_per impper  # on a GPU
+    python scripts/benchmarks/loop_cost.py --cases cartpole:32 cartpole:256 --kinds per per_rank impper_rank \
         --out results/loop_cost/loop_cost_rank.json                                          # issue #36
 """
 
@@ -50,7 +52,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("uniform", "per", "native_per", "oracle", "impper", "per_rank", "impper_rank")
 SWEEPING = ("impper", "impper_rank")  # the kinds whose schedule sweeps: timed apart, as <kind>+sweep
 PARTS = ("sample", "priority_update", "learner", "sum_model")
@@ -69,6 +71,7 @@ def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, devic
         f"device={device}",
         "progress=false",
         f"collector.init_random_frames={fill}",
+        "compile.compile=false",  # eager, as the committed results (the native_per swap needs it)
     ]
     trainer = OffPolicyTrainer(compose_job(overrides), run_dir)
     if kind == "native_per":  # TorchRL's own PER path: the inner loss reads priority_weight itself

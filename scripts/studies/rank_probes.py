@@ -12,11 +12,11 @@ law :math:`p` it records
 * ``q_ape_stored``: :math:`|p_j - q_j| / q_j`, rank-based PER's own stale law, for contrast.
 
 Training is split into three equal stages (Table 3). The proportional estimator's error on the
-same tasks and stages is section 2a of docs/results.md (``studies/priority_probes.py``, column
+same tasks and stages is section 2a of docs/results.md (``scripts/studies/priority_probes.py``, column
 "q_j (Imp-PER)"). The probe uses its own generator and only reads the buffer.
 
-    python studies/rank_probes.py                  # cartpole and inverted_pendulum, seed 0
-    python studies/rank_probes.py --report-only
+    python scripts/studies/rank_probes.py                  # cartpole and inverted_pendulum, seed 0
+    python scripts/studies/rank_probes.py --report-only
 """
 
 from __future__ import annotations
@@ -35,8 +35,8 @@ from torchrl_impper.replay import sweep_td_error
 from torchrl_impper.replay.rank_impper import sketch_ranks
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
-TASKS = {  # the settings of studies/priority_probes.py, so that the stages line up
+ROOT = Path(__file__).resolve().parents[2]
+TASKS = {  # the settings of scripts/studies/priority_probes.py, so that the stages line up
     "cartpole": (["env=cartpole", "collector.total_frames=15000", "algo.eps_frames=5000"], 230),
     "inverted_pendulum": (
         ["experiment=small_ddpg", "env=inverted_pendulum", "collector.total_frames=10000"],
@@ -79,7 +79,12 @@ def probe(trainer: OffPolicyTrainer, rng: np.random.Generator, draws: int) -> di
 def run_task(task: str, seed: int, args: argparse.Namespace, out: Path) -> dict:
     overrides, probe_every = TASKS[task]
     overrides = [*overrides, "replay=impper_rank", f"seed={seed}", *args.extra]
-    overrides += ["eval.stop_return=null", "checkpoint.every_frames=0", "progress=false"]
+    overrides += [
+        "eval.stop_return=null",
+        "checkpoint.every_frames=0",
+        "progress=false",
+        "compile.compile=false",
+    ]
     _, result, records = train_probed(overrides, probe_every, partial(probe, draws=args.draws), label=task)
     record = {
         "task": task,

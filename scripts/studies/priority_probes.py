@@ -27,10 +27,10 @@ always sweeps everything, so the errors are against the exact values); a finishe
 is not redone. The third table compares the sum's MAPE over all probes at each :math:`f` with
 :math:`f = 1`.
 
-    python studies/priority_probes.py                         # cartpole, inverted_pendulum, pong
-    python studies/priority_probes.py --tasks cartpole --features timestamp
-    python studies/priority_probes.py --features timestamp --sweep-fractions 1 0.3 0.1
-    python studies/priority_probes.py --report-only
+    python scripts/studies/priority_probes.py                         # cartpole, inverted_pendulum, pong
+    python scripts/studies/priority_probes.py --tasks cartpole --features timestamp
+    python scripts/studies/priority_probes.py --features timestamp --sweep-fractions 1 0.3 0.1
+    python scripts/studies/priority_probes.py --report-only
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 TASKS = {
     "cartpole": (["env=cartpole", "collector.total_frames=15000", "algo.eps_frames=5000"], 230),
     "inverted_pendulum": (
@@ -136,7 +136,12 @@ def run_task(
         f"seed={seed}",
         *args.extra,
     ]
-    overrides += ["eval.stop_return=null", "checkpoint.every_frames=0", "progress=false"]
+    overrides += [
+        "eval.stop_return=null",
+        "checkpoint.every_frames=0",
+        "progress=false",
+        "compile.compile=false",
+    ]
     cfg, result, records = train_probed(
         overrides,
         args.probe_every or probe_every,

@@ -38,8 +38,8 @@ Imp-PER's and are skipped.
 
 The data are real CartPole transitions from a random policy, tiled to ``N`` items. Usage::
 
-    python benchmarks/bench_sampler.py [--quick] [--out results/bench_sampler/bench_sampler.json]
-    python benchmarks/bench_sampler.py --rank --out results/bench_sampler/bench_rank_sampler.json
+    python scripts/benchmarks/bench_sampler.py [--quick] [--out results/bench_sampler/bench_sampler.json]
+    python scripts/benchmarks/bench_sampler.py --rank --out results/bench_sampler/bench_rank_sampler.json
 """
 
 from __future__ import annotations

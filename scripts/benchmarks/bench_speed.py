@@ -67,16 +67,17 @@ of B plus a priority update, at N = 1e5 and 1e6 items, B = 32 and 256, for
 
 all holding the same real CartPole transitions (random policy, tiled to N: observation 4 x
 float32, action int64, reward float32, next observation, done bool) and the same random stored
-priorities, timed in interleaved rounds of back-to-back blocks (``benchmarks/bench_sampler.py``'s
+priorities, timed in interleaved rounds of back-to-back blocks (``scripts/benchmarks/bench_sampler.py``'s
 ``interleave``): median microseconds per sample + update, and the median of per-round ratios to
 cpprb.
 
     pip install -e ".[bench]" -c constraints.txt
-    python benchmarks/bench_speed.py                                  # all three tasks, 5 rounds
-    python benchmarks/bench_speed.py --cases cartpole_dqn --rounds 9 --out /tmp/cartpole.json
-    python benchmarks/bench_speed.py --cases walker_ddpg_b32 --project-overrides compile.compile=true
-    python benchmarks/bench_speed.py --replay                         # the replay micro-benchmark
-    python benchmarks/bench_speed.py --rounds 2 --steps 200 --learning-starts 300 --out /tmp/smoke.json
+    python scripts/benchmarks/bench_speed.py                                  # all three tasks, 5 rounds
+    python scripts/benchmarks/bench_speed.py --cases cartpole_dqn --rounds 9 --out /tmp/cartpole.json
+    python scripts/benchmarks/bench_speed.py --cases walker_ddpg_b32 --project-overrides compile.compile=true
+    python scripts/benchmarks/bench_speed.py --replay                         # the replay micro-benchmark
+    python scripts/benchmarks/bench_speed.py --rounds 2 --steps 200 --learning-starts 300 \\
+        --out /tmp/smoke.json
 """
 
 from __future__ import annotations
@@ -121,7 +122,7 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer, _next_multiple
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sampler import buffer_step, interleave  # noqa: E402  (the replay timing)
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "impper")
 NEVER = 10**12  # an evaluation period no run reaches (in env steps)
 SETTLE_BATCHES = 10  # untimed batches of every runner after all are warm (run_case)

@@ -13,8 +13,8 @@ cap (the ``rollout`` runs record the steps; the streamed episode is the same epi
 ``tests/integration/test_evaluation.py``). The result is the growth of the peak from the short to
 the long episode, per way.
 
-    python benchmarks/eval_memory.py                          # 100 against 3,000 steps, both ways
-    python benchmarks/eval_memory.py --steps 100 1000 --ways evaluate --out /tmp/eval_memory.json
+    python scripts/benchmarks/eval_memory.py                          # 100 against 3,000 steps, both ways
+    python scripts/benchmarks/eval_memory.py --steps 100 1000 --ways evaluate --out /tmp/eval_memory.json
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PRESET = (  # the issue's command
     "experiment=paper_atari",
     "env=breakout",

@@ -19,8 +19,8 @@ evenly among the workers; ``--train-rounds 0`` skips the training runs.
 
 Medians over rounds, and medians of per-round ratios to ``local``.
 
-    python benchmarks/bench_distributed.py
-    python benchmarks/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
+    python scripts/benchmarks/bench_distributed.py
+    python scripts/benchmarks/bench_distributed.py --frames-per-batch 100 --train-rounds 0 \
         --out results/bench_distributed/bench_distributed_fpb100.json
 """
 
@@ -40,7 +40,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MODES = {
     "local": [],
     "ray_1": ["collector.backend=ray", "collector.num_workers=1", "replay.backend=ray"],
@@ -56,6 +56,7 @@ def config(mode: str, args: argparse.Namespace, *extra: str):
         "progress=false",
         "eval.stop_return=null",
         f"collector.frames_per_batch={args.frames_per_batch}",
+        "compile.compile=false",  # eager, as the committed results
         *extra,
     ]
     return compose_job(overrides)
@@ -169,7 +170,7 @@ def main() -> None:
         train_times = measure_training(args, Path(tmp)) if args.train_rounds else {}
     ray.shutdown()
     results = {
-        "command": "python benchmarks/bench_distributed.py "
+        "command": "python scripts/benchmarks/bench_distributed.py "
         + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in vars(args).items() if k != "out"),
         "environment": environment("ray"),
         "torch_threads": 1,
