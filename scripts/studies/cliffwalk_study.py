@@ -20,6 +20,13 @@ written at the end; ``--seeds`` with no new work only rewrites it.
     python scripts/studies/cliffwalk_study.py --n 6 8 10 12 --seeds 0 1 2 3 4 5 6 7 8 9
     python scripts/studies/cliffwalk_study.py --schemes uniform per per_rank impper_rank oracle_rank \
         --out results/rank_study/cliffwalk.json          # issue #36
+    python scripts/studies/cliffwalk_study.py --schemes per_rank per_rank_exact oracle_rank \
+        --reuse results/rank_study/cliffwalk.json --out results/cliffwalk_study/exact_order.json  # #49
+
+A scheme of ``VARIANTS`` is a replay config with overrides (``per_rank_exact``: ``per_rank``
+re-sorted after every update). ``--reuse FILE`` copies the runs of the asked schemes, n's and seeds
+that ``FILE`` holds (another study's results file) into this one, with their source, instead of
+running them again.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.stats
 import torch
 from tensordict import TensorDict
 
@@ -44,17 +52,24 @@ from torchrl_impper.trainers.loop import OffPolicyTrainer
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
 RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank")  # issue #36 (docs/results.md section 9)
+# A re-sort runs once the priority writes since the last one reach resort_after x N; a step writes
+# B >= 1, so resort_after = 1e-9 re-sorts after every step for N up to 1e9: the exact order of the
+# stored errors at every draw (issue #49, docs/results.md section 9f).
+EXACT_RESORT_AFTER = 1e-9
+VARIANTS = {"per_rank_exact": ("per_rank", [f"+replay.sampler.resort_after={EXACT_RESORT_AFTER}"])}
 
 
 def config(scheme: str, n: int, seed: int, extra: list[str]):
+    replay, variant = VARIANTS.get(scheme, (scheme, []))
     overrides = [
         "env=blind_cliffwalk",
         f"env.n={n}",
-        f"replay={scheme}",
+        f"replay={replay}",
         "experiment=blind_cliffwalk",
         f"seed={seed}",
         f"algo.gamma={1 - 1 / n}",  # the paper's discount (appendix B.1)
         f"replay.capacity={2 ** (n + 1) - 2}",
+        *variant,
         *extra,
     ]
     return compose_job(overrides), overrides
@@ -101,7 +116,7 @@ def summary(runs: list[dict]) -> dict:
     out = {}
     for n in sorted({r["n"] for r in runs}):
         cells = {}
-        for scheme in (*SCHEMES, *RANK_SCHEMES):
+        for scheme in (*SCHEMES, *RANK_SCHEMES, *VARIANTS):
             updates = [r["updates"] for r in runs if r["n"] == n and r["scheme"] == scheme]
             if updates:
                 cells[scheme] = np.log2(np.asarray(updates, dtype=float))[:, None]
@@ -122,6 +137,14 @@ def summary(runs: list[dict]) -> dict:
                 row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
                     -logs, -cells["per_rank"]
                 )
+            if "per_rank" in cells and scheme == "per_rank_exact":
+                row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
+                    -logs, -cells["per_rank"]
+                )
+            if "per_rank_exact" in cells and scheme == "oracle_rank":
+                row[scheme]["p_fewer_updates_than_per_rank_exact"] = probability_of_improvement(
+                    -logs, -cells["per_rank_exact"]
+                )
             if "uniform" in cells and scheme == "per_rank":
                 row[scheme]["p_fewer_updates_than_uniform"] = probability_of_improvement(
                     -logs, -cells["uniform"]
@@ -130,6 +153,9 @@ def summary(runs: list[dict]) -> dict:
             row["oracle_per_gap_log2"] = stats["per"]["iqm"] - stats["oracle"]["iqm"]
         if {"per_rank", "impper_rank"} <= set(cells):
             row["rank_verdict"] = rank_verdict(row)
+        if {"per_rank", "per_rank_exact", "oracle_rank"} <= set(cells):
+            row["gap_split"] = gap_split(cells["per_rank"], cells["per_rank_exact"], cells["oracle_rank"])
+            row["exact_order_verdict"] = exact_order_verdict(row)
         out[str(n)] = row
     return out
 
@@ -150,20 +176,105 @@ def rank_verdict(row: dict) -> dict[str, str]:
     return out
 
 
+def _iqm(logs: np.ndarray) -> np.ndarray:
+    """The IQM over runs (axis -1), as rliable's ``aggregate_iqm``: the 25%-trimmed mean."""
+    return scipy.stats.trim_mean(logs, 0.25, axis=-1)
+
+
+def gap_split(lazy, exact, oracle, *, reps: int = 2000, seed: int = 0) -> dict:
+    """docs/results.md section 9f's quantities from the three schemes' log2(updates), I the IQM:
+    the gap ``G = I(lazy) - I(oracle)``, what the exact order closes ``E = I(lazy) - I(exact)``,
+    ``f = E / G`` and ``D = E - G / 2`` (> 0 when f > 1/2 and G > 0). 95% percentile CIs from
+    ``reps`` bootstrap resamples, each scheme's runs resampled independently; ``f``'s interval is
+    over the resamples with G > 0, and ``resamples_gap_not_positive`` counts the others."""
+    rng = np.random.default_rng(seed)
+    logs = [np.asarray(x, dtype=float).reshape(-1) for x in (lazy, exact, oracle)]
+
+    def quantities(i_lazy, i_exact, i_oracle):
+        gap, closed = i_lazy - i_oracle, i_lazy - i_exact
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fraction = np.where(gap > 0, closed / gap, np.nan)
+        return {"gap": gap, "closed": closed, "fraction": fraction, "d": closed - gap / 2}
+
+    point = quantities(*(_iqm(x) for x in logs))
+    boot = quantities(*(_iqm(x[rng.integers(0, len(x), size=(reps, len(x)))]) for x in logs))
+    out = {}
+    for name, value in point.items():
+        draws = boot[name][np.isfinite(boot[name])]
+        ci = [float(c) for c in np.percentile(draws, [2.5, 97.5])] if draws.size else [np.nan, np.nan]
+        out[name] = {"value": float(value), "ci": ci}
+    out["resamples_gap_not_positive"] = int(np.sum(~(boot["gap"] > 0)))
+    out["reps"] = reps
+    return out
+
+
+def exact_order_verdict(row: dict) -> dict[str, str]:
+    """docs/results.md section 9f's rule (issue #49, written before the runs), per n:
+
+    1. half the gap: "closes at least half" if the CI of ``D`` lies above 0, "closes less than
+       half" if below 0, else "half: not detected";
+    2. "exact order beats lazy" if ``per_rank_exact``'s IQM is below ``per_rank``'s and the CI of
+       P(per_rank_exact needs fewer updates than per_rank) lies above 0.5 (9c's rule), else
+       "not detected";
+    3. "the oracle still beats exact order" if the CI of P(oracle_rank needs fewer updates than
+       per_rank_exact) lies above 0.5, else "not detected"."""
+    low, high = row["gap_split"]["d"]["ci"]
+    half = (
+        "closes at least half" if low > 0 else "closes less than half" if high < 0 else "half: not detected"
+    )
+    exact, lazy = row["per_rank_exact"], row["per_rank"]
+    beats = exact["iqm_log2_updates"] < lazy["iqm_log2_updates"] and (
+        exact["p_fewer_updates_than_per_rank"]["ci"][0] > 0.5
+    )
+    left = row["oracle_rank"]["p_fewer_updates_than_per_rank_exact"]["ci"][0] > 0.5
+    return {
+        "half_the_gap": half,
+        "exact_vs_lazy": "exact order beats lazy" if beats else "not detected",
+        "stale_errors": "the oracle still beats exact order" if left else "not detected",
+    }
+
+
+def reuse(results: dict, source: Path, schemes, ns, seeds) -> int:
+    """Copies ``source``'s runs of ``schemes`` x ``ns`` x ``seeds`` that ``results`` lacks, each
+    with ``reused_from`` (the file and the commit its environment names); returns how many."""
+    other = json.loads(source.read_text())
+    done = {(r["scheme"], r["n"], r["seed"]) for r in results["runs"]}
+    origin = {
+        "file": str(source.resolve().relative_to(ROOT))
+        if source.resolve().is_relative_to(ROOT)
+        else str(source),
+        "commit": other.get("environment", {}).get("commit"),
+    }
+    copied = 0
+    for run in other["runs"]:
+        key = (run["scheme"], run["n"], run["seed"])
+        if run["scheme"] in schemes and run["n"] in ns and run["seed"] in seeds and key not in done:
+            results["runs"].append({**run, "reused_from": origin})
+            done.add(key)
+            copied += 1
+    return copied
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, nargs="+", default=[6, 8, 10, 12])
     parser.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
-    parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=(*SCHEMES, *RANK_SCHEMES))
+    parser.add_argument(
+        "--schemes", nargs="+", default=list(SCHEMES), choices=(*SCHEMES, *RANK_SCHEMES, *VARIANTS)
+    )
     parser.add_argument("--threshold", type=float, default=1e-3, help="MSE / mean(Q*^2) counted as learnt")
     parser.add_argument("--check-every", type=int, default=10)
     parser.add_argument("--max-updates", type=int, default=40_000)
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
+    parser.add_argument("--reuse", type=Path, help="a results file whose matching runs are copied, not run")
     parser.add_argument(
         "--out", type=Path, default=ROOT / "results" / "cliffwalk_study" / "cliffwalk_study.json"
     )
     args = parser.parse_args()
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
+    if args.reuse is not None:
+        copied = reuse(results, args.reuse, args.schemes, args.n, args.seeds)
+        print(f"reused {copied} runs from {args.reuse}", flush=True)
     done = {(r["scheme"], r["n"], r["seed"]) for r in results["runs"]}
     results["environment"] = environment()
     results["command"] = " ".join(["python", *sys.argv])
@@ -190,7 +301,9 @@ def main() -> None:
             if isinstance(c, dict) and "median_updates" in c
         )
         print(
-            f"n={n}: median updates {cells}" + (f"; {row['rank_verdict']}" if "rank_verdict" in row else "")
+            f"n={n}: median updates {cells}"
+            + (f"; {row['rank_verdict']}" if "rank_verdict" in row else "")
+            + (f"; {row['exact_order_verdict']}" if "exact_order_verdict" in row else "")
         )
 
 

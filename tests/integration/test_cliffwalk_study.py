@@ -4,9 +4,11 @@ study's probabilities and verdict (docs/results.md section 9c), from the rule's 
 from __future__ import annotations
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 STUDIES = Path(__file__).resolve().parents[2] / "scripts" / "studies"
@@ -71,3 +73,116 @@ def test_rank_verdict_needs_both_the_iqm_and_the_probability(study):
         study.rank_verdict(row(9.0, [0.5, 0.9], [0.5, 0.9]))["correction"] == "does not help"
     )  # 0.5 in the CI
     assert study.rank_verdict(row(11.0, [0.6, 0.9], [0.6, 0.9]))["correction"] == "does not help"  # IQM above
+
+
+def _exact_ranks(keys):
+    ranks = np.empty(keys.size, dtype=np.int64)
+    ranks[np.argsort(-keys, kind="stable")] = np.arange(1, keys.size + 1)
+    return ranks
+
+
+@pytest.mark.parametrize("scheme", ["per_rank_exact", "per_rank"])
+def test_exact_order_scheme_resorts_after_every_update(study, scheme, tmp_path):
+    # docs/results.md section 9f: per_rank_exact re-sorts after every step's priority update (one
+    # more at the memory's fill), so every draw sees the exact order of the stored errors; the lazy
+    # per_rank (resort_after 1, 126 items, 8 writes a step) re-sorts only at the fill in 12 steps.
+    from torchrl_impper.envs import blind_cliffwalk_memory
+    from torchrl_impper.trainers.loop import OffPolicyTrainer
+
+    cfg, overrides = study.config(scheme, 6, 0, [])
+    assert overrides[2] == "replay=per_rank"
+    trainer = OffPolicyTrainer(cfg, tmp_path)
+    try:
+        sampler = trainer.replay.sampler
+        resorts, exact_at_draw = [], []
+        resort, sample = sampler.resort, sampler.sample
+
+        def counted_resort():
+            resorts.append(1)
+            resort()
+
+        def checked_sample(storage, batch_size):
+            exact_at_draw.append(bool(np.array_equal(sampler.ranks(), _exact_ranks(sampler.stored_keys()))))
+            return sample(storage, batch_size)
+
+        sampler.resort, sampler.sample = counted_resort, checked_sample
+        trainer.replay.extend(blind_cliffwalk_memory(6, seed=0))
+        steps = 12
+        for _ in range(steps):
+            trainer.train_step()
+    finally:
+        trainer.close()
+    assert len(exact_at_draw) == steps
+    if scheme == "per_rank_exact":
+        assert len(resorts) == steps + 1
+        assert all(exact_at_draw)
+    else:
+        assert len(resorts) == 1
+        assert not all(exact_at_draw)  # the lazy ranks lag the stored errors
+
+
+def test_gap_split_and_exact_order_verdict_from_the_rule(study):
+    # I(per_rank) = 10, I(oracle) = 8 (G = 2): the exact order at 8.5 closes E = 1.5, f = 0.75,
+    # D = 0.5; identical runs within each scheme make every resample the point (CIs degenerate).
+    lazy, exact, oracle = np.full(10, 10.0), np.full(10, 8.5), np.full(10, 8.0)
+    split = study.gap_split(lazy, exact, oracle, reps=200)
+    assert split["gap"]["value"] == pytest.approx(2.0)
+    assert split["fraction"]["value"] == pytest.approx(0.75)
+    assert split["d"]["ci"] == pytest.approx([0.5, 0.5])
+    assert split["resamples_gap_not_positive"] == 0
+
+    def row(d_ci, exact_iqm, exact_p_ci, oracle_p_ci):
+        return {
+            "gap_split": {"d": {"ci": d_ci}},
+            "per_rank": {"iqm_log2_updates": 10.0},
+            "per_rank_exact": {
+                "iqm_log2_updates": exact_iqm,
+                "p_fewer_updates_than_per_rank": {"ci": exact_p_ci},
+            },
+            "oracle_rank": {"p_fewer_updates_than_per_rank_exact": {"ci": oracle_p_ci}},
+        }
+
+    assert study.exact_order_verdict(row([0.1, 0.9], 9.0, [0.6, 0.9], [0.55, 1.0])) == {
+        "half_the_gap": "closes at least half",
+        "exact_vs_lazy": "exact order beats lazy",
+        "stale_errors": "the oracle still beats exact order",
+    }
+    assert study.exact_order_verdict(row([-0.9, -0.1], 9.0, [0.5, 0.9], [0.5, 1.0])) == {
+        "half_the_gap": "closes less than half",
+        "exact_vs_lazy": "not detected",  # 0.5 in the CI
+        "stale_errors": "not detected",
+    }
+    assert study.exact_order_verdict(row([-0.1, 0.1], 11.0, [0.6, 0.9], [0.6, 1.0]))["half_the_gap"] == (
+        "half: not detected"
+    )
+    assert study.exact_order_verdict(row([-0.1, 0.1], 11.0, [0.6, 0.9], [0.6, 1.0]))["exact_vs_lazy"] == (
+        "not detected"
+    )  # IQM above per_rank's
+
+
+def test_summary_splits_the_gap_and_reuse_copies_missing_runs(study, tmp_path):
+    runs = _runs(
+        {
+            "per_rank": [800, 900, 1000, 1100, 1200, 1300],
+            "per_rank_exact": [300, 350, 400, 450, 500, 550],
+            "oracle_rank": [100, 120, 140, 160, 180, 200],
+        }
+    )
+    row = study.summary(runs)["6"]
+    assert row["per_rank_exact"]["p_fewer_updates_than_per_rank"]["p"] == pytest.approx(1.0)
+    assert row["oracle_rank"]["p_fewer_updates_than_per_rank_exact"]["p"] == pytest.approx(1.0)
+    assert 0 < row["gap_split"]["fraction"]["value"] < 1
+    assert row["exact_order_verdict"]["exact_vs_lazy"] == "exact order beats lazy"
+
+    source = tmp_path / "other.json"
+    source.write_text(json.dumps({"runs": runs, "environment": {"commit": "abc1234"}}))
+    results = {"runs": [r for r in runs if r["scheme"] == "per_rank" and r["seed"] == 0]}
+    copied = study.reuse(results, source, ["per_rank", "oracle_rank"], [6], [0, 1])
+    assert copied == 3  # per_rank seed 1, oracle_rank seeds 0 and 1; per_rank seed 0 was there
+    assert sorted((r["scheme"], r["seed"]) for r in results["runs"]) == [
+        ("oracle_rank", 0),
+        ("oracle_rank", 1),
+        ("per_rank", 0),
+        ("per_rank", 1),
+    ]
+    assert all(r["reused_from"]["commit"] == "abc1234" for r in results["runs"][1:])
