@@ -81,6 +81,9 @@ RUN_ELSEWHERE = {
     "impper-train experiment=paper_atari env=pong": (
         "tests/integration/test_paper_grid.py::test_one_job_of_the_atari_grid_runs_with_tiny_budgets"
     ),
+    "impper-train -m replay=per,impper seed=0,1,2 hydra.sweep.dir=multirun/mine": (
+        "tests/integration/test_plot.py::test_report_prints_one_row_per_scheme_with_the_iqm_of_the_runs"
+    ),
     "impper-train collector.backend=ray collector.num_workers=2 replay.backend=ray": (
         "tests/integration/test_distributed.py::test_distributed_cartpole_two_writers_one_learner"
     ),

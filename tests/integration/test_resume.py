@@ -5,6 +5,7 @@ checkpoint is skipped for the one before; a save killed halfway is never a check
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import subprocess
@@ -19,6 +20,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_run_folder import STOP_AT
 from torchrl_impper._torchrl_compat import multistep_frames
+from torchrl_impper.trainers import loop
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 
@@ -333,17 +335,22 @@ def test_sub_sampled_sweeps_resume_exactly(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_compiled_run_resumes_exactly(tmp_path):
+def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch):
     """compile.compile=true (issue #32): a run stopped at 400 frames and resumed in a fresh trainer,
     which compiles its step again, logs every metric of the straight compiled run, value for value."""
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
+    monkeypatch.setattr(loop, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
     train_in_process(straight, "compile.compile=true")
     train_in_process(interrupted, "compile.compile=true", stop_at=400)
     resumed = train_in_process(interrupted, "compile.compile=true", "resume=true")
     assert resumed.update.compiled and resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)
-    said = (straight / "train.log").read_text()  # the compile's cost, said and kept out of the rate
-    assert "compiled the learner's step in" in said and "seconds spent compiling are left out" in said
+    # the compile's cost is said, and kept out of the rate: the diagnostics graph compiles (seconds)
+    # within the estimate's 10 batches of 100 frames, so with it the rate would be far below 30/s
+    said = (straight / "train.log").read_text()
+    assert said.count("compiled the learner's step in") == 2  # its two graphs
+    rate = float(re.search(r"estimate: ([\d,.]+) frames/s", said).group(1).replace(",", ""))
+    assert rate > 30, said
 
 
 @pytest.mark.slow
