@@ -10,7 +10,7 @@ state. For each task (``--cases``) it builds, side by side:
   evaluation, no checkpoints; the preset's ``logger.every_frames``), plus
   ``--project-overrides``; ``OffPolicyTrainer(cfg, run_dir)`` is built from it and advanced batch
   by batch as ``OffPolicyTrainer.train()`` does: ``trainer.parts.collection.batches()`` (one
-  iterator per trainer, kept across rounds) and ``trainer._iteration(data)`` per batch, inside
+  iterator per trainer, kept across rounds) and ``trainer.iteration(data)`` per batch, inside
   TorchRL's ``timeit`` "collect" marks, minus the progress bar and the one-off wall-time estimate;
 * ``sb3``: Stable-Baselines3's DDPG or DQN at the settings of the task's preset (the project's
   composed config before ``--project-overrides``, which change the project's runners only: network
@@ -329,7 +329,7 @@ class ProjectRunner:
             timeit.mark_start("collect")
             data = next(self.batches)
             timeit.mark_end("collect")
-            trainer._iteration(data)
+            trainer.iteration(data)
 
     def warm_up(self, steps: int) -> None:
         """``advance(steps)``, its last batch a logged one: dynamo keeps one graph per value of
@@ -338,9 +338,9 @@ class ProjectRunner:
         trainer, every = self.trainer, self.trainer.cfg.logger.every_frames
         fpb = self.trainer.cfg.collector.frames_per_batch
         self.advance(steps - fpb)
-        trainer._next["log"] = trainer.counters.frames + fpb
+        trainer.log_at(trainer.counters.frames + fpb)
         self.advance(fpb)
-        trainer._next["log"] = _next_multiple(trainer.counters.frames, every)
+        trainer.log_at(_next_multiple(trainer.counters.frames, every))
 
     def close(self) -> None:
         self.trainer.close()

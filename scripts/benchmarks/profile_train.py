@@ -76,7 +76,7 @@ def summarize(raw: Path) -> dict[str, float]:
     for line in raw.read_text().splitlines():
         stack, _, samples = line.rpartition(" ")
         names = [frame_name(frame) for frame in stack.split(";")]
-        if not any(name.startswith("OffPolicyTrainer._iteration") or "Collector" in name for name in names):
+        if not any(name.startswith("OffPolicyTrainer.iteration") or "Collector" in name for name in names):
             continue  # another thread (tqdm's monitor, torch's compile workers)
         counts[part_of(names)] += int(samples)
     total = sum(counts.values())
@@ -110,7 +110,7 @@ def main() -> None:
         trainer.start_cadence()
         batches = iter(trainer.parts.collection.batches())
         while trainer.counters.updates < args.warmup_batches * cfg.collector.updates_per_batch:
-            trainer._iteration(next(batches))
+            trainer.iteration(next(batches))
         raw = Path(tmp) / "profile.txt"
         spy = subprocess.Popen(
             ["py-spy", "record", "--pid", str(os.getpid()), "--duration", str(args.seconds),
@@ -120,7 +120,7 @@ def main() -> None:
         )  # fmt: skip
         frames, start = trainer.counters.frames, time.perf_counter()
         while spy.poll() is None:
-            trainer._iteration(next(batches))
+            trainer.iteration(next(batches))
         seconds = time.perf_counter() - start
         if spy.returncode != 0 or not raw.exists():
             sys.exit(f"py-spy failed (exit {spy.returncode}): is it installed and allowed to attach?")

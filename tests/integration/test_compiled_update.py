@@ -32,7 +32,7 @@ def test_compiled_step_matches_eager(tmp_path, scheme: str) -> None:
         for trainer in (eager, compiled):
             trainer.agent.loss.report_diagnostics = step % 2 == 0  # both of dynamo's graphs
             trainer.train_step()
-        a, b = eager._last_out, compiled._last_out
+        a, b = eager.last_output, compiled.last_output
         torch.testing.assert_close(b["loss"], a["loss"], rtol=1e-5, atol=1e-6)
         if step % 2 == 0:
             torch.testing.assert_close(b["weight_mean"], a["weight_mean"], rtol=1e-5, atol=1e-6)

@@ -136,15 +136,12 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
 def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
     cfg = compose_config("debug=smoke", *RAY, "checkpoint.every_frames=0")
     trainer = OffPolicyTrainer(cfg, tmp_path)
-    iteration = trainer._iteration
 
-    def kill_worker_after_200_frames(data):
-        logs = iteration(data)
+    def kill_worker_after_200_frames(trainer, logs):
         if trainer.counters.frames == 200:
             ray.kill(trainer.collector.remote_collectors[0])
-        return logs
 
-    trainer._iteration = kill_worker_after_200_frames
+    trainer.on_batch.append(kill_worker_after_200_frames)
     try:
         with pytest.raises(CollectorWorkerError, match="collector worker died .* checkpoint .*resume=true"):
             trainer.train()

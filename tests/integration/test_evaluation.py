@@ -91,7 +91,7 @@ def test_a_stop_between_two_steps_drops_the_evaluation_as_it_was_before(tmp_path
     def step_drawing_then_stop(td):  # an env drawing from the global RNG, as Atari's no-ops do
         torch.rand(1)
         if next(taken) == first + 3:
-            trainer._stop_signal = signal.SIGTERM
+            trainer.request_stop(signal.SIGTERM)
         return step(td)
 
     env.step = step_drawing_then_stop

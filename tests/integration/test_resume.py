@@ -102,7 +102,7 @@ def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
 KILL_AT = """
 import os, signal
 from torchrl_impper.trainers.loop import OffPolicyTrainer
-iteration = OffPolicyTrainer._iteration
+iteration = OffPolicyTrainer.iteration
 
 def iteration_then_kill(self, data):
     logs = iteration(self, data)
@@ -110,7 +110,7 @@ def iteration_then_kill(self, data):
         os.kill(os.getpid(), signal.SIGKILL)
     return logs
 
-OffPolicyTrainer._iteration = iteration_then_kill
+OffPolicyTrainer.iteration = iteration_then_kill
 from torchrl_impper.train import main
 main()
 """
@@ -216,15 +216,7 @@ def train_in_process(run_dir: Path, *extra: str, stop_at: int | None = None) -> 
     """Trains in this process; ``stop_at``: stop there as SIGTERM would (checkpoint and return)."""
     trainer = OffPolicyTrainer(compose_config(*SHORT, *extra), run_dir)
     if stop_at is not None:
-        iteration = trainer._iteration
-
-        def stop_at_frames(data):
-            logs = iteration(data)
-            if trainer.counters.frames == stop_at:
-                trainer._stop_signal = signal.SIGTERM
-            return logs
-
-        trainer._iteration = stop_at_frames
+        trainer.on_batch.append(lambda t, logs: t.request_stop() if t.counters.frames == stop_at else None)
     try:
         trainer.train()
     finally:

@@ -134,15 +134,15 @@ def test_a_resume_with_another_algo_names_the_group(finished):
 STOP_AT = """
 import signal
 from torchrl_impper.trainers.loop import OffPolicyTrainer
-iteration = OffPolicyTrainer._iteration
+iteration = OffPolicyTrainer.iteration
 
 def iteration_then_stop(self, data):
     logs = iteration(self, data)
     if self.counters.frames == 200:
-        self._stop_signal = signal.SIGTERM
+        self.request_stop(signal.SIGTERM)
     return logs
 
-OffPolicyTrainer._iteration = iteration_then_stop
+OffPolicyTrainer.iteration = iteration_then_stop
 from torchrl_impper.train import main
 main()
 """

@@ -99,7 +99,7 @@ def stopped_in_evaluation(run_dir: Path, *overrides: str, at_step: int) -> OffPo
 
     def step_then_stop(td):
         if next(taken) == at_step:
-            trainer._stop_signal = signal.SIGTERM
+            trainer.request_stop(signal.SIGTERM)
         return step(td)
 
     trainer.eval_env.step = step_then_stop
@@ -149,7 +149,7 @@ def test_a_sweep_a_stop_gave_up_is_swept_again_and_its_batch_finished_on_resume(
 
     def td_error_then_stop(data):
         if schedule.steps == 20:
-            trainer._stop_signal = signal.SIGTERM
+            trainer.request_stop(signal.SIGTERM)
         return td_error(data)
 
     schedule.td_error_fn = td_error_then_stop

@@ -30,6 +30,7 @@ import signal
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast
@@ -84,7 +85,7 @@ class TrainingError(RuntimeError):
 
 @dataclass(frozen=True)
 class Cadence:
-    """The config values :meth:`OffPolicyTrainer._iteration` reads on every batch, read once: an
+    """The config values :meth:`OffPolicyTrainer.iteration` reads on every batch, read once: an
     OmegaConf attribute read costs about 15 us, which a run of one frame per batch paid a dozen
     times a frame."""
 
@@ -146,6 +147,8 @@ class OffPolicyTrainer:
         self.last_good_checkpoint: Path | None = None  # the last one this run wrote or resumed from
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")
+        # called after each batch with (trainer, the batch's logs): a benchmark's or a test's probe
+        self.on_batch: list[Callable[[OffPolicyTrainer, dict[str, float]], None]] = []
 
     def _use(self, parts: Parts) -> None:
         """Runs ``parts`` from now on, with fresh counters and a checkpoint over both."""
@@ -339,7 +342,7 @@ class OffPolicyTrainer:
             )
             for data in batches:
                 timeit.mark_end("collect")
-                logs = self._iteration(data)
+                logs = self.iteration(data)
                 self._report_compile()
                 if "eval/return" in logs:
                     evaluated_at = self.counters.frames
@@ -442,7 +445,7 @@ class OffPolicyTrainer:
     def start_cadence(self) -> None:
         """Sets the next log, evaluation and checkpoint frames from the counters and starts the
         clocks, as :meth:`train` does before its first batch (a script that feeds batches to
-        :meth:`_iteration` itself, such as ``scripts/benchmarks/bench_speed.py``, calls it first). A batch
+        :meth:`iteration` itself, such as ``scripts/benchmarks/bench_speed.py``, calls it first). A batch
         a stop held (``counters.pending_updates``) has not yet run its cadence: it counts from the
         frame before it."""
         c = self.cadence
@@ -460,8 +463,11 @@ class OffPolicyTrainer:
         }
         self._clock = time.perf_counter()
 
-    def _iteration(self, data) -> dict[str, float]:
-        """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence.
+    def iteration(self, data) -> dict[str, float]:
+        """Stores one collector batch, trains on it, logs, evaluates and checkpoints on cadence,
+        then calls each of :attr:`on_batch` with the trainer and the batch's logs; returns the logs.
+        :meth:`train` calls it once per batch; a script that feeds batches itself calls
+        :meth:`start_cadence` first.
 
         ``data`` is ``None`` when Ray workers wrote the batch into the replay actor themselves.
         """
@@ -475,7 +481,10 @@ class OffPolicyTrainer:
         if finished is not None and finished.any():
             self.last_train_return = float(data["next", "episode_reward"][finished].mean())
             logs["train/episode_return"] = self.last_train_return
-        return self._learn_and_report(logs, first_step=0)
+        logs = self._learn_and_report(logs, first_step=0)
+        for hook in self.on_batch:
+            hook(self, logs)
+        return logs
 
     def _learn_and_report(self, logs: dict[str, float], first_step: int) -> dict[str, float]:
         """The batch's gradient steps from ``first_step`` on, then its logging, evaluation and
@@ -587,7 +596,7 @@ class OffPolicyTrainer:
         metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}
         timeit.erase()
         metrics.update({f"memory/{key}": float(value) for key, value in rss_bytes().items()})
-        out = getattr(self, "_last_out", None)
+        out = self.last_output
         if out is not None:
             metrics.update(
                 {f"train/{key}": float(value.detach()) for key, value in out.items() if value.numel() == 1}
@@ -606,8 +615,23 @@ class OffPolicyTrainer:
         """The signal that stopped the last ``train()`` early (SIGINT / SIGTERM), else ``None``."""
         return self._stop_signal
 
-    def _on_signal(self, signum: int, frame: Any) -> None:
+    def request_stop(self, signum: int = signal.SIGTERM) -> None:
+        """Stops the run as the signal ``signum`` does: at the end of the batch, or between two
+        evaluation steps or sweep batches, with a checkpoint (:meth:`train`)."""
         self._stop_signal = signum
+
+    def log_at(self, frame: int) -> None:
+        """Makes the next log due at ``frame`` (the batch that reaches it logs, and computes the
+        loss's diagnostics at its last step); the cadence goes on from there."""
+        self._next["log"] = frame
+
+    @property
+    def last_output(self) -> Any:
+        """The loss's output TensorDict of the last gradient step (``None`` before the first)."""
+        return getattr(self, "_last_out", None)
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.request_stop(signum)
 
 
 def _scalar(value: Any) -> float:
