@@ -210,3 +210,17 @@ def test_the_compile_clock_counts_the_calls_that_compiled_only():
     clock(double, torch.ones(3))  # cached: not counted
     clock(torch.add, torch.ones(3), 1.0)  # eager: not counted
     assert clock.seconds == compiled
+
+
+def test_a_lazy_network_gets_its_adam_state_at_the_first_step():
+    """The README's pipeline builds its MLP lazily (no in_features): the step is made before the
+    first forward, and its first call gives the parameters their shapes before Adam's state."""
+    torch.manual_seed(0)
+    spec = OneHot(ACTIONS)
+    actor = QValueActor(MLP(out_features=ACTIONS, num_cells=[16]), in_keys=["obs"], spec=spec)
+    inner = DQNLoss(actor, action_space=spec, delay_value=True)
+    loss = ImpPERLoss(inner, correction="none")
+    optimizer = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=10.0, compile=False)
+    step(batch(0))
+    assert all(float(optimizer.state[p]["step"]) == 1 for p in loss.parameters() if p.requires_grad)

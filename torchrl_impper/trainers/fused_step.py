@@ -104,8 +104,7 @@ ADAM_OPTIONS = {"weight_decay": 0, "amsgrad": False, "maximize": False, "differe
 
 
 def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
-    """The optimiser's groups, checked, with their state tensors made (as ``Adam`` makes them
-    at its first step: zero moments, a float32 step counter on the parameter's device)."""
+    """The optimiser's groups, checked."""
     if type(optimizer) is not torch.optim.Adam:
         raise TypeError(
             f"FusedStep runs torch.optim.Adam's update, got {type(optimizer).__name__}: use "
@@ -120,6 +119,13 @@ def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
                 )
         if isinstance(group["lr"], torch.Tensor):
             raise ValueError(f"param group {index} has a tensor lr: FusedStep needs a float lr.")
+    return optimizer.param_groups
+
+
+def _make_adam_state(optimizer: torch.optim.Optimizer) -> None:
+    """The state tensors ``Adam`` makes at its first step, where a parameter has none: zero
+    moments and a float32 step counter on the parameter's device. Called at the first step, so
+    that a lazy module's parameters have their shapes by then."""
     for group in optimizer.param_groups:
         for p in group["params"]:
             if p.requires_grad and not optimizer.state.get(p):  # (get: the state is a defaultdict)
@@ -128,7 +134,6 @@ def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
                     "exp_avg": torch.zeros_like(p, memory_format=torch.preserve_format),
                     "exp_avg_sq": torch.zeros_like(p, memory_format=torch.preserve_format),
                 }
-    return optimizer.param_groups
 
 
 class CompileClock:
@@ -223,8 +228,7 @@ class FusedStep:
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
         self.compiled = compile
-        # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
-        self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
+        self.params: list[torch.Tensor] = []  # what Adam steps, read at the first call (lazy modules)
         self._keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
         step = types.MethodType(_own_code(FusedStep._whole_step), self)
         self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
@@ -262,11 +266,22 @@ class FusedStep:
                 )
         return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
 
+    def _first_call(self, keys: tuple[NestedKey, ...], batch: TensorDictBase) -> None:
+        """Fixes the entry's keys and what Adam steps, once a lazy module has its shapes (a
+        forward without gradient on the batch materialises it), and makes Adam's state."""
+        if any(isinstance(p, torch.nn.parameter.UninitializedParameter) for p in self.loss.parameters()):
+            with torch.no_grad():
+                self.loss(batch.clone())
+        # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
+        self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
+        _make_adam_state(self.optimizer)
+        self._keys = keys
+
     def __call__(self, batch: TensorDictBase) -> TensorDict:
         if self._keys is None:  # the loss's inputs that the batch holds (DDPG lists next actions)
             held = set(batch.keys(True, True))
-            self._keys = tuple(key for key in self.loss.in_keys if key in held)
-        leaves = [batch.get(key) for key in self._keys]
+            self._first_call(tuple(key for key in self.loss.in_keys if key in held), batch)
+        leaves = [batch.get(key) for key in cast(tuple, self._keys)]
         before = set_trace_autograd_ops(True)
         try:
             out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
