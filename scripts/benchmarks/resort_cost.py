@@ -28,13 +28,11 @@ times are under load. Usage::
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import os
 import shlex
 import statistics
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -43,23 +41,12 @@ from tensordict import TensorDict
 from torchrl_impper import make_replay_buffer
 from torchrl_impper.analysis import environment
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_sampler import time_block  # noqa: E402  (the sibling benchmark's timer)
+
 ROOT = Path(__file__).resolve().parents[2]
 EXACT = 1e-9  # re-sorts after every update for N up to 1e9 (scripts/studies/cliffwalk_study.py)
 NEVER = 1e15  # a resort_after no benchmark reaches
-
-
-def time_block(fn, calls: int) -> float:
-    """Mean microseconds per call over ``calls`` back-to-back calls, with the garbage collector off."""
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        start = time.perf_counter_ns()
-        for _ in range(calls):
-            fn()
-        return (time.perf_counter_ns() - start) / calls / 1e3
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def buffer(size: int, errors: torch.Tensor, resort_after: float):

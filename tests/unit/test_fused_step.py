@@ -224,3 +224,14 @@ def test_a_lazy_network_gets_its_adam_state_at_the_first_step():
     step = FusedStep(loss, optimizer, ("loss",), grad_clip=10.0, compile=False)
     step(batch(0))
     assert all(float(optimizer.state[p]["step"]) == 1 for p in loss.parameters() if p.requires_grad)
+
+
+def test_a_first_batch_the_loss_refuses_leaves_the_next_valid_one_working():
+    loss, optimizer = dqn()
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=1.0, compile=False)
+    before = [p.clone() for p in loss.parameters()]
+    with pytest.raises(KeyError):
+        step(batch(0).exclude("obs"))
+    assert all(torch.equal(p, q) for p, q in zip(loss.parameters(), before, strict=True))
+    step(batch(1))
+    assert float(optimizer.state_dict()["state"][0]["step"]) == 1

@@ -278,13 +278,18 @@ class FusedStep:
         self._keys = keys
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
-        if self._keys is None:  # the loss's inputs that the batch holds (DDPG lists next actions)
+        first = self._keys is None
+        if first:  # the loss's inputs that the batch holds (DDPG lists next actions)
             held = set(batch.keys(True, True))
             self._first_call(tuple(key for key in self.loss.in_keys if key in held), batch)
         leaves = [batch.get(key) for key in cast(tuple, self._keys)]
         before = set_trace_autograd_ops(True)
         try:
             out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
+        except BaseException:
+            if first:  # a first batch the loss refused does not fix the keys of the next one
+                self._keys = None
+            raise
         finally:
             set_trace_autograd_ops(before)
         batch.set(self.loss.priority_key, abs_td)
