@@ -2,7 +2,9 @@
 
 The data path, one module per step::
 
-    env -> collector -> TimestampWriter      (replay/writer.py: the clock, per-item timestamps)
+    env -> collector                          (trainers/frame_collector.py: FrameCollector, one env's
+                                               frames into TorchRL's batch without its per-frame stack)
+        -> TimestampWriter                    (replay/writer.py: the clock, per-item timestamps)
         -> storage                            (TorchRL's LazyTensorStorage; replay/frames.py:
                                                FrameStorage, image frames once as uint8)
         -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q;
@@ -50,6 +52,7 @@ from torchrl_impper.replay import (
     sweep_td_error,
 )
 from torchrl_impper.schemes import REPLAY_SCHEMES, make_replay_buffer, make_schedule
+from torchrl_impper.trainers.frame_collector import FrameCollector
 from torchrl_impper.trainers.fused_step import FusedStep
 
 __version__ = _version("torchrl-impper")
@@ -61,6 +64,7 @@ quiet_known_noise()  # two third-party lines a compiled run printed, by name (_c
 __all__ = [
     "REPLAY_SCHEMES",
     "CheckedPrioritizedSampler",
+    "FrameCollector",
     "FrameStorage",
     "FusedStep",
     "GatherStorage",

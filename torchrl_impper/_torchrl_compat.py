@@ -104,10 +104,15 @@ def priority_eps(sampler: PrioritizedSampler) -> float:
     return sampler._eps
 
 
-def training_env(collector: Collector) -> Any:
-    """The gymnasium env (or vector env) a single-env collector steps: ``GymWrapper`` keeps it in
-    ``_env``, with no public read."""
-    return collector.env.base_env._env
+def training_env(collector: Any) -> Any:
+    """The gymnasium env (or vector env) a single-env collector steps (:func:`gymnasium_env`)."""
+    return gymnasium_env(collector.env)
+
+
+def gymnasium_env(env: Any) -> Any:
+    """The gymnasium env (or vector env) under a TorchRL ``TransformedEnv`` over a ``GymEnv``:
+    ``GymWrapper`` keeps it in ``_env``, with no public read."""
+    return env.base_env._env
 
 
 def set_training_env(collector: Collector, env: Any) -> None:

@@ -38,10 +38,14 @@ ROOT = Path(__file__).resolve().parents[2]
 # (part, the frames that mark it: "function file" as py-spy names them, the frame it must be called
 # under or None); the innermost marked frame of a stack names its part
 COLLECTOR = "Collector.rollout _single.py"
+FRAMES = "FrameCollector.rollout frame_collector.py"
 PARTS = (
     ("env step (TorchRL env, its transforms, gymnasium)", ("EnvBase.step common.py",), COLLECTOR),
     ("policy forward (collector)", ("TensorDictSequential.forward sequence.py",), COLLECTOR),
     ("collector plumbing", (COLLECTOR, "Collector.iterator _single.py"), None),
+    ("gymnasium step (FrameCollector)", ("TimeLimit.step common.py",), FRAMES),
+    ("policy (FrameCollector's act)", ("epsilon_greedy.<locals>.act dqn.py",), FRAMES),
+    ("FrameCollector's own work (the carried step, the batch)", (FRAMES, "FrameCollector.__iter__"), None),
     ("replay extend (writer, storage)", ("ReplayBuffer.extend", "TensorDictReplayBuffer.extend"), None),
     ("schedule (sweeps, predictions)", ("ImpPERSchedule.step", "RealPrioritySchedule.step"), None),
     ("replay sample", ("TensorDictReplayBuffer.sample tensordict.py",), None),

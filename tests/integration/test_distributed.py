@@ -187,6 +187,11 @@ def test_each_backend_alone_and_ddpg_run(overrides, tmp_path):
     [
         (["collector.backend=slurm"], "collector.backend='slurm' is not one of"),
         (["replay.backend=remote"], "replay.backend='remote' is not one of"),
+        (["collector.kind=fast"], "collector.kind='fast' is not one of"),
+        (
+            ["collector.backend=ray", "collector.kind=frames"],
+            "collector.kind=frames steps the env in this process",
+        ),
         (["collector.num_workers=2"], "collector.num_workers=2 needs collector.backend=ray"),
         (["collector.backend=ray", "collector.num_workers=0"], "collector.num_workers=0 must be >= 1"),
         (

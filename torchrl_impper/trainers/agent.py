@@ -53,6 +53,9 @@ class Agent:
         optimizer: one optimiser over every trained parameter.
         loss_keys: the output keys summed for ``backward``.
         grad_clip: max gradient norm.
+        act: ``policy`` as a plain-tensor function of one observation returning the action's
+            index, for :class:`~.frame_collector.FrameCollector`; ``None`` where the algorithm
+            has none (its runs use TorchRL's ``Collector``).
     """
 
     loss: ImpPERLoss
@@ -63,3 +66,4 @@ class Agent:
     optimizer: OptimizerLike
     loss_keys: tuple[str, ...]
     grad_clip: float
+    act: Callable[[torch.Tensor], torch.Tensor] | None = None

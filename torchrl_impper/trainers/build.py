@@ -11,7 +11,8 @@
     cfg.replay.schedule                  -> the per-step schedule, given the buffer and loss.td_error
     cfg.replay.beta_end                  -> TorchRL's LinearScheduler on the sampler's beta (if any)
     cfg.compile                          -> the learner's gradient step, eager or compiled (update.py)
-    cfg.collector                        -> TorchRL Collector, here or on Ray workers
+    cfg.collector                        -> TorchRL Collector, here or on Ray workers, or the
+                                            FrameCollector (frame_collector.py)
 
 The replay nodes are ``_target_`` configs (``configs/replay/<scheme>.yaml``) built by
 :mod:`torchrl_impper.schemes`, the route ``make_replay_buffer`` takes too: nothing here knows
@@ -39,9 +40,11 @@ from torchrl_impper.distributed.runtime import ray_init_config
 from torchrl_impper.envs import env_kind, make_env
 from torchrl_impper.replay.frames import FrameStorage
 from torchrl_impper.schemes import buffer_components, build_component, build_schedule
+from torchrl_impper.trainers.agent import Agent
 from torchrl_impper.trainers.checkpoints import EnvState
 from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
+from torchrl_impper.trainers.frame_collector import FrameCollector, unsupported
 from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
@@ -73,7 +76,7 @@ def build(cfg: DictConfig) -> Parts:
             final_value=rc.beta_end,
             num_steps=learning_batches * col.updates_per_batch,
         )
-    collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent.policy, replay, device)
+    collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent, replay, device)
     update = learner_step(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
@@ -147,19 +150,30 @@ REPLAY_BUILDERS = {"local": local_replay, "ray": ray_replay}
 
 # ----------------------------------------------------------------------------- collector builders
 def local_collection(
-    cfg: DictConfig, env: EnvBase, policy: Any, replay: Any, device: torch.device
+    cfg: DictConfig, env: EnvBase, agent: Agent, replay: Any, device: torch.device
 ) -> Collection:
+    """TorchRL's ``Collector``, or :class:`~.frame_collector.FrameCollector` where
+    ``collector.kind`` asks for it and the run allows it (``auto``: wherever it does)."""
     col = cfg.collector
-    collector = Collector(
-        env,
-        policy,
-        frames_per_batch=col.frames_per_batch,
-        total_frames=col.total_frames,
-        init_random_frames=col.init_random_frames,
-        policy_device=device,
-        storing_device="cpu",
-        auto_register_policy_transforms=False,
-    )
+    reason = frame_collector_refusal(cfg, env, agent)
+    if col.kind == "frames" and reason is not None:
+        raise ValueError(f"collector.kind=frames: {reason}; use collector.kind=auto or torchrl")
+    frames = {
+        "frames_per_batch": col.frames_per_batch,
+        "total_frames": col.total_frames,
+        "init_random_frames": col.init_random_frames,
+    }
+    if col.kind != "torchrl" and reason is None:
+        collector = FrameCollector(env, agent.act, **frames)
+    else:
+        collector = Collector(
+            env,
+            agent.policy,
+            **frames,
+            policy_device=device,
+            storing_device="cpu",
+            auto_register_policy_transforms=False,
+        )
     env_state = EnvState(collector, trust_pickle=cfg.checkpoint.trust_pickle)
 
     def after_resume(frames: int) -> str | None:
@@ -172,13 +186,23 @@ def local_collection(
     )
 
 
+def frame_collector_refusal(cfg: DictConfig, env: EnvBase, agent: Agent) -> str | None:
+    """Why this run cannot use :class:`~.frame_collector.FrameCollector` (``None`` where it can)."""
+    if agent.act is None:
+        return f"algo={cfg.algo.name} has no plain-tensor policy (only algo=dqn has)"
+    if torch.device(cfg.device).type != "cpu":
+        return f"it steps the policy on the CPU, and device={cfg.device}"
+    reason = unsupported(env)
+    return None if reason is None else f"FrameCollector cannot step env={cfg.env.name}: {reason}"
+
+
 def ray_collection(
-    cfg: DictConfig, env: EnvBase, policy: Any, replay: Any, device: torch.device
+    cfg: DictConfig, env: EnvBase, agent: Agent, replay: Any, device: torch.device
 ) -> Collection:
     """TorchRL Ray collector workers; with the memory in a Ray actor they write straight into it."""
     service = replay.service if isinstance(replay, RemoteReplayBuffer) else None
-    collector = make_ray_collector(cfg, env, policy, replay_service=service)
-    collector.update_policy_weights_(policy)
+    collector = make_ray_collector(cfg, env, agent.policy, replay_service=service)
+    collector.update_policy_weights_(agent.policy)
 
     def after_resume(frames: int) -> str:
         collector.collected_frames = frames

@@ -46,6 +46,7 @@ from torchrl_impper._torchrl_compat import (
 from torchrl_impper.envs.state import env_state, load_env_state
 from torchrl_impper.trainers.checksums import checksum_problem, write_checksums
 from torchrl_impper.trainers.data_files import pickle_problem
+from torchrl_impper.trainers.frame_collector import FrameCollector
 
 if TYPE_CHECKING:
     from torchrl_impper.trainers.parts import Parts
@@ -66,14 +67,14 @@ class EnvState:
     pickle (:data:`PICKLED`): it loads only with ``trust_pickle`` (``checkpoint.trust_pickle``),
     and is refused otherwise, naming the file."""
 
-    def __init__(self, collector: Collector, trust_pickle: bool = False) -> None:
+    def __init__(self, collector: Collector | FrameCollector, trust_pickle: bool = False) -> None:
         self.collector, self.trust_pickle = collector, trust_pickle
         self.restored: bool | None = None
         self.unsaved = "the checkpoint holds no state of the environment"
 
     def state_dict(self) -> dict[str, Any]:
         env, unsaved = env_state(training_env(self.collector))
-        carrier, trajectories = collector_state(self.collector)
+        carrier, trajectories = self._carried()
         if env is not None and not all(isinstance(v, torch.Tensor) for v in carrier.values(True, True)):
             env, unsaved = None, "the collector's carried step holds more than tensors"
         if env is None:
@@ -102,7 +103,19 @@ class EnvState:
         carrier = tensordict_of(
             state["carrier"], state["carrier_batch_size"], device=self.collector.env.device
         )
-        load_collector_state(self.collector, carrier, state["trajectories"])
+        self._load_carried(carrier, state["trajectories"])
+
+    def _carried(self) -> tuple[TensorDictBase, dict]:
+        """The carried step and trajectory counter: FrameCollector's own, TorchRL's privates."""
+        if isinstance(self.collector, FrameCollector):
+            return self.collector.carried_state()
+        return collector_state(self.collector)
+
+    def _load_carried(self, carrier: TensorDictBase, trajectories: dict) -> None:
+        if isinstance(self.collector, FrameCollector):
+            self.collector.load_carried_state(carrier, trajectories)
+        else:
+            load_collector_state(self.collector, carrier, trajectories)
 
     def _load_pickled(self, blob: bytes | None) -> None:
         """What torchrl-impper 0.2 wrote: ``None`` where the env did not pickle, else the pickle."""
@@ -118,7 +131,7 @@ class EnvState:
             )
         env, carrier, trajectories = pickle.loads(blob)  # checkpoint.trust_pickle=true: the user trusts it
         set_training_env(self.collector, env)
-        load_collector_state(self.collector, carrier, trajectories)
+        self._load_carried(carrier, trajectories)
 
 
 #: the key of torchrl-impper 0.2's env state: the env, the carried step and the ids, one pickle

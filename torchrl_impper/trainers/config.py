@@ -46,6 +46,7 @@ from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 BACKENDS = ("local", "ray")
+COLLECTOR_KINDS = ("auto", "torchrl", "frames")  # collector.kind (trainers/build.py:local_collection)
 MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
 
 
@@ -153,6 +154,7 @@ class CollectorConfig:
     num_workers: int = MISSING  # ray: collector actors; frames_per_batch is split evenly among them
     num_envs: int = MISSING  # local: environments stepped together (gymnasium's vector env); batches
     # are [num_envs, frames_per_batch / num_envs] and go into the memory time-major
+    kind: str = MISSING  # local: auto | torchrl | frames (FrameCollector; auto: wherever the run allows it)
 
 
 @dataclass
@@ -294,6 +296,7 @@ def validate(cfg: Any) -> None:
     _choice("logger.backend", cfg.logger.backend, LOGGERS)
     _choice("algo.loss_function", algo.loss_function, ("l2", "smooth_l1", "l1"))
     _choice("collector.backend", col.backend, BACKENDS)
+    _choice("collector.kind", col.kind, COLLECTOR_KINDS)
     _choice("replay.backend", replay.backend, BACKENDS)
     _choice("replay.memory", replay.memory, MEMORIES)
     _choice("compile.compile_mode", cfg.compile.compile_mode, COMPILE_MODES)
@@ -485,6 +488,11 @@ def _validate_distribution(cfg: Any) -> None:
         if option.endswith("=ray"):
             missing = ray_missing(option)
             _check(missing is None, missing or "")
+    _check(
+        col.backend == "local" or col.kind != "frames",
+        "collector.kind=frames steps the env in this process: use collector.backend=local, or "
+        "collector.kind=auto",
+    )
     if col.backend == "local":
         _check(
             col.num_workers == 1,

@@ -7,6 +7,9 @@ linear Q), the key it reads and, for Atari, the key that ends the bootstrap (``e
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+import torch
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical, OneHot
@@ -34,7 +37,8 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
             f"{type(env.action_spec).__name__} actions: use algo=ddpg."
         )
     algo, kind = cfg.algo, env_kind(cfg.env)
-    actor = QValueActor(q_network(cfg, env), in_keys=[kind.observation_key], spec=env.action_spec)
+    network = q_network(cfg, env)
+    actor = QValueActor(network, in_keys=[kind.observation_key], spec=env.action_spec)
     actor(env.fake_tensordict())  # materialise lazy layers
     greedy = EGreedyModule(
         env.action_spec, eps_init=algo.eps_start, eps_end=algo.eps_end, annealing_num_steps=algo.eps_frames
@@ -60,4 +64,22 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         optimizer=adam(inner.value_network_params.values(True, True), algo),
         loss_keys=("loss",),
         grad_clip=algo.grad_clip,
+        act=epsilon_greedy(network, greedy),
     )
+
+
+def epsilon_greedy(network: nn.Module, explore: EGreedyModule) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The exploration policy ``TensorDictSequential(QValueActor(network), explore)`` as a function
+    of one observation returning the action's index (:class:`~.frame_collector.FrameCollector`'s
+    ``act``): :math:`a = \\arg\\max_a Q(s, a)`, replaced by a uniform action with probability
+    :math:`\\epsilon` (``explore.eps``, annealed by ``explore.step``). It draws from torch's RNG
+    as ``EGreedyModule`` does, ``torch.rand(())`` then the spec's ``torch.randint(n, ())``, so
+    both give the same actions from the same RNG state."""
+    actions = int(explore.spec["action"].space.n)
+
+    def act(observation: torch.Tensor) -> torch.Tensor:
+        greedy = network(observation).argmax(-1)
+        uniform = torch.rand(()) < explore.eps
+        return torch.where(uniform, torch.randint(actions, ()), greedy)
+
+    return act
