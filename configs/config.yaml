@@ -30,9 +30,9 @@ collector:
   num_workers: 1           # ray: collector actors; frames_per_batch is split evenly among them
   num_envs: 1              # local: environments stepped together (gymnasium's vector env); batches
                            # are [num_envs, frames_per_batch / num_envs], stored time-major
-  kind: auto               # local: auto (FrameCollector wherever the run allows it: one classic-control
-                           # env, algo=dqn; else TorchRL's Collector) | torchrl | frames (refused
-                           # where it does not apply): docs/training.md
+  kind: auto               # local: auto (FrameCollector wherever the run allows it: one classic or
+                           # MuJoCo env; else TorchRL's Collector) | torchrl | frames (refused where
+                           # it does not apply): docs/training.md
 
 eval:
   every_frames: 5_000

@@ -1,10 +1,12 @@
 """FrameCollector gives TorchRL's ``Collector`` batches (issue #45, item 3).
 
 The reference is TorchRL's own ``Collector`` run beside it: the same env kind built with the same
-seed, the same exploration policy, torch's RNG seeded alike before each is built. Every stored key
-must then agree value for value, over the uniform warm-up, the annealed epsilon-greedy frames and
-many episode ends. Then: the carried step and counters, checkpointed through ``EnvState``, resume
-the same frames; the envs and runs it cannot step are refused with the reason, nothing changed.
+seed, the same exploration policy, torch's RNG seeded alike before each is built. Every key must
+then agree value for value, over the uniform warm-up, the exploring frames (DQN's annealed
+epsilon-greedy, through the plain-tensor ``act`` and through the TensorDict policy; DDPG's OU
+process, whose state the carried step keeps) and many episode ends. Then: the carried step and
+counters, checkpointed through ``EnvState``, resume the same frames; the envs and runs it cannot
+step are refused with the reason, nothing changed.
 """
 
 from __future__ import annotations
@@ -12,28 +14,38 @@ from __future__ import annotations
 import pytest
 import torch
 from torchrl.collectors import Collector
-from torchrl.envs import CatFrames, GymEnv, StepCounter, TransformedEnv
+from torchrl.envs import CatFrames, Compose, GymEnv, InitTracker, RewardSum, StepCounter, TransformedEnv
 
 from torchrl_impper.envs import make_env
 from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.build import build
+from torchrl_impper.trainers.build import AGENTS, build
 from torchrl_impper.trainers.checkpoints import EnvState
-from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.frame_collector import FrameCollector
 
 FRAMES, PER_BATCH, RANDOM = 1200, 10, 100
 
 
-def agent_and_env(env_group: str, eps_frames: int = 600):
-    cfg = compose_job([f"env={env_group}", f"algo.eps_frames={eps_frames}"])
+RUNS = {  # the overrides, and whether FrameCollector is given DQN's act
+    "cartpole": (["env=cartpole", "algo.eps_frames=600"], True),
+    "acrobot": (["env=acrobot", "algo.eps_frames=600"], True),
+    "mountaincar": (["env=mountaincar", "algo.eps_frames=600"], True),
+    "cartpole, the TensorDict policy": (["env=cartpole", "algo.eps_frames=600"], False),
+    "inverted pendulum, DDPG": (["experiment=small_ddpg", "algo.noise_frames=600"], False),
+}
+
+
+def agent_and_env(overrides: list[str]):
+    cfg = compose_job(overrides)
     torch.manual_seed(0)
     env = make_env(cfg.env, seed=0)
-    return make_dqn_agent(cfg, env, ImpPERLoss), env
+    return AGENTS[cfg.algo.name](cfg, env, ImpPERLoss), env
 
 
-def collect(make_collector, env_group: str) -> torch.Tensor:
-    agent, env = agent_and_env(env_group)
+def collect(make_collector, run: str) -> torch.Tensor:
+    agent, env = agent_and_env(RUNS[run][0])
+    if not RUNS[run][1]:
+        agent.act = None
     torch.manual_seed(1)  # before building: both draw from it as they are built
     collector = make_collector(agent, env)
     batches = []
@@ -57,29 +69,32 @@ def torchrl_collector(agent, env) -> Collector:
 
 def frame_collector(agent, env) -> FrameCollector:
     return FrameCollector(
-        env, agent.act, frames_per_batch=PER_BATCH, total_frames=FRAMES, init_random_frames=RANDOM
+        env,
+        agent.policy,
+        act=agent.act,
+        frames_per_batch=PER_BATCH,
+        total_frames=FRAMES,
+        init_random_frames=RANDOM,
     )
 
 
-@pytest.mark.parametrize("env_group", ["cartpole", "acrobot", "mountaincar"])
-def test_the_batches_are_torchrls(env_group):
-    ours, theirs = collect(frame_collector, env_group), collect(torchrl_collector, env_group)
+@pytest.mark.parametrize("run", list(RUNS))
+def test_the_batches_are_torchrls(run):
+    ours, theirs = collect(frame_collector, run), collect(torchrl_collector, run)
     assert ours.batch_size == theirs.batch_size == torch.Size([FRAMES])
-    # the policy's extra outputs (no loss reads them, the trainers' storage drops them) aside
-    assert set(theirs.keys(True, True)) - set(ours.keys(True, True)) == {
-        "action_value",
-        "chosen_action_value",
-    }
+    # with act, the policy's extra outputs (no loss reads them, the trainers' storage drops them) aside
+    extra = {"action_value", "chosen_action_value"} if RUNS[run][1] else set()
+    assert set(theirs.keys(True, True)) - set(ours.keys(True, True)) == extra
+    assert set(ours.keys(True, True)) <= set(theirs.keys(True, True))
     for key in ours.keys(True, True):
         assert ours[key].dtype == theirs[key].dtype, key
         assert torch.equal(ours[key], theirs[key]), key
-    assert ours["next", "done"].sum() >= (5 if env_group == "cartpole" else 1)  # episodes did end
-    greedy = ours["action"][RANDOM:].argmax(-1)
-    assert len(greedy.unique()) > 1  # the policy's frames are not one constant action
+    assert ours["next", "done"].sum() >= (5 if "cartpole" in run else 1)  # episodes did end
+    assert len(ours["action"][RANDOM:].unique(dim=0)) > 1  # the policy's frames are not one action
 
 
 def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
-    agent, env = agent_and_env("cartpole")
+    agent, env = agent_and_env(RUNS["cartpole"][0])
     network, explore = agent.greedy_policy.module[0].module, agent.policy[1]
     observations = torch.randn(200, 4)
     explore.eps.fill_(0.0)
@@ -93,12 +108,14 @@ def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
     assert abs(int((uniform == 1).sum()) - 1000) < 5 * (2000 * 0.25) ** 0.5
 
 
-def test_a_checkpointed_collector_resumes_the_same_frames():
-    agent, env = agent_and_env("cartpole")
+@pytest.mark.parametrize("run", ["cartpole", "inverted pendulum, DDPG"])
+def test_a_checkpointed_collector_resumes_the_same_frames(run):
+    overrides = RUNS[run][0]
+    agent, env = agent_and_env(overrides)
     torch.manual_seed(1)
     collector = frame_collector(agent, env)
     batches = iter(collector)
-    for _ in range(37):  # mid-episode, past the warm-up
+    for _ in range(37):  # mid-episode, past the warm-up (the OU process under way)
         agent.exploration_step(len(next(batches)))
     saved = (
         collector.state_dict(),
@@ -108,7 +125,7 @@ def test_a_checkpointed_collector_resumes_the_same_frames():
     )
     expected = torch.cat([next(batches) for _ in range(30)])
 
-    other_agent, other_env = agent_and_env("cartpole")
+    other_agent, other_env = agent_and_env(overrides)
     other_env.set_seed(123)  # another episode under way: the state must replace it
     resumed = frame_collector(other_agent, other_env)
     resumed.load_state_dict(saved[0])
@@ -122,9 +139,15 @@ def test_a_checkpointed_collector_resumes_the_same_frames():
 
 
 def test_envs_it_cannot_step_are_refused_with_the_reason():
-    act = lambda observation: torch.tensor(0)  # noqa: E731
+    policy = lambda td: td  # noqa: E731  (never called: the refusal comes first)
     cases = {
-        "Pendulum-v1": (TransformedEnv(GymEnv("Pendulum-v1"), StepCounter()), "one-hot"),
+        "categorical actions": (
+            TransformedEnv(
+                GymEnv("CartPole-v1", categorical_action_encoding=True),
+                Compose(InitTracker(), RewardSum(), StepCounter()),
+            ),
+            "one-hot or bounded actions, not Categorical",
+        ),
         "a bare GymEnv": (GymEnv("CartPole-v1"), "TransformedEnv"),
         "CatFrames": (
             TransformedEnv(GymEnv("CartPole-v1"), CatFrames(N=2, dim=-1, in_keys=["observation"])),
@@ -133,17 +156,21 @@ def test_envs_it_cannot_step_are_refused_with_the_reason():
     }
     for env, words in cases.values():
         with pytest.raises(ValueError, match=words):
-            FrameCollector(env, act, frames_per_batch=1, total_frames=10)
-    _, env = agent_and_env("cartpole")
+            FrameCollector(env, policy, frames_per_batch=1, total_frames=10)
+    agent, env = agent_and_env(RUNS["cartpole"][0])
     with pytest.raises(ValueError, match="frames_per_batch must be a positive int, got 0"):
-        FrameCollector(env, act, frames_per_batch=0, total_frames=10)
+        FrameCollector(env, agent.policy, frames_per_batch=0, total_frames=10)
+    ddpg, pendulum = agent_and_env(RUNS["inverted pendulum, DDPG"][0])
+    with pytest.raises(ValueError, match="act returns an action's index"):
+        FrameCollector(pendulum, ddpg.policy, act=agent.act, frames_per_batch=1, total_frames=10)
 
 
 def test_the_trainer_picks_it_where_the_run_allows_and_refuses_kind_frames_elsewhere():
     smoke = ["debug=smoke"]
-    assert isinstance(build(compose_job(smoke)).collection.collector, FrameCollector)
+    for overrides in (smoke, [*smoke, "experiment=small_ddpg"]):
+        assert isinstance(build(compose_job(overrides)).collection.collector, FrameCollector)
     assert isinstance(build(compose_job([*smoke, "collector.kind=torchrl"])).collection.collector, Collector)
-    ddpg = [*smoke, "experiment=small_ddpg"]
-    assert isinstance(build(compose_job(ddpg)).collection.collector, Collector)  # auto: no DDPG act
-    with pytest.raises(ValueError, match="collector.kind=frames: algo=ddpg has no plain-tensor policy"):
-        build(compose_job([*ddpg, "collector.kind=frames"]))
+    minatar = [*smoke, "env=minatar_breakout"]
+    assert isinstance(build(compose_job(minatar)).collection.collector, Collector)  # auto: its transforms
+    with pytest.raises(ValueError, match="collector.kind=frames: FrameCollector cannot step env=MinAtar"):
+        build(compose_job([*minatar, "collector.kind=frames"]))

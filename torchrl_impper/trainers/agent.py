@@ -54,8 +54,8 @@ class Agent:
         loss_keys: the output keys summed for ``backward``.
         grad_clip: max gradient norm.
         act: ``policy`` as a plain-tensor function of one observation returning the action's
-            index, for :class:`~.frame_collector.FrameCollector`; ``None`` where the algorithm
-            has none (its runs use TorchRL's ``Collector``).
+            index, the faster path of :class:`~.frame_collector.FrameCollector`; ``None`` where
+            the algorithm has none (the collector calls ``policy``).
     """
 
     loss: ImpPERLoss

@@ -155,7 +155,7 @@ def local_collection(
     """TorchRL's ``Collector``, or :class:`~.frame_collector.FrameCollector` where
     ``collector.kind`` asks for it and the run allows it (``auto``: wherever it does)."""
     col = cfg.collector
-    reason = frame_collector_refusal(cfg, env, agent)
+    reason = frame_collector_refusal(cfg, env)
     if col.kind == "frames" and reason is not None:
         raise ValueError(f"collector.kind=frames: {reason}; use collector.kind=auto or torchrl")
     frames = {
@@ -164,7 +164,7 @@ def local_collection(
         "init_random_frames": col.init_random_frames,
     }
     if col.kind != "torchrl" and reason is None:
-        collector = FrameCollector(env, agent.act, **frames)
+        collector = FrameCollector(env, agent.policy, act=agent.act, **frames)
     else:
         collector = Collector(
             env,
@@ -186,10 +186,8 @@ def local_collection(
     )
 
 
-def frame_collector_refusal(cfg: DictConfig, env: EnvBase, agent: Agent) -> str | None:
+def frame_collector_refusal(cfg: DictConfig, env: EnvBase) -> str | None:
     """Why this run cannot use :class:`~.frame_collector.FrameCollector` (``None`` where it can)."""
-    if agent.act is None:
-        return f"algo={cfg.algo.name} has no plain-tensor policy (only algo=dqn has)"
     if torch.device(cfg.device).type != "cpu":
         return f"it steps the policy on the CPU, and device={cfg.device}"
     reason = unsupported(env)

@@ -1,37 +1,42 @@
 """``FrameCollector``: TorchRL's ``Collector`` batches for one gymnasium env with vector
-observations and discrete actions, stepped frame by frame at a small fraction of its cost.
+observations, stepped frame by frame at a fraction of its cost.
 
 TorchRL's ``Collector`` steps the env through ``EnvBase.step_and_maybe_reset``, its transforms and
-the policy's ``TensorDictModule`` chain, and stacks one TensorDict per frame into the batch: on
-CartPole about 1.3 ms a frame for a 13 us gymnasium step (docs/benchmarks.md measures it). This
+the policy's ``TensorDictModule`` chain, and stacks one TensorDict per frame into the batch, many
+times the cost of the gymnasium step itself on a small env (docs/benchmarks.md measures the
+trainers with each collector). This
 collector runs the same data path with the TorchRL layers' arithmetic done once, in place:
 
 * the gymnasium env is the one TorchRL's ``GymEnv`` built and seeded (``env.base_env``), stepped
-  directly with the action's index;
-* the transforms of the ``classic`` env kind are their definitions on the carried step:
-  ``DoubleToFloat`` (the observation in the spec's dtype), ``InitTracker`` (``is_init`` on the
-  first step of an episode), ``RewardSum`` (``episode_reward``, summed in float32),
+  directly with the action (its index where one-hot, its array where bounded);
+* the transforms of the ``classic`` and ``mujoco`` env kinds are their definitions on the carried
+  step: ``DoubleToFloat`` (the observation in the spec's dtype), ``InitTracker`` (``is_init`` on
+  the first step of an episode), ``RewardSum`` (``episode_reward``, summed in float32),
   ``StepCounter`` (``step_count``);
-* the policy is ``act``, a plain-tensor function of one observation that returns the action's
-  index (:func:`~torchrl_impper.trainers.dqn.make_dqn_agent` builds it from the Q-network and the
-  ``EGreedyModule``, with the same draws from torch's RNG in the same order);
+* the policy is TorchRL's exploration policy, called on a carried TensorDict of the observation,
+  ``is_init`` and the policy's own state (the OU process's ``_ou_prev_noise`` and ``_ou_steps``),
+  as the ``Collector`` calls it; or, faster, ``act``, the same policy as a plain-tensor function
+  of one observation returning the action's index (DQN's
+  :func:`~torchrl_impper.trainers.dqn.epsilon_greedy`, with the same draws from torch's RNG in the
+  same order);
 * the frames are written into NumPy arrays and become one TensorDict per batch, with the keys,
-  shapes and dtypes of TorchRL's batch, except the policy's extra outputs (DQN's
+  shapes and dtypes of TorchRL's batch (with ``act``, less the policy's extra outputs: DQN's
   ``action_value`` and ``chosen_action_value``, which no loss reads and the trainers' storage
   drops).
 
 With the same seed it gives TorchRL's batches value for value (``tests/unit/test_frame_collector.py``
 runs both side by side), so a run is the same run either way: the first ``init_random_frames``
-frames draw uniform actions as ``env.rand_action`` does, and ``act`` is called once when the
-collector is built, as TorchRL's ``Collector`` calls its policy once on a fake step to learn its
-output keys (EGreedy's two draws, which the run's later draws follow). Its :meth:`state_dict`
-has the layout of ``Collector.state_dict`` (the transforms', ``frames``, ``iter``, ``traj_pool``), and
-:meth:`carried_state` the step carried to the next batch, as ``EnvState`` checkpoints it.
+frames draw ``env.action_spec.rand()`` as ``env.rand_action`` does (and hold zeros for the
+policy's outputs, as the ``Collector``'s preallocated batch does), and the policy is called once
+on a fake step when the collector is built, as the ``Collector`` does to learn its output keys.
+Its :meth:`state_dict` has the layout of ``Collector.state_dict`` (the transforms', ``frames``,
+``iter``, ``traj_pool``), and :meth:`carried_state` the step carried to the next batch with the
+policy's state, as ``EnvState`` checkpoints it.
 
 What it refuses (:func:`unsupported`), with the reason, where TorchRL's ``Collector`` is the one
 to use: a batched or vector env, a ``GymEnv`` with frame skip or an info reader, an observation
-other than one ``"observation"`` tensor, a non-one-hot action, and any transform outside the
-four above (Atari's and MinAtar's stacks).
+other than one ``"observation"`` tensor, an action neither one-hot nor bounded, and any
+transform outside the four above (Atari's and MinAtar's stacks).
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import OneHot
+from torchrl.data import Bounded, OneHot
 from torchrl.envs import Compose, DoubleToFloat, EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.libs.gym import GymWrapper
 
@@ -62,8 +67,8 @@ def unsupported(env: EnvBase) -> str | None:
         return f"it steps one env, and this one is batched {tuple(base.batch_size)}"
     if base.wrapper_frame_skip != 1 or base.info_dict_reader:
         return "it steps a GymEnv without frame skip or info readers"
-    if not isinstance(env.action_spec, OneHot):
-        return f"it steps one-hot (discrete) actions, not {type(env.action_spec).__name__}"
+    if not isinstance(env.action_spec, (OneHot, Bounded)):
+        return f"it steps one-hot or bounded actions, not {type(env.action_spec).__name__}"
     transforms = list(env.transform) if isinstance(env.transform, Compose) else [env.transform]
     kinds = [type(t) for t in transforms]
     if (
@@ -87,18 +92,34 @@ def unsupported(env: EnvBase) -> str | None:
 
 
 class FrameCollector:
-    """Batches of ``frames_per_batch`` frames of ``env`` under ``act`` (module docstring), until
+    """Batches of ``frames_per_batch`` frames of ``env`` under ``policy`` (module docstring), until
     ``total_frames``; the first ``init_random_frames`` frames take uniform actions.
 
     Args:
-        env: a ``TransformedEnv`` over a TorchRL ``GymEnv``, as :func:`~torchrl_impper.envs.make_env`
-            builds it for the ``classic`` kind; refused with the reason otherwise.
-        act: the exploration policy, one observation to the action's index.
+        env: a ``TransformedEnv`` over a TorchRL ``GymEnv`` with the ``classic`` or ``mujoco`` env
+            kind's transforms (:func:`~torchrl_impper.envs.make_env`); refused with the reason
+            otherwise.
+        policy: the exploration policy, a TorchRL ``TensorDictModule``: called on the carried step
+            (its observation, ``is_init`` and the policy's own state, such as the OU process's
+            ``_ou_prev_noise``), as TorchRL's ``Collector`` calls it.
         frames_per_batch, total_frames, init_random_frames: as TorchRL's ``Collector`` takes them.
+
+    Keyword Args:
+        act: ``policy`` as a plain-tensor function of one observation returning the action's
+            index (discrete actions; the same law and RNG draws), called instead of ``policy``:
+            the faster path (:func:`~torchrl_impper.trainers.dqn.epsilon_greedy`). The batch then
+            holds none of the policy's extra outputs.
     """
 
     def __init__(
-        self, env: EnvBase, act: Act, *, frames_per_batch: int, total_frames: int, init_random_frames: int = 0
+        self,
+        env: EnvBase,
+        policy: Callable[[TensorDictBase], TensorDictBase],
+        *,
+        frames_per_batch: int,
+        total_frames: int,
+        init_random_frames: int = 0,
+        act: Act | None = None,
     ) -> None:
         reason = unsupported(env)
         if reason is not None:
@@ -106,19 +127,30 @@ class FrameCollector:
         for name, value in (("frames_per_batch", frames_per_batch), ("total_frames", total_frames)):
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"FrameCollector: {name} must be a positive int, got {value!r}.")
-        self.env, self.act = env, act
+        self._discrete = isinstance(env.action_spec, OneHot)
+        if act is not None and not self._discrete:
+            raise ValueError(
+                f"FrameCollector: act returns an action's index, and {env.action_spec} is not discrete."
+            )
+        self.env, self.policy, self.act = env, policy, act
         self.frames_per_batch, self.total_frames = frames_per_batch, total_frames
         self.init_random_frames = init_random_frames or 0
         self._gym = gymnasium_env(env)
         spec = env.observation_spec["observation"]
         self._obs_dtype, self._obs_shape = spec.dtype, tuple(spec.shape)
-        self._actions = int(env.action_spec.space.n)
-        self._action_dtype = env.action_spec.dtype
+        self._action_spec = env.action_spec
+        # the policy's outputs TorchRL's batch keeps (not its private state, not the action)
+        self._outputs = (
+            [] if act is not None else [k for k in policy.out_keys if k != "action" and not _private(k)]
+        )
+        self._carrier = TensorDict({}, batch_size=[])  # what the policy reads and keeps between frames
         self._frames = self._iter = 0
         self._next_traj = 0
         with torch.no_grad():
             self._start_episode(env.reset()["observation"])  # as Collector's first carrier
-            act(self._obs)  # Collector runs its policy once when built (for its output keys): the same draws
+            fake = policy(env.fake_tensordict())  # Collector runs its policy once when built: the same draws
+        # what a random frame holds for the policy's outputs: zeros, as in Collector's preallocated batch
+        self._no_outputs = {key: torch.zeros_like(fake.get(key)) for key in self._outputs}
 
     # ------------------------------------------------------------------ the carried step
     def _start_episode(self, observation: torch.Tensor | np.ndarray) -> None:
@@ -127,8 +159,8 @@ class FrameCollector:
         self._traj, self._next_traj = self._next_traj, self._next_traj + 1
 
     def carried_state(self) -> tuple[TensorDictBase, dict[str, torch.Tensor]]:
-        """The step carried to the next batch and the trajectory-id counter, as TorchRL's
-        ``Collector`` holds them (``_carrier``, ``_traj_pool.state_dict()``)."""
+        """The step carried to the next batch (with the policy's state) and the trajectory-id
+        counter, as TorchRL's ``Collector`` holds them (``_carrier``, ``_traj_pool.state_dict()``)."""
         carrier = TensorDict(
             {
                 "observation": self._obs.clone(),
@@ -139,6 +171,7 @@ class FrameCollector:
                 "terminated": torch.zeros(1, dtype=torch.bool),
                 "truncated": torch.zeros(1, dtype=torch.bool),
                 ("collector", "traj_ids"): torch.tensor(self._traj),
+                **{key: value.clone() for key, value in self._carrier.items() if _private(key)},
             },
             batch_size=[],
         )
@@ -151,6 +184,9 @@ class FrameCollector:
         self._steps = int(carrier["step_count"].reshape(-1)[0])
         self._traj = int(carrier["collector", "traj_ids"])
         self._next_traj = int(trajectories["traj_id"])
+        self._carrier = TensorDict(
+            {key: value.clone() for key, value in carrier.items() if _private(key)}, batch_size=[]
+        )
 
     def state_dict(self) -> dict[str, Any]:
         """``Collector.state_dict``'s layout: the transforms' state, frames, batches, next trajectory id."""
@@ -174,23 +210,40 @@ class FrameCollector:
         while self._frames < self.total_frames:
             yield self.rollout()
 
+    def _action(self, random: bool) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The frame's action (an index where discrete) and the policy's extra outputs."""
+        if random:
+            action = self._action_spec.rand()  # env.rand_action's draw
+            return (action.argmax(-1) if self._discrete else action), self._no_outputs
+        if self.act is not None:
+            return self.act(self._obs), {}
+        carrier = self._carrier
+        carrier.set("observation", self._obs)
+        carrier.set("is_init", _FIRST if self._steps == 0 else _LATER)
+        self.policy(carrier)
+        action = carrier.get("action")
+        return (action.argmax(-1) if self._discrete else action), {k: carrier.get(k) for k in self._outputs}
+
     def rollout(self) -> TensorDictBase:
         """One batch of ``frames_per_batch`` frames (the module docstring's keys)."""
         count = self.frames_per_batch
         obs = np.empty((count, *self._obs_shape), dtype=_numpy(self._obs_dtype))
         next_obs = np.empty_like(obs)
-        action, steps, traj = (np.empty(count, dtype=np.int64) for _ in range(3))
+        actions, extras = [], {key: [] for key in self._outputs}
+        steps, traj = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
         reward, before, after = (np.empty((count, 1), dtype=np.float32) for _ in range(3))
         terminated, truncated = np.empty((count, 1), dtype=bool), np.empty((count, 1), dtype=bool)
         random_frames = max(0, min(count, self.init_random_frames - self._frames))
         with torch.no_grad():
             for t in range(count):
-                if t < random_frames:
-                    index = int(torch.randint(self._actions, ()))  # env.rand_action's draw
-                else:
-                    index = int(self.act(self._obs))
-                obs[t], action[t], steps[t], traj[t] = self._obs.numpy(), index, self._steps, self._traj
-                observation, r, term, trunc, _ = self._gym.step(index)
+                action, outputs = self._action(random=t < random_frames)
+                actions.append(action)
+                for key in self._outputs:
+                    extras[key].append(outputs[key])
+                obs[t], steps[t], traj[t] = self._obs.numpy(), self._steps, self._traj
+                observation, r, term, trunc, _ = self._gym.step(
+                    int(action) if self._discrete else action.numpy()
+                )
                 reward[t, 0], before[t, 0] = r, self._return
                 after[t, 0] = before[t, 0] + reward[t, 0]  # RewardSum's float32 sum
                 terminated[t, 0], truncated[t, 0] = term, trunc
@@ -202,21 +255,23 @@ class FrameCollector:
                     self._steps, self._return = self._steps + 1, after[t, 0]
         self._frames += count
         self._iter += 1
-        return self._batch(obs, next_obs, action, steps, traj, reward, before, after, terminated, truncated)
+        action = torch.stack(actions)
+        if self._discrete:
+            action = torch.nn.functional.one_hot(action, self._action_spec.space.n).to(
+                self._action_spec.dtype
+            )
+        tree = self._batch(obs, next_obs, steps, traj, reward, before, after, terminated, truncated)
+        tree["action"] = action
+        tree.update({key: torch.stack(values) for key, values in extras.items()})
+        return unchecked_tensordict(tree, torch.Size([count]))
 
-    def _batch(
-        self, obs, next_obs, action, steps, traj, reward, before, after, terminated, truncated
-    ) -> TensorDict:
-        """The frames as TorchRL's batch: built without TensorDict's per-entry checks (every
-        tensor is made here with the batch's leading shape)."""
+    def _batch(self, obs, next_obs, steps, traj, reward, before, after, terminated, truncated) -> dict:
+        """The frames' env entries as TorchRL's batch has them, a tree of tensors."""
         count = self.frames_per_batch
         steps = torch.from_numpy(steps).unsqueeze(-1)
         no = torch.zeros(count, 1, dtype=torch.bool)
-        tree = {
+        return {
             "observation": torch.from_numpy(obs),
-            "action": torch.nn.functional.one_hot(torch.from_numpy(action), self._actions).to(
-                self._action_dtype
-            ),
             "done": no,
             "terminated": no.clone(),
             "truncated": no.clone(),
@@ -235,11 +290,18 @@ class FrameCollector:
                 "episode_reward": torch.from_numpy(after),
             },
         }
-        return unchecked_tensordict(tree, torch.Size([count]))
 
     def shutdown(self) -> None:
         """Closes the env (as ``Collector.shutdown``)."""
         self.env.close()
+
+
+_FIRST, _LATER = torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.bool)  # is_init
+
+
+def _private(key: Any) -> bool:
+    """TorchRL's private entries (a name starting with ``_``), which its collector leaves out of a batch."""
+    return (key if isinstance(key, str) else key[-1]).startswith("_")
 
 
 def _numpy(dtype: torch.dtype) -> np.dtype:
