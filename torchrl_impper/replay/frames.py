@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch
@@ -66,6 +66,33 @@ STACK_DIM = -3  # CatFrames(dim=-3): stacks are [N * c, H, W]
 REFERENCE_LIMIT = 127  # references are int8: hops in [-n, H], which in [-1, 2N]
 _FORMAT = 2  # checkpoint format: 2 keeps the references beside the items (1 kept them inside)
 _LAYOUT_FILE = "frame_storage.json"
+
+
+class Incoming(NamedTuple):
+    """A write, validated (:meth:`FrameStorage._checked`)."""
+
+    positions: torch.Tensor  # each item's write position w
+    obs: torch.Tensor  # the obs stacks, [B, N, c, H, W]
+    next_obs: torch.Tensor  # the next stacks, [B, N, c, H, W]
+    steps: torch.Tensor  # t, each item's step in its episode
+    ahead: torch.Tensor  # k, each item's steps to its next observation
+
+
+class OwnFrame(NamedTuple):
+    """A stack entry that no reference rebuilds, kept as its slot's own side frame."""
+
+    item: int  # its item in the write
+    entry: int  # its index among the slot's 2N stack entries (obs first, then next)
+    frame: torch.Tensor  # uint8 levels
+
+
+class Plan(NamedTuple):
+    """What a write keeps (:meth:`FrameStorage._planned`; the module docstring's layout)."""
+
+    newest: torch.Tensor  # g_w, each slot's newest frame of its next stack, uint8 [B, *frame]
+    starts: dict[int, torch.Tensor]  # the episode starts' side frames, by write position
+    references: torch.Tensor  # [B, 2, 2N]: (hops, which) per stack entry
+    own: list[OwnFrame]  # the entries kept as their slot's own side frames
 
 
 class FrameStorage(LazyTensorStorage):
@@ -166,26 +193,28 @@ class FrameStorage(LazyTensorStorage):
             )
         if is_tensor_collection(data) and data.batch_dims == 0:  # rb.add: one transition
             data, cursor = data.unsqueeze(0), torch.as_tensor(cursor).reshape(1)
-        positions, obs, nxt, steps, ahead = self._checked(cursor, data)
-        g, starts, references, own = self._planned(positions, obs, nxt, steps, ahead)
+        write = self._checked(cursor, data)
+        plan = self._planned(write)
         scalars = self._checked_scalars(data.exclude(self.key, ("next", self.key)))
         # nothing has changed so far: a refused write left the buffer as it was
+        positions = write.positions
         count, slots, first = len(positions), positions % self.max_size, self._written % self.max_size
         self._keep_overwritten(count)
-        self._allocate(g.shape[1:])
+        self._allocate(plan.newest.shape[1:])
         if not self._written:
-            self._stack_dtype = obs.dtype
+            self._stack_dtype = write.obs.dtype
         self._written += count
-        self._side.update(starts)
-        for b, r, frame in own:  # a broken link: keep the frame itself
-            references[b, :, r] = torch.tensor([0, self._own_side_frame(int(positions[b]), frame)])
+        self._side.update(plan.starts)
+        for own in plan.own:  # a broken link: keep the frame itself
+            side = self._own_side_frame(int(positions[own.item]), own.frame)
+            plan.references[own.item, :, own.entry] = torch.tensor([0, side])
         # through a slice where the write does not wrap: a row copy, cheaper than an index
         rows = slice(first, first + count) if first + count <= self.max_size else slots
-        cast(torch.Tensor, self._frame_table)[rows] = g  # both allocated above
-        cast(torch.Tensor, self._references)[rows] = references.to(torch.int8)
+        cast(torch.Tensor, self._frame_table)[rows] = plan.newest  # both allocated above
+        cast(torch.Tensor, self._references)[rows] = plan.references.to(torch.int8)
         super().set(rows, scalars)
 
-    def _checked(self, cursor: Any, data: Any) -> tuple:
+    def _checked(self, cursor: Any, data: Any) -> Incoming:
         """The write's positions, stacks (``[B, N, c, H, W]`` views), steps and ``k``, validated."""
         if not is_tensor_collection(data) or data.batch_dims != 1:
             raise ValueError(
@@ -223,7 +252,7 @@ class FrameStorage(LazyTensorStorage):
                 f"in [1, n_steps={self.n_steps}]; got step counts {steps[:4].tolist()}... and "
                 f"{ahead[:4].tolist()}...: set n_steps to the MultiStepTransform's n."
             )
-        return positions, obs, nxt, steps, ahead
+        return Incoming(positions, obs, nxt, steps, ahead)
 
     def _checked_scalars(self, scalars: TensorDictBase) -> TensorDictBase:
         """``scalars``, refused unless each entry the memory already holds comes with its stored
@@ -265,11 +294,10 @@ class FrameStorage(LazyTensorStorage):
             raise self._not_levels(name, stack)
         return stack.unflatten(STACK_DIM, (n, -1))
 
-    def _planned(self, positions, obs, nxt, steps, ahead) -> tuple:
-        """What the write keeps, checked against the incoming stacks before anything changes:
-        ``g`` (``uint8 [B, *frame]``), the episode starts' side frames by position, the
-        references ``[B, 2, 2N]`` (hops, which; module docstring) and the entries ``(b, r,
-        frame)`` no reference rebuilds (kept as their slot's own side frames)."""
+    def _planned(self, write: Incoming) -> Plan:
+        """What the write keeps (:class:`Plan`), checked against the incoming stacks before
+        anything changes."""
+        positions, obs, nxt, steps, ahead = write
         n = self.n_steps
         offsets = torch.arange(self.frames_per_stack) - (self.frames_per_stack - 1)
         frame_index = torch.cat([steps[:, None] + offsets, (steps + ahead)[:, None] + offsets], 1).clamp(
@@ -289,15 +317,16 @@ class FrameStorage(LazyTensorStorage):
             *self._halves(positions[:, None] - hops * self.num_envs, which), g, starts
         )
         rebuilt = self._floats(fetched, obs.dtype)  # what get returns, compared with the input
-        own, m = [], self.frames_per_stack
+        own, per_stack = [], self.frames_per_stack
         if not (bool(found.all()) and torch.equal(rebuilt[0], obs) and torch.equal(rebuilt[1], nxt)):
             same = torch.stack(
                 [(rebuilt[0] == obs).flatten(2).all(-1), (rebuilt[1] == nxt).flatten(2).all(-1)]
             )
-            for h, b, r in torch.nonzero(~(found & same)).tolist():
-                name, stack = (self.key, obs) if h == 0 else (("next", self.key), nxt)
-                own.append((b, h * m + r, self._levels(stack[b, r], name)))
-        return g, starts, torch.stack([hops, which], 1), own
+            for half, item, within in torch.nonzero(~(found & same)).tolist():  # within its stack
+                name, stack = (self.key, obs) if half == 0 else (("next", self.key), nxt)
+                frame = self._levels(stack[item, within], name)
+                own.append(OwnFrame(item, half * per_stack + within, frame))
+        return Plan(g, starts, torch.stack([hops, which], 1), own)
 
     def _levels(self, frames: torch.Tensor, name: Any) -> torch.Tensor:
         """``frames`` (values ``u / scale``) as ``uint8`` ``u``, refused unless :meth:`get`

@@ -31,10 +31,9 @@ class OptimizerLike(Protocol):
 def adam(params: Iterable[torch.Tensor], algo: Any, *, lr: float | None = None) -> torch.optim.Adam:
     """The trainers' Adam at ``lr`` (by default ``algo.lr``) and ``algo.adam_eps``. With
     ``algo.fused_adam`` (the default) it is PyTorch's fused kernel, one call for every tensor
-    (issue #32 measured 258 us a step on DDPG's networks against 779 us for the default
-    single-tensor loop; no script here times it alone): the same update as the default, rounded
-    differently (the CHANGELOG names the change). ``algo.fused_adam=false`` is PyTorch's default
-    loop, the arithmetic of the runs made before #32."""
+    instead of a loop over them: the same update as the default, rounded differently (the
+    CHANGELOG names the change). ``algo.fused_adam=false`` is PyTorch's default loop, the
+    arithmetic of the runs made before the change."""
     return torch.optim.Adam(
         params, lr=algo.lr if lr is None else lr, eps=algo.adam_eps, fused=True if algo.fused_adam else None
     )

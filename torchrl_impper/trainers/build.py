@@ -2,7 +2,7 @@
 
 ::
 
-    cfg.env                              -> training and evaluation environments (envs.py)
+    cfg.env                              -> training and evaluation environments (envs/make.py)
     cfg.algo, cfg.replay.loss            -> Agent (dqn.py, ddpg.py, td3.py, sac.py): networks,
                                             exploration, the TorchRL loss wrapped in the
                                             scheme's correction

@@ -1,9 +1,8 @@
 """TorchRL's target-network updaters, stepped over cached tensor lists.
 
 TorchRL's ``SoftUpdate.step`` and ``HardUpdate.step`` walk the loss's parameter TensorDicts on
-every call (a lookup and a check per parameter; issue #32 measured 477 us a step for DDPG's two
-256x256 MLPs against 31 us for a cached foreach lerp), and ``HardUpdate`` walks them even on the
-steps where it copies nothing. These subclasses compute the same update with one
+every call (a lookup and a check per parameter), and ``HardUpdate`` walks them even on the steps
+where it copies nothing. These subclasses compute the same update with one
 ``torch._foreach_*`` call over lists built on the first step:
 
 * :class:`ForeachSoftUpdate`: :math:`\\theta' \\leftarrow \\theta' + \\tau(\\theta - \\theta')`,
