@@ -15,6 +15,7 @@ import pytest
 import torch
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, GymEnv, InitTracker, RewardSum, StepCounter, TransformedEnv
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_impper.envs import make_env
 from torchrl_impper.objectives import ImpPERLoss
@@ -49,9 +50,10 @@ def collect(make_collector, run: str) -> torch.Tensor:
     torch.manual_seed(1)  # before building: both draw from it as they are built
     collector = make_collector(agent, env)
     batches = []
-    for batch in collector:
-        batches.append(batch)
-        agent.exploration_step(batch.numel())
+    with set_exploration_type(ExplorationType.DETERMINISTIC):  # each collector explores regardless
+        for batch in collector:
+            batches.append(batch)
+            agent.exploration_step(batch.numel())
     return torch.cat(batches)
 
 

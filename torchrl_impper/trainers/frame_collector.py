@@ -47,9 +47,11 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, OneHot
 from torchrl.envs import Compose, DoubleToFloat, EnvBase, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.libs.gym import GymWrapper
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_impper._torchrl_compat import gymnasium_env, unchecked_tensordict
 
@@ -114,7 +116,7 @@ class FrameCollector:
     def __init__(
         self,
         env: EnvBase,
-        policy: Callable[[TensorDictBase], TensorDictBase],
+        policy: TensorDictModuleBase,
         *,
         frames_per_batch: int,
         total_frames: int,
@@ -229,12 +231,14 @@ class FrameCollector:
         count = self.frames_per_batch
         obs = np.empty((count, *self._obs_shape), dtype=_numpy(self._obs_dtype))
         next_obs = np.empty_like(obs)
-        actions, extras = [], {key: [] for key in self._outputs}
+        actions: list[torch.Tensor] = []
+        extras: dict[Any, list[torch.Tensor]] = {key: [] for key in self._outputs}
         steps, traj = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
         reward, before, after = (np.empty((count, 1), dtype=np.float32) for _ in range(3))
         terminated, truncated = np.empty((count, 1), dtype=bool), np.empty((count, 1), dtype=bool)
         random_frames = max(0, min(count, self.init_random_frames - self._frames))
-        with torch.no_grad():
+        # as the Collector: its exploration type (RANDOM) whatever context the caller is in
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             for t in range(count):
                 action, outputs = self._action(random=t < random_frames)
                 actions.append(action)
