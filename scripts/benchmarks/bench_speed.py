@@ -153,7 +153,8 @@ MISMATCHES: dict[str, dict[str, dict[str, str]]] = {
             "replay": "SB3 samples its ReplayBuffer uniformly (no PER in SB3): its counterpart is "
             "project_uniform; project_per and project_impper pay for priorities SB3 does not have",
             "environment": "SB3 wraps the gymnasium env in Monitor + DummyVecEnv; the project in TorchRL's "
-            "GymEnv with DoubleToFloat, InitTracker, RewardSum, StepCounter",
+            "GymEnv with DoubleToFloat, InitTracker, RewardSum, StepCounter, stepped by FrameCollector "
+            "(collector.kind=auto, the default) or by TorchRL's Collector (collector.kind=torchrl)",
             "global_rng": "SB3 seeds and draws from the global numpy/torch RNGs it shares with the project "
             "runners in this process",
         },

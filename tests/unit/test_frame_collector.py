@@ -11,18 +11,22 @@ step are refused with the reason, nothing changed.
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, GymEnv, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from tests.integration.helpers import scalars
 from torchrl_impper.envs import make_env
 from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS, build
 from torchrl_impper.trainers.checkpoints import EnvState
 from torchrl_impper.trainers.frame_collector import FrameCollector
+from torchrl_impper.trainers.loop import OffPolicyTrainer
 
 FRAMES, PER_BATCH, RANDOM = 1200, 10, 100
 
@@ -110,20 +114,31 @@ def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
     assert abs(int((uniform == 1).sum()) - 1000) < 5 * (2000 * 0.25) ** 0.5
 
 
+@pytest.mark.parametrize(
+    "saved_by", [frame_collector, torchrl_collector], ids=["FrameCollector", "Collector"]
+)
 @pytest.mark.parametrize("run", ["cartpole", "inverted pendulum, DDPG"])
-def test_a_checkpointed_collector_resumes_the_same_frames(run):
+def test_a_checkpointed_collector_resumes_the_same_frames(run, saved_by):
+    """A FrameCollector resumed from a checkpoint goes on with the frames the saved collector
+    would have given next: its own checkpoint, and TorchRL's Collector's (a run checkpointed
+    before FrameCollector became the default, resumed on it)."""
     overrides = RUNS[run][0]
     agent, env = agent_and_env(overrides)
+    if not RUNS[run][1]:
+        agent.act = None
     torch.manual_seed(1)
-    collector = frame_collector(agent, env)
+    collector = saved_by(agent, env)
     batches = iter(collector)
     for _ in range(37):  # mid-episode, past the warm-up (the OU process under way)
         agent.exploration_step(len(next(batches)))
-    saved = (
-        collector.state_dict(),
-        EnvState(collector).state_dict(),
-        torch.get_rng_state(),
-        agent.policy.state_dict(),
+    # a snapshot, as a checkpoint on disk is (TorchRL's state holds its live carried TensorDict)
+    saved = copy.deepcopy(
+        (
+            collector.state_dict(),
+            EnvState(collector).state_dict(),
+            torch.get_rng_state(),
+            agent.policy.state_dict(),
+        )
     )
     expected = torch.cat([next(batches) for _ in range(30)])
 
@@ -135,9 +150,25 @@ def test_a_checkpointed_collector_resumes_the_same_frames(run):
     torch.set_rng_state(saved[2])
     other_agent.policy.load_state_dict(saved[3])
     got = torch.cat([next(iter(resumed)) for _ in range(30)])
-    for key in expected.keys(True, True):
+    for key in got.keys(True, True):
         assert torch.equal(got[key], expected[key]), key
     assert resumed.state_dict()["frames"] == collector.state_dict()["frames"]
+
+
+def test_a_default_run_is_the_run_torchrls_collector_gives(tmp_path):
+    """The trainer, end to end: every logged metric of a short run (warm-up, learning, episode
+    returns, evaluation) is the same with ``collector.kind=auto`` and ``collector.kind=torchrl``."""
+    logs = {}
+    for kind in ("auto", "torchrl"):
+        cfg = compose_job(["debug=smoke", f"collector.kind={kind}"])
+        trainer = OffPolicyTrainer(cfg, tmp_path / kind)
+        trainer.train()
+        trainer.close()
+        logs[kind] = {
+            k: v for k, v in scalars(tmp_path / kind).items() if not k.startswith(("time/", "memory/"))
+        }
+    assert "train/loss" in logs["auto"] and "train/episode_return" in logs["auto"]
+    assert logs["auto"] == logs["torchrl"]
 
 
 def test_envs_it_cannot_step_are_refused_with_the_reason():

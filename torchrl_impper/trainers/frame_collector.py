@@ -1,11 +1,10 @@
 """``FrameCollector``: TorchRL's ``Collector`` batches for one gymnasium env with vector
-observations, stepped frame by frame at a fraction of its cost.
+observations, stepped frame by frame without TorchRL's per-frame TensorDict work.
 
 TorchRL's ``Collector`` steps the env through ``EnvBase.step_and_maybe_reset``, its transforms and
-the policy's ``TensorDictModule`` chain, and stacks one TensorDict per frame into the batch, many
-times the cost of the gymnasium step itself on a small env (docs/benchmarks.md measures the
-trainers with each collector). This
-collector runs the same data path with the TorchRL layers' arithmetic done once, in place:
+the policy's ``TensorDictModule`` chain, and stacks one TensorDict per frame into the batch
+(docs/benchmarks.md measures the trainers with each collector). This collector runs the same data
+path with the TorchRL layers' arithmetic done once, in place:
 
 * the gymnasium env is the one TorchRL's ``GymEnv`` built and seeded (``env.base_env``), stepped
   directly with the action (its index where one-hot, its array where bounded);
