@@ -14,7 +14,8 @@ The data path, one module per step::
         -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta;
                                                objectives/adapters.py: what each TorchRL loss weights)
         -> optimizer                         (trainers/fused_step.py: FusedStep, loss -> grad -> clip
-                                               -> Adam as one compiled graph)
+                                               -> Adam as one compiled graph; trainers/fused_replay.py:
+                                               FusedReplayStep, PER's draw and priority write inside it)
         -> rb.update_tensordict_priority()    (|td| written back, slots re-stamped)
 """
 
@@ -53,6 +54,7 @@ from torchrl_impper.replay import (
 )
 from torchrl_impper.schemes import REPLAY_SCHEMES, make_replay_buffer, make_schedule
 from torchrl_impper.trainers.frame_collector import FrameCollector
+from torchrl_impper.trainers.fused_replay import FusedReplayStep
 from torchrl_impper.trainers.fused_step import FusedStep
 
 __version__ = _version("torchrl-impper")
@@ -66,6 +68,7 @@ __all__ = [
     "CheckedPrioritizedSampler",
     "FrameCollector",
     "FrameStorage",
+    "FusedReplayStep",
     "FusedStep",
     "GatherStorage",
     "ImpPERLoss",

@@ -13,6 +13,10 @@ eps: 1e-6                 # priority offset. The one value a run uses: every sam
                           # ${..eps}. TorchRL's PrioritizedSampler and ImpPERSampler default to
                           # 1e-8 when built outside the trainer.
 backend: local            # local | ray: the memory (storage, sampler, writer) in one Ray actor
+tree: auto                # auto | torchrl | tensor. auto: PER's sum tree as torch tensors, drawn and
+                          # written inside the compiled learner step, wherever the run allows it
+                          # (trainers/build.py:tensor_tree_refusal); else TorchRL's C++ trees.
+                          # torchrl: always the C++ trees. tensor: refused where it does not apply
 
 # Schedule cadences, in gradient steps. Only the schemes whose schedule sweeps the memory read
 # them (impper: K and D, oracle: R); they live here so that a preset (debug/smoke,

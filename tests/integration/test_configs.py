@@ -62,7 +62,7 @@ def test_every_replay_node_matches_its_class():
             assert keys <= set(constructor_signature(get_object(node._target_)).parameters), node._target_
             raw = OmegaConf.to_container(node, resolve=False)
             interpolated |= {v[4:-1] for v in raw.values() if isinstance(v, str) and v.startswith("${..")}
-    read_by_the_trainer = {"name", "batch_size", "beta_end", "backend", "n_steps", "memory"}
+    read_by_the_trainer = {"name", "batch_size", "beta_end", "backend", "tree", "n_steps", "memory"}
     shared = set(OmegaConf.load(CONFIGS / "replay" / "base.yaml")) - set(REPLAY_COMPONENTS)
     assert shared - read_by_the_trainer == interpolated
 

@@ -19,7 +19,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_run_folder import STOP_AT
-from torchrl_impper._torchrl_compat import multistep_frames
+from torchrl_impper._torchrl_compat import multistep_frames, sum_tree
 from torchrl_impper.trainers import loop
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
@@ -327,14 +327,42 @@ def test_sub_sampled_sweeps_resume_exactly(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch):
+def test_a_checkpoint_on_the_cpp_trees_resumes_on_the_tensor_tree(tmp_path):
+    """A compiled replay=per run checkpointed on TorchRL's C++ trees (replay.tree=torchrl, what
+    such runs used before replay.tree existed) resumes with replay.tree=auto on the tensor tree:
+    every stored priority and the running maximum carried over, and the run finishes its budget."""
+    run = tmp_path / "run"
+    common = ("compile.compile=true", "replay=per")
+    stopped = train_in_process(run, *common, "replay.tree=torchrl", stop_at=400)
+    cpp = stopped.replay.sampler
+    size = len(stopped.replay)
+    stored = np.array([sum_tree(cpp)[i] for i in range(size)])
+    resumed = OffPolicyTrainer(compose_config(*SHORT, *common, "resume=true"), run)
+    try:
+        resumed.resume()
+        tree = resumed.replay.sampler
+        assert type(resumed.update).__name__ == "FusedReplayStep" and resumed.counters.frames == 400
+        np.testing.assert_array_equal(tree.tree.leaves[:size].numpy(), stored)
+        assert (tree.tree.leaves[size:] == 0).all()
+        assert tree.default_priority == pytest.approx(float(cpp._max_priority[0]), rel=1e-6)
+        resumed.train()
+        assert resumed.counters.frames == 600
+    finally:
+        resumed.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("scheme", "step"), [("impper", "FusedStep"), ("per", "FusedReplayStep")])
+def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, scheme, step):
     """compile.compile=true (issue #32): a run stopped at 400 frames and resumed in a fresh trainer,
-    which compiles its step again, logs every metric of the straight compiled run, value for value."""
+    which compiles its step again, logs every metric of the straight compiled run, value for value;
+    with replay=per the tensor tree is drawn and written inside the step (issue #45)."""
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
     monkeypatch.setattr(loop, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
-    train_in_process(straight, "compile.compile=true")
-    train_in_process(interrupted, "compile.compile=true", stop_at=400)
-    resumed = train_in_process(interrupted, "compile.compile=true", "resume=true")
+    train_in_process(straight, "compile.compile=true", f"replay={scheme}")
+    train_in_process(interrupted, "compile.compile=true", f"replay={scheme}", stop_at=400)
+    resumed = train_in_process(interrupted, "compile.compile=true", f"replay={scheme}", "resume=true")
+    assert type(resumed.update).__name__ == step
     assert resumed.update.compiled and resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)
     # the compile's cost is said, and kept out of the rate: the diagnostics graph compiles (seconds)

@@ -30,11 +30,13 @@ kept since instantiation (``max_priority_within_buffer`` is not offered); bad in
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import MemoryMappedTensor
 from torchrl.data import PrioritizedSampler
 from torchrl.data.replay_buffers.storages import Storage
 
@@ -42,6 +44,7 @@ from torchrl_impper.replay import checks
 from torchrl_impper.replay.sum_tree import TensorSumTree, compiled, find_leaves, write_leaves
 
 STATE_FILE = "tensor_sampler.pt"  # dumps/loads: the sampler's state in a directory
+TORCHRL_METADATA = "sampler_metadata.json"  # what TorchRL's PrioritizedSampler.dumps writes beside its trees
 
 
 def draw(
@@ -187,6 +190,11 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         """Re-transforms the stored values to the new exponent, as TorchRL does."""
         PrioritizedSampler.alpha.fset(self, checks.check_alpha(value))
 
+    @property
+    def eps(self) -> float:
+        """:math:`\\epsilon`, the priority offset."""
+        return self._eps
+
     def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
         leaves = self.tree.leaves
         written = leaves > 0
@@ -221,9 +229,20 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         """``batch_size`` slots drawn with probability :math:`P(j)`, and ``priority_weight``."""
         checks.sampleable_size(storage, type(self).__name__)
         tree = self.tree
-        uniform = torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=tree.sums.device)
-        slot, weight = self._draw(tree.sums, tree.mins, uniform, self._beta_tensor, tree.depth)
+        slot, weight = self._draw(
+            tree.sums, tree.mins, self.uniforms(batch_size), self.beta_tensor, tree.depth
+        )
         return slot, {"priority_weight": weight}
+
+    def uniforms(self, batch_size: int) -> torch.Tensor:
+        """The numbers in :math:`[0, 1)` a draw of ``batch_size`` slots descends the tree by: from
+        the buffer's generator, else torch's global RNG."""
+        return torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=self.device)
+
+    @property
+    def beta_tensor(self) -> torch.Tensor:
+        """``beta`` as the 0-d tensor the draw reads (filled in place when ``beta`` changes)."""
+        return self._beta_tensor
 
     # ----------------------------------------------------------------------------- writes
     @torch.no_grad()
@@ -248,8 +267,13 @@ class TensorPrioritizedSampler(PrioritizedSampler):
             return
         priority = priority.to(self.device, self.dtype).reshape(-1).expand(index.numel())
         self._write(self.tree.sums, self.tree.mins, index, priority, self._eps, self._alpha, self.tree.depth)
+        self.raise_max(highest, int(index[int(priority.argmax())]))
+
+    def raise_max(self, highest: float, slot: int) -> None:
+        """Raises the running maximum priority to the raw ``highest``, written at ``slot``, if it is
+        larger (a step that writes the tree itself, :class:`~torchrl_impper.FusedReplayStep`, calls it)."""
         if self._highest is None or highest > self._highest[0]:
-            self._highest = (highest, int(index[int(priority.argmax())]))
+            self._highest = (highest, slot)
 
     @property
     def default_priority(self) -> float:
@@ -285,7 +309,37 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         torch.save(self.state_dict(), path / STATE_FILE)
 
     def loads(self, path: str | Path) -> None:
-        self.load_state_dict(torch.load(Path(path).absolute() / STATE_FILE, weights_only=True))
+        """Loads :meth:`dumps`'s file or, where there is none, the files TorchRL's
+        :class:`~torchrl.data.PrioritizedSampler` dumps (its two trees' leaves and its metadata), so
+        that a memory checkpointed on the C++ trees continues on this tree."""
+        path = Path(path).absolute()
+        if (path / STATE_FILE).exists() or not (path / TORCHRL_METADATA).exists():
+            self.load_state_dict(torch.load(path / STATE_FILE, weights_only=True))
+            return
+        metadata = json.loads((path / TORCHRL_METADATA).read_text())
+        if metadata["_max_capacity"] != self._max_capacity:
+            raise ValueError(
+                f"the saved sampler holds {metadata['_max_capacity']} slots, this one "
+                f"{self._max_capacity}: build the sampler with the checkpoint's capacity."
+            )
+        leaves = {
+            name: MemoryMappedTensor.from_filename(
+                filename=path / f"{tree}.memmap", dtype=torch.float64, shape=(self._max_capacity,)
+            ).clone()
+            for name, tree in (("leaves", "sumtree"), ("minima", "mintree"))
+        }
+        written = leaves["leaves"] > 0  # TorchRL's min tree holds its neutral value where unwritten
+        leaves["minima"] = torch.where(written, leaves["minima"], torch.inf)
+        highest, slot = metadata["_max_priority"]
+        self.load_state_dict(
+            {
+                "_alpha": metadata["_alpha"],
+                "_beta": metadata["_beta"],
+                "_eps": metadata["_eps"],
+                "_max_priority": (highest, None if slot is None else int(slot)),
+                "tree": leaves,
+            }
+        )
 
     def __repr__(self) -> str:
         return (

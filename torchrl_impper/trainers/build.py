@@ -11,6 +11,8 @@
     cfg.replay.schedule                  -> the per-step schedule, given the buffer and loss.td_error
     cfg.replay.beta_end                  -> TorchRL's LinearScheduler on the sampler's beta (if any)
     cfg.compile                          -> the learner's gradient step, eager or compiled (update.py)
+    cfg.replay.tree                      -> TorchRL's C++ sum trees, or a tensor tree drawn and
+                                            written inside the compiled step (fused_replay.py)
     cfg.collector                        -> TorchRL Collector, here or on Ray workers, or the
                                             FrameCollector (frame_collector.py)
 
@@ -23,12 +25,13 @@ so the Ray mode is another way to build the same parts and the loop never asks w
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable
 from functools import partial
 from typing import Any
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, open_dict
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
@@ -45,6 +48,7 @@ from torchrl_impper.trainers.checkpoints import EnvState
 from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.frame_collector import FrameCollector, unsupported
+from torchrl_impper.trainers.fused_replay import FusedReplayStep
 from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
@@ -64,7 +68,12 @@ def build(cfg: DictConfig) -> Parts:
     eval_env = make_env(cfg.env, seed=cfg.seed + cfg.eval.env_seed_offset, train=False)
     agent = AGENTS[cfg.algo.name](cfg, env, build_component(rc, "loss"))
     agent.loss.to(device)
-    replay, shutdown = REPLAY_BUILDERS[rc.backend](cfg, agent.loss.loss_module.tensor_keys.done)
+    reason = tensor_tree_refusal(cfg, agent)
+    if rc.tree == "tensor" and reason is not None:
+        raise ValueError(f"replay.tree=tensor: {reason}; use replay.tree=auto or torchrl")
+    on_tensor_tree = rc.tree != "torchrl" and reason is None
+    replay_cfg = with_tensor_tree(cfg) if on_tensor_tree else cfg
+    replay, shutdown = REPLAY_BUILDERS[rc.backend](replay_cfg, agent.loss.loss_module.tensor_keys.done)
     schedule = build_schedule(rc, replay, agent.loss.td_error)
     beta_scheduler = None
     if hasattr(replay.sampler, "beta"):
@@ -77,7 +86,9 @@ def build(cfg: DictConfig) -> Parts:
             num_steps=learning_batches * col.updates_per_batch,
         )
     collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent, replay, device)
-    update = learner_step(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
+    update: Any = learner_step(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
+    if on_tensor_tree:  # the draw and the priority write inside the step's graph
+        update = FusedReplayStep(replay, update)
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
 
@@ -146,6 +157,48 @@ def ray_replay(cfg: DictConfig, done_key: Any) -> tuple[RemoteReplayBuffer, list
 
 
 REPLAY_BUILDERS = {"local": local_replay, "ray": ray_replay}
+
+
+# TorchRL's samplers that have a tensor-tree form, by their config _target_, and the arguments
+# that form takes: replay.tree=auto puts them on it where the step is one graph
+TENSOR_TREE_SAMPLERS = {"torchrl_impper.CheckedPrioritizedSampler": "torchrl_impper.TensorPrioritizedSampler"}
+TENSOR_TREE_ARGUMENTS = {"_target_", "_partial_", "max_capacity", "alpha", "beta", "eps"}
+
+
+def tensor_tree_refusal(cfg: DictConfig, agent: Agent) -> str | None:
+    """Why this run's replay cannot be drawn and written inside the learner's compiled step
+    (:class:`~.fused_replay.FusedReplayStep` on a :class:`~torchrl_impper.TensorPrioritizedSampler`),
+    ``None`` where it can."""
+    rc = cfg.replay
+    target = rc.sampler.get("_target_")
+    if target not in TENSOR_TREE_SAMPLERS:
+        return f"replay={rc.name}'s sampler ({target}) has no tensor-tree form"
+    extra = sorted(set(rc.sampler) - TENSOR_TREE_ARGUMENTS)
+    if extra:
+        return f"replay.sampler sets {extra}, which {TENSOR_TREE_SAMPLERS[target]} does not take"
+    if not cfg.compile.compile:
+        return "the tree is drawn and written inside the compiled step, and compile.compile=false"
+    if type(agent.optimizer) is not torch.optim.Adam:
+        return f"algo={cfg.algo.name}'s step is not one graph (its optimiser runs eager: trainers/update.py)"
+    if torch.device(cfg.device).type != "cpu":
+        return f"the memory is on the CPU and the learner on device={cfg.device}"
+    if rc.backend != "local":
+        return f"replay.backend={rc.backend} keeps the memory in another process"
+    if rc.n_steps > 1:
+        return f"replay.n_steps={rc.n_steps} puts a transform on the buffer, which the step would skip"
+    if rc.memory == "frames" and env_kind(cfg.env).stored_frames is not None:
+        return f"env={cfg.env.name}'s frames are rebuilt into stacks on every read (replay.memory=frames)"
+    return None
+
+
+def with_tensor_tree(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with the sampler node on its tensor-tree form (its kernels compiled, for the
+    writes of new items outside the step)."""
+    cfg = copy.deepcopy(cfg)
+    with open_dict(cfg):
+        cfg.replay.sampler._target_ = TENSOR_TREE_SAMPLERS[cfg.replay.sampler._target_]
+        cfg.replay.sampler.compile = True
+    return cfg
 
 
 # ----------------------------------------------------------------------------- collector builders

@@ -46,6 +46,7 @@ from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
 BACKENDS = ("local", "ray")
+REPLAY_TREES = ("auto", "torchrl", "tensor")  # replay.tree (trainers/build.py:tensor_tree_refusal)
 COLLECTOR_KINDS = ("auto", "torchrl", "frames")  # collector.kind (trainers/build.py:local_collection)
 MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
 
@@ -131,6 +132,7 @@ class ReplayConfig:
     beta_end: float = MISSING
     eps: float = MISSING  # priority offset
     backend: str = MISSING  # local | ray: the memory (storage, sampler, writer) in one Ray actor
+    tree: str = MISSING  # auto | torchrl | tensor: PER's sum tree inside the compiled step (build.py)
     refit_every: int = MISSING  # K: training steps between sweeps (impper)
     predict_every: int = MISSING  # D: training steps between predictions (impper)
     refresh_every: int = MISSING  # R: training steps between full refreshes (oracle)
@@ -298,6 +300,7 @@ def validate(cfg: Any) -> None:
     _choice("collector.backend", col.backend, BACKENDS)
     _choice("collector.kind", col.kind, COLLECTOR_KINDS)
     _choice("replay.backend", replay.backend, BACKENDS)
+    _choice("replay.tree", replay.tree, REPLAY_TREES)
     _choice("replay.memory", replay.memory, MEMORIES)
     _choice("compile.compile_mode", cfg.compile.compile_mode, COMPILE_MODES)
     _check(
@@ -488,6 +491,11 @@ def _validate_distribution(cfg: Any) -> None:
         if option.endswith("=ray"):
             missing = ray_missing(option)
             _check(missing is None, missing or "")
+    _check(
+        cfg.replay.backend == "local" or cfg.replay.tree != "tensor",
+        "replay.tree=tensor draws from the memory inside this process's learner step: use "
+        "replay.backend=local, or replay.tree=auto",
+    )
     _check(
         col.backend == "local" or col.kind != "frames",
         "collector.kind=frames steps the env in this process: use collector.backend=local, or "

@@ -154,7 +154,7 @@ class CompileClock:
         return out
 
 
-def _own_code(function: Callable[..., Any]) -> types.FunctionType:
+def own_code(function: Callable[..., Any]) -> types.FunctionType:
     """``function`` with a code object of its own. Dynamo keeps compiled graphs per code object
     and checks a call against each entry in turn: steps sharing one would look through each
     other's guards on every call and, past dynamo's recompile limit (eight), stop compiling."""
@@ -227,19 +227,19 @@ class FusedStep:
         self.groups = _adam_groups(optimizer)
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
-        self.compiled = compile
+        self.compiled, self.mode = compile, mode
         self.params: list[torch.Tensor] = []  # what Adam steps, read at the first call (lazy modules)
-        self._keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
-        step = types.MethodType(_own_code(FusedStep._whole_step), self)
+        self.entry_keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
+        step = types.MethodType(own_code(FusedStep.learn), self)
         self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
         self.compile_clock = CompileClock()
 
-    def _whole_step(
-        self, batch_size: int, *leaves: torch.Tensor
-    ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
-        """The traced function: the loss's outputs (detached) and the fresh |td|."""
+    def learn(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The step on the entry's leaves (one per :attr:`entry_keys`), as the graph traces it:
+        the loss's outputs (detached) and the fresh |td|. A larger compiled function calls it
+        inline (:class:`~torchrl_impper.FusedReplayStep`)."""
         batch = TensorDict({}, batch_size=[batch_size])
-        for key, leaf in zip(cast(tuple, self._keys), leaves, strict=True):
+        for key, leaf in zip(cast(tuple, self.entry_keys), leaves, strict=True):
             batch.set(key, leaf)
         out = self.loss(batch)
         total = sum(out[key] for key in self.loss_keys)
@@ -266,29 +266,36 @@ class FusedStep:
                 )
         return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
 
-    def _first_call(self, keys: tuple[NestedKey, ...], batch: TensorDictBase) -> None:
-        """Fixes the entry's keys and what Adam steps, once a lazy module has its shapes (a
-        forward without gradient on the batch materialises it), and makes Adam's state."""
+    def fix_entry(self, batch: TensorDictBase) -> None:
+        """Fixes the entry's keys (the loss's inputs ``batch`` holds; DDPG lists next actions it
+        does not) and what Adam steps, once a lazy module has its shapes (a forward without
+        gradient on the batch materialises it), and makes Adam's state. The first call does it;
+        :meth:`reset_entry` undoes the keys."""
+        held = set(batch.keys(True, True))
+        keys = tuple(key for key in self.loss.in_keys if key in held)
         if any(isinstance(p, torch.nn.parameter.UninitializedParameter) for p in self.loss.parameters()):
             with torch.no_grad():
                 self.loss(batch.clone())
         # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
         self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
         _make_adam_state(self.optimizer)
-        self._keys = keys
+        self.entry_keys = keys
+
+    def reset_entry(self) -> None:
+        """Forgets the entry's keys: a first batch the loss refused does not fix the next one's."""
+        self.entry_keys = None
 
     def __call__(self, batch: TensorDictBase) -> TensorDict:
-        first = self._keys is None
-        if first:  # the loss's inputs that the batch holds (DDPG lists next actions)
-            held = set(batch.keys(True, True))
-            self._first_call(tuple(key for key in self.loss.in_keys if key in held), batch)
-        leaves = [batch.get(key) for key in cast(tuple, self._keys)]
+        first = self.entry_keys is None
+        if first:
+            self.fix_entry(batch)
+        leaves = [batch.get(key) for key in cast(tuple, self.entry_keys)]
         before = set_trace_autograd_ops(True)
         try:
             out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
         except BaseException:
-            if first:  # a first batch the loss refused does not fix the keys of the next one
-                self._keys = None
+            if first:
+                self.reset_entry()
             raise
         finally:
             set_trace_autograd_ops(before)

@@ -46,9 +46,12 @@ from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.replay.schedule import SweepStopped
+from torchrl_impper.trainers.agent import Agent
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
+from torchrl_impper.trainers.fused_replay import FusedReplayStep
+from torchrl_impper.trainers.fused_step import FusedStep
 from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.resume import (
     finished_message,
@@ -56,6 +59,7 @@ from torchrl_impper.trainers.resume import (
     held_run_problem,
     write_finished,
 )
+from torchrl_impper.trainers.update import GradientStep
 
 RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
 # raised while training
@@ -174,15 +178,12 @@ class OffPolicyTrainer:
         agent, logs = self.agent, {}
         with timeit("sum_model"):
             sweep = self.schedule.step()
-        with timeit("sample"):
-            batch = self.replay.sample()
-            if self.device.type != "cpu":  # the memory is on the CPU; TensorDict.to walks every entry
-                batch = batch.to(self.device)
-        with timeit("learner"):
-            out = self.update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
-            agent.target_updater.step()
-        with timeit("priority_update"):
-            self.replay.update_tensordict_priority(batch)
+        if isinstance(self.update, FusedReplayStep):
+            with timeit("learner"):  # the draw and the priority write run inside the step's graph
+                out = self.update()
+                agent.target_updater.step()
+        else:
+            out = self._unfused_step(agent)
         if self.beta_scheduler is not None:
             self.beta_scheduler.step()
         self.counters.updates += 1
@@ -190,6 +191,20 @@ class OffPolicyTrainer:
             logs.update({f"sweep/{key}": value for key, value in sweep.items()})
         self._last_out = out
         return logs
+
+    def _unfused_step(self, agent: Agent) -> Any:
+        """Sample, learn, write the priorities: three calls (the buffer's, the step's, the buffer's)."""
+        update = cast(GradientStep | FusedStep, self.update)
+        with timeit("sample"):
+            batch = self.replay.sample()
+            if self.device.type != "cpu":  # the memory is on the CPU; TensorDict.to walks every entry
+                batch = batch.to(self.device)
+        with timeit("learner"):
+            out = update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
+            agent.target_updater.step()
+        with timeit("priority_update"):
+            self.replay.update_tensordict_priority(batch)
+        return out
 
     @torch.no_grad()
     def evaluate(self) -> float:

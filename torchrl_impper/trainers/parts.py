@@ -14,6 +14,7 @@ from torchrl.envs import EnvBase
 
 from torchrl_impper.replay.schedule import ReplaySchedule
 from torchrl_impper.trainers.agent import Agent
+from torchrl_impper.trainers.fused_replay import FusedReplayStep
 from torchrl_impper.trainers.fused_step import FusedStep
 from torchrl_impper.trainers.update import GradientStep
 
@@ -45,7 +46,7 @@ class Parts:
     env: EnvBase
     eval_env: EnvBase
     agent: Agent
-    update: GradientStep | FusedStep  # loss -> gradients -> clip -> optimizer step (update.py)
+    update: GradientStep | FusedStep | FusedReplayStep  # loss -> gradients -> clip -> optimizer step
     replay: Any  # a TensorDictReplayBuffer, or a RemoteReplayBuffer in Ray mode
     schedule: ReplaySchedule
     beta_scheduler: LinearScheduler | None  # None when the sampler has no beta (uniform replay)
