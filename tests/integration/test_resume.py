@@ -327,12 +327,13 @@ def test_sub_sampled_sweeps_resume_exactly(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_checkpoint_on_the_cpp_trees_resumes_on_the_tensor_tree(tmp_path):
-    """A compiled replay=per run checkpointed on TorchRL's C++ trees (replay.tree=torchrl, what
-    such runs used before replay.tree existed) resumes with replay.tree=auto on the tensor tree:
-    every stored priority and the running maximum carried over, and the run finishes its budget."""
+@pytest.mark.parametrize("scheme", ["per", "impper"])
+def test_a_checkpoint_on_the_cpp_trees_resumes_on_the_tensor_tree(tmp_path, scheme):
+    """A compiled run checkpointed on TorchRL's C++ trees (replay.tree=torchrl, what such runs
+    used before replay.tree existed) resumes with replay.tree=auto on the tensor tree: every
+    stored priority and the running maximum carried over, and the run finishes its budget."""
     run = tmp_path / "run"
-    common = ("compile.compile=true", "replay=per")
+    common = ("compile.compile=true", f"replay={scheme}")
     stopped = train_in_process(run, *common, "replay.tree=torchrl", stop_at=400)
     cpp = stopped.replay.sampler
     size = len(stopped.replay)
@@ -352,16 +353,18 @@ def test_a_checkpoint_on_the_cpp_trees_resumes_on_the_tensor_tree(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("scheme", "step"), [("impper", "FusedStep"), ("per", "FusedReplayStep")])
-def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, scheme, step):
+@pytest.mark.parametrize(("tree", "step"), [("auto", "FusedReplayStep"), ("torchrl", "FusedStep")])
+def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, tree, step):
     """compile.compile=true (issue #32): a run stopped at 400 frames and resumed in a fresh trainer,
-    which compiles its step again, logs every metric of the straight compiled run, value for value;
-    with replay=per the tensor tree is drawn and written inside the step (issue #45)."""
+    which compiles its step again, logs every metric of the straight compiled run, value for value:
+    with Imp-PER's tensor tree drawn and written inside the step (replay.tree=auto, issue #45) and
+    with TorchRL's C++ trees outside it."""
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
     monkeypatch.setattr(loop, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
-    train_in_process(straight, "compile.compile=true", f"replay={scheme}")
-    train_in_process(interrupted, "compile.compile=true", f"replay={scheme}", stop_at=400)
-    resumed = train_in_process(interrupted, "compile.compile=true", f"replay={scheme}", "resume=true")
+    options = ("compile.compile=true", f"replay.tree={tree}")
+    train_in_process(straight, *options)
+    train_in_process(interrupted, *options, stop_at=400)
+    resumed = train_in_process(interrupted, *options, "resume=true")
     assert type(resumed.update).__name__ == step
     assert resumed.update.compiled and resumed.counters.frames == 600
     assert logged_rows(interrupted) == logged_rows(straight)

@@ -15,13 +15,16 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from tests.integration.helpers import compose_config
+from tests.unit.test_refusals_leave_state import assert_same
 from torchrl_impper import (
     CheckedPrioritizedSampler,
     FusedReplayStep,
     FusedStep,
     GatherStorage,
     ImpPERLoss,
+    TensorImpPERSampler,
     TensorPrioritizedSampler,
+    TimestampWriter,
 )
 from torchrl_impper._torchrl_compat import storage_data
 from torchrl_impper.replay.checks import check_priority
@@ -47,14 +50,14 @@ def transitions(n: int, seed: int = 0) -> TensorDict:
     )
 
 
-def learner(compile: bool = False) -> FusedStep:
+def learner(compile: bool = False, correction: str = "per") -> FusedStep:
     torch.manual_seed(0)
     spec = OneHot(2)
     actor = QValueActor(
         MLP(in_features=4, out_features=2, num_cells=[16]), in_keys=["observation"], spec=spec
     )
     inner = DQNLoss(actor, action_space=spec, delay_value=True, double_dqn=True)
-    loss = ImpPERLoss(inner, correction="per")
+    loss = ImpPERLoss(inner, correction=correction)
     opt = torch.optim.Adam(inner.value_network_params.values(True, True), lr=1e-2)
     return FusedStep(loss, opt, ("loss",), grad_clip=10.0, compile=compile)
 
@@ -72,6 +75,14 @@ def buffer(storage=None, sampler=None, fill: bool = True, **options) -> TensorDi
     return rb
 
 
+def impper_buffer() -> TensorDictReplayBuffer:
+    return buffer(sampler=TensorImpPERSampler(N, ALPHA, 0.4, EPS), writer=TimestampWriter())
+
+
+# scheme -> (the buffer, the loss's correction)
+SCHEMES = {"per": (buffer, "per"), "impper": (impper_buffer, "impper")}
+
+
 def three_calls(rb: TensorDictReplayBuffer, step: FusedStep) -> torch.Tensor:
     batch = rb.sample()
     step(batch)
@@ -79,22 +90,25 @@ def three_calls(rb: TensorDictReplayBuffer, step: FusedStep) -> torch.Tensor:
     return batch["index"]
 
 
-def test_eager_equals_the_three_calls_bit_for_bit():
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_eager_equals_the_three_calls_bit_for_bit(scheme):
     """Same generator state, same data: every step draws the same slots, and the networks, Adam's
-    state and both trees end equal, exactly."""
-    rb_a, rb_b = buffer(), buffer()
-    step_a, step_b = learner(), learner()
+    state and the whole sampler (both trees; Imp-PER's stamps, measured priorities and estimator)
+    end equal, exactly."""
+    make, correction = SCHEMES[scheme]
+    rb_a, rb_b = make(), make()
+    step_a, step_b = learner(correction=correction), learner(correction=correction)
     fused = FusedReplayStep(rb_b, step_b)
     for _ in range(8):
         index = three_calls(rb_a, step_a)
         fused()
         assert torch.equal(fused.last_index, index)
-        assert int(index.max()) < N - 50
+        assert int(index.max()) < len(rb_a)  # never an unwritten slot
+        rb_a.extend(transitions(3, seed=index.sum().item()))  # new items at the running max
+        rb_b.extend(transitions(3, seed=index.sum().item()))
     for p, q in zip(step_a.loss.parameters(), step_b.loss.parameters(), strict=True):
         assert torch.equal(p, q)
-    assert torch.equal(rb_a.sampler.tree.sums, rb_b.sampler.tree.sums)
-    assert torch.equal(rb_a.sampler.tree.mins, rb_b.sampler.tree.mins)
-    assert rb_a.sampler.default_priority == rb_b.sampler.default_priority
+    assert_same(rb_a.sampler.state_dict(), rb_b.sampler.state_dict())
     state_a, state_b = step_a.optimizer.state_dict()["state"], step_b.optimizer.state_dict()["state"]
     assert all(torch.equal(state_a[k]["exp_avg"], state_b[k]["exp_avg"]) for k in state_a)
 
@@ -115,10 +129,13 @@ def test_the_written_leaves_are_the_definition_and_the_max_is_raised():
 
 
 @pytest.mark.slow
-def test_compiled_matches_eager():
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_compiled_matches_eager(scheme):
     """Compiled (one graph), the step computes the eager one's update within float rounding."""
-    rb_a, rb_b = buffer(), buffer()
-    eager, compiled = FusedReplayStep(rb_a, learner()), FusedReplayStep(rb_b, learner(compile=True))
+    make, correction = SCHEMES[scheme]
+    rb_a, rb_b = make(), make()
+    eager = FusedReplayStep(rb_a, learner(correction=correction))
+    compiled = FusedReplayStep(rb_b, learner(compile=True, correction=correction))
     for _ in range(4):
         eager(), compiled()
         assert torch.equal(compiled.last_index, eager.last_index)
@@ -210,7 +227,9 @@ def test_the_tensor_tree_loads_torchrls_dump(tmp_path):
             "CheckedPrioritizedSampler",
         ),
         (["replay=per"], "GradientStep", "CheckedPrioritizedSampler"),  # eager: the C++ trees
-        (["replay=impper", "compile.compile=true"], "FusedStep", "ImpPERSampler"),
+        (["replay=impper", "compile.compile=true"], "FusedReplayStep", "TensorImpPERSampler"),
+        (["replay=impper", "compile.compile=true", "replay.tree=torchrl"], "FusedStep", "ImpPERSampler"),
+        (["replay=laber", "compile.compile=true"], "FusedStep", "LaBERSampler"),
         (
             ["replay=per", "compile.compile=true", "replay.n_steps=3"],
             "FusedStep",
@@ -231,6 +250,10 @@ def test_the_trainer_draws_inside_the_step_where_the_run_allows_it(overrides, st
     [
         (["replay=per", "replay.tree=tensor"], "compile.compile=false"),
         (["replay=uniform", "replay.tree=tensor", "compile.compile=true"], "has no tensor-tree form"),
+        (
+            ["replay=impper", "replay.tree=tensor", "compile.compile=true", "replay.sampler.reduction=min"],
+            "sets reduction='min', which torchrl_impper.TensorImpPERSampler does not take",
+        ),
         (
             ["replay=per", "replay.tree=tensor", "compile.compile=true", "replay.n_steps=3"],
             "replay.n_steps=3",

@@ -20,7 +20,13 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, PrioritizedSampler, RoundRobinWriter, TensorDictReplayBuffer
 
-from torchrl_impper import FrameStorage, ImpPERSampler, TimestampWriter, make_replay_buffer
+from torchrl_impper import (
+    FrameStorage,
+    ImpPERSampler,
+    TensorImpPERSampler,
+    TimestampWriter,
+    make_replay_buffer,
+)
 from torchrl_impper.replay import LaBERSampler
 
 CAPACITY, BATCH, STACK = 16, 5, 4
@@ -273,7 +279,18 @@ def test_a_plain_lazy_storage_refusal_puts_the_timestamp_writer_back():
 
 # --------------------------------------------------------------------- the samplers' refusals
 def filled(scheme: str) -> TensorDictReplayBuffer:
-    rb = make_replay_buffer(scheme, CAPACITY, batch_size=4, generator=torch.Generator().manual_seed(0))
+    generator = torch.Generator().manual_seed(0)
+    if scheme == "impper_tensor_tree":  # the trainer's Imp-PER sampler inside the compiled step
+        sampler = TensorImpPERSampler(CAPACITY, alpha=0.6, beta=0.4)
+        rb = TensorDictReplayBuffer(
+            storage=LazyTensorStorage(CAPACITY),
+            sampler=sampler,
+            writer=TimestampWriter(),
+            batch_size=4,
+            generator=generator,
+        )
+    else:
+        rb = make_replay_buffer(scheme, CAPACITY, batch_size=4, generator=generator)
     rb.extend(TensorDict(obs=torch.arange(36.0).view(12, 3), batch_size=[12]))
     rb.update_priority(torch.arange(12), torch.linspace(0.1, 2.0, 12))
     return rb
@@ -289,7 +306,7 @@ PRIORITY_REFUSALS = [
 ]
 
 
-@pytest.mark.parametrize("scheme", ["impper", "impper_sn"])
+@pytest.mark.parametrize("scheme", ["impper", "impper_sn", "impper_tensor_tree"])
 @pytest.mark.parametrize(
     ("index", "priority", "message"), [pytest.param(*case[1:], id=case[0]) for case in PRIORITY_REFUSALS]
 )

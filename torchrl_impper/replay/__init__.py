@@ -17,6 +17,7 @@ from torchrl_impper.replay.schedule import (
 from torchrl_impper.replay.storage import GatherStorage
 from torchrl_impper.replay.sum_model import TDSumModel
 from torchrl_impper.replay.sum_tree import TensorSumTree
+from torchrl_impper.replay.tensor_impper import TensorImpPERSampler
 from torchrl_impper.replay.tensor_sampler import TensorPrioritizedSampler
 from torchrl_impper.replay.timestamps import SlotTimestamps
 from torchrl_impper.replay.writer import TIMESTAMP_KEY, TimestampWriter
@@ -38,6 +39,7 @@ __all__ = [
     "ReplaySchedule",
     "SlotTimestamps",
     "TDSumModel",
+    "TensorImpPERSampler",
     "TensorPrioritizedSampler",
     "TensorSumTree",
     "TimestampWriter",

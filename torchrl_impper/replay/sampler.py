@@ -68,6 +68,7 @@ FEATURES = {  # the sampler's ``feature`` argument
 }
 STAMP_SOURCES = ("last_write", "insertion")
 IMPPER_STATE_FIELDS = ("predicted_sum", "min_q", "alpha", "eps", "beta")
+IMPPER_FILE = "impper_sampler.pt"  # dumps/loads: the Imp-PER state beside the trees' files
 
 
 def impper_state(batch, key: str = "impper_state") -> dict[str, torch.Tensor]:
@@ -337,23 +338,49 @@ class ImpPERSampler(PrioritizedSampler):
         if self._max_priority_within_buffer:  # TorchRL's own bookkeeping of a max that can leave
             PrioritizedSampler.update_priority(self, torch.from_numpy(slots), priority.to(self.dtype))
             return np.asarray(self._sum_tree[slots])
-        values = torch.pow(priority.reshape(-1) + self._eps, self._alpha).to(self.dtype).numpy()
+        values = self._transformed(priority.reshape(-1)).numpy()
         if values.size != slots.size:
             values = np.full(slots.size, values[0], dtype=values.dtype)
+        self._store(slots, values)
+        self.raise_max(highest, slots[int(np.argmax(values))])
+        return values
+
+    def _transformed(self, priority: torch.Tensor) -> torch.Tensor:
+        """:math:`(p + \\epsilon)^\\alpha` as TorchRL computes it (in the priority's dtype), in the tree's."""
+        return torch.pow(priority + self._eps, self._alpha).to(self.dtype)
+
+    def _store(self, slots: np.ndarray, values: np.ndarray) -> None:
+        """``values`` into both trees at ``slots`` (the tree's own write)."""
         self._sum_tree[slots] = values
         self._min_tree[slots] = values
+
+    def raise_max(self, highest: float, slot: int) -> None:
+        """Raises the running maximum raw priority to ``highest``, written at ``slot``, if larger."""
         current = self._max_priority[0]
         if current is None or highest > current:
-            slot = slots[int(np.argmax(values))]
             self._max_priority = (torch.tensor(highest, dtype=self.dtype), torch.tensor(int(slot)))
-        return values
 
     # ----------------------------------------------------------------------------- sampling
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         """Draws ``batch_size`` slots with probability :math:`p_j` (inverse CDF on the sum-tree)."""
-        size = sampleable_size(storage, "ImpPERSampler")
+        size = sampleable_size(storage, type(self).__name__)
         if self._state is None:
             self.predict()
+        index, stored_probability = self._draw(batch_size, size)
+        info = {
+            "stored_probability": stored_probability,
+            "impper_state": self.state_rows(batch_size),
+        }
+        self._last_draw = index
+        self._last_draw_version = self._last_draw._version
+        return self._last_draw, info
+
+    def state_rows(self, batch_size: int) -> torch.Tensor:
+        """The ``impper_state`` entry of a batch of ``batch_size``: the current row, expanded."""
+        return cast(torch.Tensor, self._state).expand(batch_size, len(IMPPER_STATE_FIELDS))
+
+    def _draw(self, batch_size: int, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The slots drawn and their :math:`p_j` (the tree's own descent)."""
         tree = self._sum_tree
         x1 = tree.query(0, size)
         if x1 <= 0:
@@ -369,13 +396,7 @@ class ImpPERSampler(PrioritizedSampler):
             if index.min() < 0:
                 raise RuntimeError("no written slot left of a draw: the sum-tree is inconsistent")
             stored = tree[index]
-        info = {
-            "stored_probability": torch.from_numpy(stored / x1),
-            "impper_state": cast(torch.Tensor, self._state).expand(batch_size, len(IMPPER_STATE_FIELDS)),
-        }
-        self._last_draw = torch.from_numpy(index)
-        self._last_draw_version = self._last_draw._version
-        return self._last_draw, info
+        return torch.from_numpy(index), torch.from_numpy(stored / x1)
 
     # ----------------------------------------------------------------------------- sum model
     def predict(self) -> None:
@@ -511,10 +532,10 @@ class ImpPERSampler(PrioritizedSampler):
 
     def dumps(self, path: str | Path) -> None:
         super().dumps(path)
-        torch.save(self._impper_state(), Path(path).absolute() / "impper_sampler.pt")
+        torch.save(self._impper_state(), Path(path).absolute() / IMPPER_FILE)
 
     def loads(self, path: str | Path) -> None:
-        state = load_state(Path(path).absolute() / "impper_sampler.pt")
+        state = load_state(Path(path).absolute() / IMPPER_FILE)
         self._check_loadable(state)
         super().loads(path)
         self._load_impper_state(state)

@@ -196,24 +196,7 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         return self._eps
 
     def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
-        leaves = self.tree.leaves
-        written = leaves > 0
-        if not bool(written.any()):
-            return
-        if old_alpha == 0:
-            warnings.warn(
-                "alpha changed away from 0: the raw priorities cannot be recovered from the tree "
-                "(alpha = 0 stores 1 for every item), so sampling stays uniform until each item's "
-                "priority is next written.",
-                stacklevel=3,
-            )
-            return
-        raw = (leaves[written].double() ** (1.0 / old_alpha) - self._eps).clamp_min(0)
-        values = ((raw + self._eps) ** new_alpha).to(self.dtype)
-        minima = torch.full_like(leaves, torch.inf)
-        new_leaves = torch.zeros_like(leaves)
-        new_leaves[written], minima[written] = values, values
-        self.tree.load_state_dict({"leaves": new_leaves, "minima": minima})
+        retransform(self.tree, old_alpha, new_alpha, self._eps)
 
     def _place(self, storage: Storage | None) -> None:
         """With ``device=None``, moves the still-empty tree to the memory's device."""
@@ -238,6 +221,22 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         """The numbers in :math:`[0, 1)` a draw of ``batch_size`` slots descends the tree by: from
         the buffer's generator, else torch's global RNG."""
         return torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=self.device)
+
+    def graph_inputs(self) -> tuple[torch.Tensor, ...]:
+        """The tensors :meth:`graph_draw` reads besides the tree: ``beta`` as a 0-d tensor."""
+        return (self._beta_tensor,)
+
+    def graph_draw(
+        self, sums: torch.Tensor, mins: torch.Tensor, uniform: torch.Tensor, beta: torch.Tensor
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """:meth:`sample`'s draw and entries as tensor code (for a compiled step to inline)."""
+        slot, weight = draw(sums, mins, uniform, beta, self.tree.depth)
+        return slot, {"priority_weight": weight}
+
+    def record_write(self, slot: torch.Tensor, values: torch.Tensor, highest: float, top: int) -> None:
+        """What :meth:`update_priority` does besides the tree, for a step that wrote ``values`` at
+        ``slot`` itself: the running maximum raised to ``highest`` (at slot ``top``)."""
+        self.raise_max(highest, top)
 
     @property
     def beta_tensor(self) -> torch.Tensor:
@@ -310,39 +309,73 @@ class TensorPrioritizedSampler(PrioritizedSampler):
 
     def loads(self, path: str | Path) -> None:
         """Loads :meth:`dumps`'s file or, where there is none, the files TorchRL's
-        :class:`~torchrl.data.PrioritizedSampler` dumps (its two trees' leaves and its metadata), so
-        that a memory checkpointed on the C++ trees continues on this tree."""
-        path = Path(path).absolute()
-        if (path / STATE_FILE).exists() or not (path / TORCHRL_METADATA).exists():
-            self.load_state_dict(torch.load(path / STATE_FILE, weights_only=True))
-            return
-        metadata = json.loads((path / TORCHRL_METADATA).read_text())
-        if metadata["_max_capacity"] != self._max_capacity:
-            raise ValueError(
-                f"the saved sampler holds {metadata['_max_capacity']} slots, this one "
-                f"{self._max_capacity}: build the sampler with the checkpoint's capacity."
-            )
-        leaves = {
-            name: MemoryMappedTensor.from_filename(
-                filename=path / f"{tree}.memmap", dtype=torch.float64, shape=(self._max_capacity,)
-            ).clone()
-            for name, tree in (("leaves", "sumtree"), ("minima", "mintree"))
-        }
-        written = leaves["leaves"] > 0  # TorchRL's min tree holds its neutral value where unwritten
-        leaves["minima"] = torch.where(written, leaves["minima"], torch.inf)
-        highest, slot = metadata["_max_priority"]
-        self.load_state_dict(
-            {
-                "_alpha": metadata["_alpha"],
-                "_beta": metadata["_beta"],
-                "_eps": metadata["_eps"],
-                "_max_priority": (highest, None if slot is None else int(slot)),
-                "tree": leaves,
-            }
-        )
+        :class:`~torchrl.data.PrioritizedSampler` dumps (:func:`torchrl_dump_state`), so that a
+        memory checkpointed on the C++ trees continues on this tree."""
+        self.load_state_dict(tree_file_state(path, self._max_capacity))
 
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(alpha={self._alpha}, beta={self._beta}, eps={self._eps}, "
             f"compile={self.compiled})"
         )
+
+
+def retransform(tree: TensorSumTree, old_alpha: float, new_alpha: float, eps: float) -> None:
+    """The written leaves :math:`(|\\delta| + \\epsilon)^{\\alpha_{old}}` re-expressed with
+    :math:`\\alpha_{new}` (TorchRL's rule when ``alpha`` changes); with :math:`\\alpha_{old} = 0`
+    the raw priorities are lost (every leaf is 1), so the tree stays and a warning says so."""
+    leaves = tree.leaves
+    written = leaves > 0
+    if not bool(written.any()):
+        return
+    if old_alpha == 0:
+        warnings.warn(
+            "alpha changed away from 0: the raw priorities cannot be recovered from the tree "
+            "(alpha = 0 stores 1 for every item), so sampling stays uniform until each item's "
+            "priority is next written.",
+            stacklevel=4,
+        )
+        return
+    raw = (leaves[written].double() ** (1.0 / old_alpha) - eps).clamp_min(0)
+    values = ((raw + eps) ** new_alpha).to(leaves.dtype)
+    minima = torch.full_like(leaves, torch.inf)
+    new_leaves = torch.zeros_like(leaves)
+    new_leaves[written], minima[written] = values, values
+    tree.load_state_dict({"leaves": new_leaves, "minima": minima})
+
+
+def torchrl_dump_state(path: Path, capacity: int) -> dict[str, Any]:
+    """The state (:meth:`TensorPrioritizedSampler.state_dict`'s layout) of what TorchRL's
+    :class:`~torchrl.data.PrioritizedSampler` dumps into ``path``: its two trees' leaves (float64
+    memmaps) and its metadata; a dump of another capacity is refused."""
+    metadata = json.loads((path / TORCHRL_METADATA).read_text())
+    if metadata["_max_capacity"] != capacity:
+        raise ValueError(
+            f"the saved sampler holds {metadata['_max_capacity']} slots, this one {capacity}: "
+            "build the sampler with the checkpoint's capacity."
+        )
+    leaves = {
+        name: MemoryMappedTensor.from_filename(
+            filename=path / f"{tree}.memmap", dtype=torch.float64, shape=(capacity,)
+        ).clone()
+        for name, tree in (("leaves", "sumtree"), ("minima", "mintree"))
+    }
+    written = leaves["leaves"] > 0  # TorchRL's min tree holds its neutral value where unwritten
+    leaves["minima"] = torch.where(written, leaves["minima"], torch.inf)
+    highest, slot = metadata["_max_priority"]
+    return {
+        "_alpha": metadata["_alpha"],
+        "_beta": metadata["_beta"],
+        "_eps": metadata["_eps"],
+        "_max_priority": (highest, None if slot is None else int(slot)),
+        "tree": leaves,
+    }
+
+
+def tree_file_state(path: str | Path, capacity: int) -> dict[str, Any]:
+    """The tree state in ``path``: this module's file (:data:`STATE_FILE`, read with
+    ``weights_only=True``) or, where there is none, TorchRL's dump (:func:`torchrl_dump_state`)."""
+    path = Path(path).absolute()
+    if (path / STATE_FILE).exists() or not (path / TORCHRL_METADATA).exists():
+        return torch.load(path / STATE_FILE, weights_only=True)
+    return torchrl_dump_state(path, capacity)

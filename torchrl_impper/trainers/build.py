@@ -31,12 +31,14 @@ from functools import partial
 from typing import Any
 
 import torch
-from omegaconf import DictConfig, open_dict
+from hydra.utils import get_object
+from omegaconf import DictConfig, OmegaConf, open_dict
 from torchrl.collectors import Collector
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.scheduler import LinearScheduler
 from torchrl.envs import EnvBase, MultiStepTransform
 
+from torchrl_impper.config_nodes import constructor_signature
 from torchrl_impper.distributed.collector import collect, make_ray_collector
 from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
@@ -159,10 +161,12 @@ def ray_replay(cfg: DictConfig, done_key: Any) -> tuple[RemoteReplayBuffer, list
 REPLAY_BUILDERS = {"local": local_replay, "ray": ray_replay}
 
 
-# TorchRL's samplers that have a tensor-tree form, by their config _target_, and the arguments
-# that form takes: replay.tree=auto puts them on it where the step is one graph
-TENSOR_TREE_SAMPLERS = {"torchrl_impper.CheckedPrioritizedSampler": "torchrl_impper.TensorPrioritizedSampler"}
-TENSOR_TREE_ARGUMENTS = {"_target_", "_partial_", "max_capacity", "alpha", "beta", "eps"}
+# the samplers that have a tensor-tree form, by their config _target_: replay.tree=auto puts them
+# on it where the step is one graph
+TENSOR_TREE_SAMPLERS = {
+    "torchrl_impper.CheckedPrioritizedSampler": "torchrl_impper.TensorPrioritizedSampler",
+    "torchrl_impper.ImpPERSampler": "torchrl_impper.TensorImpPERSampler",
+}
 
 
 def tensor_tree_refusal(cfg: DictConfig, agent: Agent) -> str | None:
@@ -173,9 +177,16 @@ def tensor_tree_refusal(cfg: DictConfig, agent: Agent) -> str | None:
     target = rc.sampler.get("_target_")
     if target not in TENSOR_TREE_SAMPLERS:
         return f"replay={rc.name}'s sampler ({target}) has no tensor-tree form"
-    extra = sorted(set(rc.sampler) - TENSOR_TREE_ARGUMENTS)
+    # an argument the tensor form does not take is fine at the value it implements: the default
+    takes = constructor_signature(get_object(TENSOR_TREE_SAMPLERS[target])).parameters
+    default = {name: p.default for name, p in constructor_signature(get_object(target)).parameters.items()}
+    extra = sorted(
+        f"{key}={rc.sampler[key]!r}"
+        for key in rc.sampler
+        if key not in takes and not key.startswith("_") and rc.sampler[key] != default.get(key, object())
+    )
     if extra:
-        return f"replay.sampler sets {extra}, which {TENSOR_TREE_SAMPLERS[target]} does not take"
+        return f"replay.sampler sets {', '.join(extra)}, which {TENSOR_TREE_SAMPLERS[target]} does not take"
     if not cfg.compile.compile:
         return "the tree is drawn and written inside the compiled step, and compile.compile=false"
     if type(agent.optimizer) is not torch.optim.Adam:
@@ -195,9 +206,14 @@ def with_tensor_tree(cfg: DictConfig) -> DictConfig:
     """``cfg`` with the sampler node on its tensor-tree form (its kernels compiled, for the
     writes of new items outside the step)."""
     cfg = copy.deepcopy(cfg)
+    node = OmegaConf.to_container(cfg.replay.sampler, resolve=False)  # interpolations kept
+    assert isinstance(node, dict)
+    target = TENSOR_TREE_SAMPLERS[node["_target_"]]
+    takes = constructor_signature(get_object(target)).parameters
+    # an argument it does not take is at its default (tensor_tree_refusal): what it implements
+    node = {key: value for key, value in node.items() if key in takes or str(key).startswith("_")}
     with open_dict(cfg):
-        cfg.replay.sampler._target_ = TENSOR_TREE_SAMPLERS[cfg.replay.sampler._target_]
-        cfg.replay.sampler.compile = True
+        cfg.replay.sampler = OmegaConf.create({**node, "_target_": target, "compile": True})
     return cfg
 
 

@@ -1,34 +1,39 @@
-"""PER's draw, the learner's step and the priority write as one compiled graph.
+"""A prioritized draw, the learner's step and the priority write as one compiled graph.
 
 ::
 
     u ~ U[0, 1)^B                      (the sampler's generator, or torch's global RNG)
     ---------------------------------- one torch.compile graph ----------------------------------
-    j, w = draw(tree, u, beta)         # inverse CDF on the tensor sum tree, w = (P(j)/min P)^-beta
+    j, entries = sampler.graph_draw(tree, u, ...)   # inverse CDF on the tensor sum tree; PER:
+                                       # priority_weight (P(j)/min P)^-beta; Imp-PER:
+                                       # stored_probability p_j and the impper_state rows
     rows = column[j] for each stored entry the loss reads
     out, |delta| = FusedStep's step    # loss, autograd.grad, clip, Adam (fused_step.py)
     tree[j] <- (|delta_j| + eps)^alpha # only if every |delta_j| is finite and >= 0
     ---------------------------------------------------------------------------------------------
-    the running max of |delta| (PER's priority for new items) raised, or the step refused
+    sampler.record_write(...)          # the running max (PER's priority for new items); Imp-PER:
+                                       # the measured fresh priorities and the slots' stamps
 
 It runs what ``rb.sample()``, :class:`~.fused_step.FusedStep` and
-``rb.update_tensordict_priority(batch)`` run, on the same numbers: the uniforms are drawn as
-:meth:`~torchrl_impper.TensorPrioritizedSampler.sample` draws them, so the slots, the weights,
-the step and the tree written are those of the three calls (equal bit for bit eager, tested). The
-gain is the calls it removes: the buffer's sample (its sampler call, the storage's gather into a
-TensorDict, the ``index`` and weight entries), the tree's two compiled calls with their fixed
-costs, and the priority write's checks, all paid once in the one graph.
+``rb.update_tensordict_priority(batch)`` run, on the same numbers: the uniforms are drawn as the
+sampler's ``sample`` draws them, so the slots, the entries, the step and the tree written are those
+of the three calls (equal bit for bit eager, tested). The gain is the calls it removes: the
+buffer's sample (its sampler call, the storage's gather into a TensorDict, the ``index`` and
+sampler entries), the tree's own calls with their fixed costs, and the priority write's checks,
+all paid once in the one graph.
 
-What it needs, refused at construction otherwise: a :class:`~torchrl_impper.TensorPrioritizedSampler`
-(the tree the graph reads and writes), a 1-D tensor storage (TorchRL's ``LazyTensorStorage`` or
+What it needs, refused at construction otherwise: a sampler of :data:`TREE_SAMPLERS`
+(:class:`~torchrl_impper.TensorPrioritizedSampler`, :class:`~torchrl_impper.TensorImpPERSampler`:
+the tree the graph reads and writes), a 1-D tensor storage (TorchRL's ``LazyTensorStorage`` or
 :class:`~torchrl_impper.GatherStorage`) on the tree's device, no transform on the buffer (the
 graph reads the storage's tensors directly, so a transform would be skipped), and a
 :class:`~.fused_step.FusedStep` over the loss. The loss's inputs come from the storage, except the
-draw's ``priority_weight``.
+draw's entries.
 
 A |delta| that is NaN, infinite or negative is refused after the graph with
-:func:`~torchrl_impper.replay.checks.check_priority`'s error, the tree as it was (the write is a
-``where`` on the check); the optimiser step of that batch has run, as in the three-call path.
+:func:`~torchrl_impper.replay.checks.check_priority`'s error, the tree and the sampler as they were
+(the write is a ``where`` on the check); the optimiser step of that batch has run, as in the
+three-call path.
 """
 
 from __future__ import annotations
@@ -45,20 +50,22 @@ from torchrl.data.replay_buffers.storages import TensorStorage
 from torchrl_impper._torchrl_compat import set_trace_autograd_ops, storage_data
 from torchrl_impper.replay import checks
 from torchrl_impper.replay.sum_tree import write_leaves
-from torchrl_impper.replay.tensor_sampler import TensorPrioritizedSampler, draw
+from torchrl_impper.replay.tensor_impper import TensorImpPERSampler
+from torchrl_impper.replay.tensor_sampler import TensorPrioritizedSampler
 from torchrl_impper.trainers.fused_step import FusedStep, own_code
 
-WEIGHT_KEY = "priority_weight"  # the draw's entry, as TensorPrioritizedSampler.sample names it
+# the samplers whose draw is tensor code on a tensor tree (graph_inputs, graph_draw, record_write)
+TREE_SAMPLERS = (TensorPrioritizedSampler, TensorImpPERSampler)
+TreeSampler = TensorPrioritizedSampler | TensorImpPERSampler
 
 
 def refusal(replay: Any) -> str | None:
     """Why :class:`FusedReplayStep` cannot run on ``replay`` (``None``: it can)."""
     if not isinstance(replay, TensorDictReplayBuffer):
         return f"it draws from a TensorDictReplayBuffer, got {type(replay).__name__}"
-    if not isinstance(replay.sampler, TensorPrioritizedSampler):
-        return (
-            f"it draws from a TensorPrioritizedSampler's tree, the buffer has {type(replay.sampler).__name__}"
-        )
+    if not isinstance(replay.sampler, TREE_SAMPLERS):
+        names = " or ".join(cls.__name__ for cls in TREE_SAMPLERS)
+        return f"it draws from a {names}'s tree, the buffer has {type(replay.sampler).__name__}"
     storage = replay.storage
     if not isinstance(storage, TensorStorage) or storage.ndim != 1:
         return f"it gathers from a 1-D tensor storage, the buffer has {type(storage).__name__}"
@@ -71,8 +78,8 @@ class FusedReplayStep:
     """``rb.sample()``, one :class:`~.fused_step.FusedStep` and the priority write, as one graph.
 
     Args:
-        replay: the buffer (its sampler a :class:`~torchrl_impper.TensorPrioritizedSampler`, its
-            storage 1-D tensors, no transform).
+        replay: the buffer (its sampler one of :data:`TREE_SAMPLERS`, its storage 1-D tensors,
+            no transform).
         step: the learner's step; it compiles this graph as it compiles its own (its ``compiled``
             and ``mode``), and its ``compile_clock`` counts this graph's compiles.
         batch_size: items per draw (default: the buffer's ``batch_size``).
@@ -115,7 +122,7 @@ class FusedReplayStep:
         size = replay.batch_size if batch_size is None else batch_size
         self.batch_size = checks.check_positive_int("batch_size", size)
         self.replay, self.step = replay, step
-        self.sampler = cast(TensorPrioritizedSampler, replay.sampler)
+        self.sampler = cast(TreeSampler, replay.sampler)
         self.compile_clock = step.compile_clock
         self.last_index: torch.Tensor | None = None
         self.last_priority: torch.Tensor | None = None
@@ -133,24 +140,24 @@ class FusedReplayStep:
     def _graph(
         self,
         uniform: torch.Tensor,
-        beta: torch.Tensor,
+        inputs: tuple[torch.Tensor, ...],
         sums: torch.Tensor,
         mins: torch.Tensor,
         *columns: torch.Tensor,
-    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The traced function: the loss's outputs, the fresh |delta|, the slots, whether the
-        |delta| were written, their max and its position in the batch."""
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The traced function: the loss's outputs, the fresh |delta|, the slots, the values
+        written (the tree's old ones where the check failed) and whether the check passed."""
         depth, sampler = self.sampler.tree.depth, self.sampler
-        slot, weight = draw(sums, mins, uniform, beta, depth)
+        slot, entries = sampler.graph_draw(sums, mins, uniform, *inputs)
         rows = iter(column[slot] for column in columns)
-        leaves = [weight if key == WEIGHT_KEY else next(rows) for key in cast(tuple, self.step.entry_keys)]
+        leaves = [entries[key] if key in entries else next(rows) for key in cast(tuple, self.step.entry_keys)]
         out, abs_td = self.step.learn(self.batch_size, *leaves)
         with torch.no_grad():
             priority = abs_td.reshape(-1).to(sums.dtype)
             valid = torch.isfinite(priority).all() & (priority >= 0).all()
             value = torch.where(valid, (priority + sampler.eps) ** sampler.alpha, sums[slot + (1 << depth)])
             write_leaves(sums, mins, slot, value, depth)
-        return out, abs_td, slot, valid, priority.max(), priority.argmax()
+        return out, abs_td, slot, value, valid
 
     # ----------------------------------------------------------------------------- calls
     def _storage_columns(self) -> tuple[torch.Tensor, ...]:
@@ -160,27 +167,27 @@ class FusedReplayStep:
             self._columns = (stored, tuple(stored.get(key) for key in self._stored))
         return self._columns[1]
 
-    def _fix_entry(self, uniform: torch.Tensor) -> None:
+    def _fix_entry(self, uniform: torch.Tensor, inputs: tuple[torch.Tensor, ...]) -> None:
         """Lets the step fix its entry on the first draw's batch, drawn eagerly from the same
         numbers, and keeps which of the entry's leaves come from the storage."""
         tree = self.sampler.tree
-        slot, weight = draw(tree.sums, tree.mins, uniform, self.sampler.beta_tensor, tree.depth)
+        slot, entries = self.sampler.graph_draw(tree.sums, tree.mins, uniform, *inputs)
         batch = self.replay.storage.get(slot)
-        batch.set(WEIGHT_KEY, weight)
+        batch.update(entries)
         self.step.fix_entry(batch)
-        self._stored = tuple(key for key in cast(tuple, self.step.entry_keys) if key != WEIGHT_KEY)
+        self._stored = tuple(key for key in cast(tuple, self.step.entry_keys) if key not in entries)
 
     def __call__(self) -> TensorDictBase:
         sampler = self.sampler
         checks.sampleable_size(self.replay.storage, type(self).__name__)
-        tree, uniform = sampler.tree, sampler.uniforms(self.batch_size)
+        tree, uniform, inputs = sampler.tree, sampler.uniforms(self.batch_size), sampler.graph_inputs()
         first = self.step.entry_keys is None
         if first:
-            self._fix_entry(uniform)
+            self._fix_entry(uniform, inputs)
         before = set_trace_autograd_ops(True)
         try:
-            out, abs_td, slot, valid, highest, top = self.compile_clock(
-                self._fn, uniform, sampler.beta_tensor, tree.sums, tree.mins, *self._storage_columns()
+            out, abs_td, slot, value, valid = self.compile_clock(
+                self._fn, uniform, inputs, tree.sums, tree.mins, *self._storage_columns()
             )
         except BaseException:
             if first:
@@ -188,8 +195,10 @@ class FusedReplayStep:
             raise
         finally:
             set_trace_autograd_ops(before)
+        raw = abs_td.detach().reshape(-1)
         if not bool(valid):
-            checks.check_priority(abs_td.detach().cpu(), slot.numel())  # raises, naming the value
-        sampler.raise_max(float(highest), int(slot[int(top)]))
+            checks.check_priority(raw.cpu(), slot.numel())  # raises, naming the value
+        top = int(raw.argmax())
+        sampler.record_write(slot, value, float(raw[top]), int(slot[top]))
         self.last_index, self.last_priority = slot, abs_td
         return TensorDict(out, batch_size=[])
