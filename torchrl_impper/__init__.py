@@ -9,7 +9,8 @@ The data path, one module per step::
                                                FrameStorage, image frames once as uint8)
         -> ImpPERSampler                      (replay/sampler.py: PER + p_j, predicted Z, min_q;
                                                replay/laber.py: LaBER's large-batch draw;
-                                               replay/tensor_sampler.py: PER on a tensor sum tree)
+                                               replay/tensor_sampler.py, tensor_impper.py: PER and
+                                               Imp-PER on a tensor sum tree)
              ^ ImpPERSchedule.step()          (replay/schedule.py: sweep/refit every K, predict every D)
         -> ImpPERLoss                         (objectives/loss.py: w = clip(q/p), v = (q/min_q)^-beta;
                                                objectives/adapters.py: what each TorchRL loss weights)

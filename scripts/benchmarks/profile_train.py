@@ -54,6 +54,11 @@ PARTS = (
     ("loss backward (autograd)", ("Tensor.backward _tensor.py",), None),
     ("loss forward and clipping (GradientStep)", ("GradientStep.__call__ update.py",), None),
     ("the fused step: loss, gradients, clip, Adam (FusedStep)", ("FusedStep.__call__ fused_step.py",), None),
+    (
+        "the fused replay step: draw, gather, loss, gradients, clip, Adam, priority write (FusedReplayStep)",
+        ("FusedReplayStep.__call__ fused_replay.py",),
+        None,
+    ),
     ("target update", ("ForeachSoftUpdate.step", "ForeachHardUpdate.step"), None),
     ("metrics, logging", ("OffPolicyTrainer._periodic_metrics", "OffPolicyTrainer._log"), None),
 )
