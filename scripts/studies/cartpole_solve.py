@@ -47,8 +47,10 @@ def one_run(replay: str, seed: int, runs_dir: Path, overrides: list[str]) -> dic
         "solved": "solved:" in proc.stdout,
         "final_eval_return": float(returns[-1]),
         "eval_returns": list(zip(frames.tolist(), returns.tolist(), strict=True)),
-        "seconds_per_call": {
-            part: statistics.median(scalars[f"time/{part}"][1].tolist()) for part in TIMINGS
+        "seconds_per_call": {  # the parts this run timed (a fused replay step has no separate sample)
+            part: statistics.median(scalars[f"time/{part}"][1].tolist())
+            for part in TIMINGS
+            if f"time/{part}" in scalars
         },
     }
 
