@@ -35,7 +35,9 @@ def test_compiled_step_matches_eager(tmp_path, scheme: str) -> None:
     assert compiled.update.compiled and not eager.update.compiled
     for step in range(STEPS):
         for trainer in (eager, compiled):
-            trainer.agent.loss.report_diagnostics = step % 2 == 0  # both of dynamo's graphs
+            trainer.agent.loss.report_diagnostics = (
+                step % 2 == 0
+            )  # eager honours it; FusedStep computes them always
             trainer.train_step()
         a, b = eager.last_output, compiled.last_output
         torch.testing.assert_close(b["loss"], a["loss"], rtol=1e-5, atol=1e-6)

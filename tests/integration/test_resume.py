@@ -371,7 +371,7 @@ def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, tree, step):
     # the compile's cost is said, and kept out of the rate: the diagnostics graph compiles (seconds)
     # within the estimate's 10 batches of 100 frames, so with it the rate would be far below 30/s
     said = (straight / "train.log").read_text()
-    assert said.count("compiled the learner's step in") == 2  # its two graphs
+    assert said.count("compiled the learner's step in") == 1  # one graph, diagnostics in it
     rate = float(re.search(r"estimate: ([\d,.]+) frames/s", said).group(1).replace(",", ""))
     assert rate > 30, said
 

@@ -14,6 +14,7 @@ from torchrl.modules import MLP, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_impper import FusedStep, ImpPERLoss
+from torchrl_impper._torchrl_compat import compiled_graph_count
 from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm
 
 B, OBS, ACTIONS = 8, 3, 2
@@ -146,11 +147,14 @@ def test_compiled_step_matches_the_eager_one():
     ref_loss, ref_opt = dqn("per")
     compiled = FusedStep(loss, optimizer, ("loss",), grad_clip=0.5)
     eager = FusedStep(ref_loss, ref_opt, ("loss",), grad_clip=0.5, compile=False)
+    graphs = compiled_graph_count()
     for seed in range(3):
-        loss.report_diagnostics = ref_loss.report_diagnostics = seed == 1  # both graphs
+        loss.report_diagnostics = ref_loss.report_diagnostics = seed == 1
         a, b = compiled(batch(seed, True)), eager(batch(seed, True))
         torch.testing.assert_close(a["loss"], b["loss"], rtol=1e-5, atol=1e-6)
-        assert ("ess" in a.keys()) == (seed == 1) == ("ess" in b.keys())
+        torch.testing.assert_close(a["ess"], b["ess"], rtol=1e-5, atol=1e-6)  # always computed
+        assert loss.report_diagnostics == (seed == 1)  # the flag as the caller left it
+    assert compiled_graph_count() == graphs + 1  # one graph, whatever the flag
     for p, q in zip(loss.parameters(), ref_loss.parameters(), strict=True):
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
 

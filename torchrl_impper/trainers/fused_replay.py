@@ -47,7 +47,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import TensorDictReplayBuffer
 from torchrl.data.replay_buffers.storages import TensorStorage
 
-from torchrl_impper._torchrl_compat import set_trace_autograd_ops, storage_data
+from torchrl_impper._torchrl_compat import storage_data
 from torchrl_impper.replay import checks
 from torchrl_impper.replay.sum_tree import write_leaves
 from torchrl_impper.replay.tensor_impper import TensorImpPERSampler
@@ -184,17 +184,15 @@ class FusedReplayStep:
         first = self.step.entry_keys is None
         if first:
             self._fix_entry(uniform, inputs)
-        before = set_trace_autograd_ops(True)
         try:
-            out, abs_td, slot, value, valid = self.compile_clock(
-                self._fn, uniform, inputs, tree.sums, tree.mins, *self._storage_columns()
-            )
+            with self.step.tracing():
+                out, abs_td, slot, value, valid = self.compile_clock(
+                    self._fn, uniform, inputs, tree.sums, tree.mins, *self._storage_columns()
+                )
         except BaseException:
             if first:
                 self.step.reset_entry()
             raise
-        finally:
-            set_trace_autograd_ops(before)
         raw = abs_td.detach().reshape(-1)
         if not bool(valid):
             checks.check_priority(raw.cpu(), slot.numel())  # raises, naming the value

@@ -29,17 +29,20 @@ and Adam (Kingma and Ba, 2015, in PyTorch's form: no weight decay, no AMSGrad) i
     \\theta \\leftarrow \\theta - \\frac{\\eta}{1 - \\beta_1^t}
         \\frac{m}{\\sqrt{v} / \\sqrt{1 - \\beta_2^t} + \\epsilon} .
 
-What it does not do, and who does: sampling, the priority write, the replay schedule and the
-target-network update stay with the caller (the trainers' loop), at their own cadence. TD3's
+What it does not do, and who does: sampling and the priority write stay with the caller, or with
+:class:`~torchrl_impper.trainers.fused_replay.FusedReplayStep`, whose one graph draws from a tensor
+sum tree, calls :meth:`FusedStep.learn` inline and writes the priorities back; the replay schedule
+and the target-network update stay with the trainers' loop, at their own cadence. TD3's
 delayed actor step (two optimisers on a counter) is not an Adam over one set of groups, so
 ``algo=td3`` keeps :class:`~torchrl_impper.trainers.update.GradientStep`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
 import types
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, cast
 
 import torch
@@ -281,6 +284,20 @@ class FusedStep:
         _make_adam_state(self.optimizer)
         self.entry_keys = keys
 
+    @contextlib.contextmanager
+    def tracing(self) -> Iterator[None]:
+        """The settings the graph is traced and run under: dynamo traces ``autograd.grad`` into it,
+        and the loss computes its diagnostics whatever its ``report_diagnostics`` says, so that the
+        step is one graph (a flag dynamo guards on would make two, each compiled; the diagnostics
+        are a few reductions over the batch inside it). Both are put back after the call."""
+        before, reported = set_trace_autograd_ops(True), self.loss.report_diagnostics
+        self.loss.report_diagnostics = True
+        try:
+            yield
+        finally:
+            self.loss.report_diagnostics = reported
+            set_trace_autograd_ops(before)
+
     def reset_entry(self) -> None:
         """Forgets the entry's keys: a first batch the loss refused does not fix the next one's."""
         self.entry_keys = None
@@ -290,14 +307,12 @@ class FusedStep:
         if first:
             self.fix_entry(batch)
         leaves = [batch.get(key) for key in cast(tuple, self.entry_keys)]
-        before = set_trace_autograd_ops(True)
         try:
-            out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
+            with self.tracing():
+                out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
         except BaseException:
             if first:
                 self.reset_entry()
             raise
-        finally:
-            set_trace_autograd_ops(before)
         batch.set(self.loss.priority_key, abs_td)
         return TensorDict(out, batch_size=[])

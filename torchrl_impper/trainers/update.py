@@ -14,10 +14,13 @@ as one ``torch.compile`` graph, Adam included. Otherwise it is :class:`GradientS
 optimiser stays eager, in PyTorch's fused Adam kernel (:func:`~torchrl_impper.trainers.agent.adam`):
 TD3's delayed actor step is Python control flow on a counter, which a graph would recompile for;
 with ``compile.compile=false`` all of it is eager. TorchRL's ``sota-implementations`` compile
-their update under the same ``compile.compile`` / ``compile.compile_mode`` keys. Sampling, the
-priority write, the schedule and the target update stay outside: they read and write the
-sum-trees and counters. Dynamo keeps one graph per value of ``loss.report_diagnostics`` (the
-step before a log computes the diagnostics).
+their update under the same ``compile.compile`` / ``compile.compile_mode`` keys. The schedule
+and the target update stay outside the graph; so do sampling and the priority write, except
+where ``replay.tree`` puts them inside it (:class:`~.fused_replay.FusedReplayStep`, built by
+:func:`~.build.build` around the :class:`~.fused_step.FusedStep`). The compiled
+``GradientStep`` keeps one graph per value of ``loss.report_diagnostics`` (the step before a log
+computes the diagnostics); :class:`~.fused_step.FusedStep` computes them on every step, inside
+its one graph.
 
 What compiling changes: the same arithmetic in fused kernels, so values differ from the eager
 step's by float rounding (within ``rtol=1e-5`` after six steps,
