@@ -160,6 +160,20 @@ def test_what_it_cannot_draw_from_is_refused_by_name(rb, reason):
         FusedReplayStep(rb(), learner())
 
 
+def test_a_step_that_already_ran_on_a_batch_is_drawn_for_by_its_entry():
+    """A FusedStep used on sampled batches first, then wrapped: the wrapper reads the entry the
+    step fixed, and goes on as the three calls go on."""
+    rb_a, rb_b = buffer(), buffer()
+    step_a, step_b = learner(), learner()
+    three_calls(rb_a, step_a), three_calls(rb_b, step_b)
+    assert step_a.entry_keys is not None
+    fused = FusedReplayStep(rb_a, step_a)
+    for _ in range(3):
+        fused()
+        assert torch.equal(fused.last_index, three_calls(rb_b, step_b))
+    assert torch.equal(rb_a.sampler.tree.sums, rb_b.sampler.tree.sums)
+
+
 def test_an_empty_memory_and_a_bad_batch_size_are_refused():
     rb = TensorDictReplayBuffer(
         storage=GatherStorage(N), sampler=TensorPrioritizedSampler(N, ALPHA, 0.4), batch_size=B

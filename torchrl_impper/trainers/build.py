@@ -171,8 +171,8 @@ TENSOR_TREE_SAMPLERS = {
 
 def tensor_tree_refusal(cfg: DictConfig, agent: Agent) -> str | None:
     """Why this run's replay cannot be drawn and written inside the learner's compiled step
-    (:class:`~.fused_replay.FusedReplayStep` on a :class:`~torchrl_impper.TensorPrioritizedSampler`),
-    ``None`` where it can."""
+    (:class:`~.fused_replay.FusedReplayStep` on the sampler's tensor-tree form,
+    :data:`TENSOR_TREE_SAMPLERS`), ``None`` where it can."""
     rc = cfg.replay
     target = rc.sampler.get("_target_")
     if target not in TENSOR_TREE_SAMPLERS:

@@ -126,7 +126,7 @@ class FusedReplayStep:
         self.compile_clock = step.compile_clock
         self.last_index: torch.Tensor | None = None
         self.last_priority: torch.Tensor | None = None
-        self._stored: tuple[Any, ...] = ()  # the storage keys the loss reads, in the step's order
+        self._stored: tuple[Any, ...] | None = None  # the storage keys the loss reads, in the step's order
         self._columns: tuple[Any, tuple[torch.Tensor, ...]] | None = None  # (storage TensorDict, its tensors)
         graph = types.MethodType(own_code(FusedReplayStep._graph), self)
         compiled = torch.compile(graph, fullgraph=True, mode=step.mode) if step.compiled else graph
@@ -164,34 +164,39 @@ class FusedReplayStep:
         """The stored tensors the loss reads, cached while the storage keeps its TensorDict."""
         stored = storage_data(self.replay.storage)
         if self._columns is None or self._columns[0] is not stored:
-            self._columns = (stored, tuple(stored.get(key) for key in self._stored))
+            self._columns = (stored, tuple(stored.get(key) for key in cast(tuple, self._stored)))
         return self._columns[1]
 
-    def _fix_entry(self, uniform: torch.Tensor, inputs: tuple[torch.Tensor, ...]) -> None:
-        """Lets the step fix its entry on the first draw's batch, drawn eagerly from the same
-        numbers, and keeps which of the entry's leaves come from the storage."""
+    def _fix_entry(self, uniform: torch.Tensor, inputs: tuple[torch.Tensor, ...]) -> bool:
+        """Keeps which of the step's entry leaves come from the storage; where the step has no
+        entry yet, lets it fix one on the first draw's batch, drawn eagerly from the same numbers.
+        Returns whether it fixed the step's entry."""
         tree = self.sampler.tree
         slot, entries = self.sampler.graph_draw(tree.sums, tree.mins, uniform, *inputs)
-        batch = self.replay.storage.get(slot)
-        batch.update(entries)
-        self.step.fix_entry(batch)
+        fixed = self.step.entry_keys is None
+        if fixed:
+            batch = self.replay.storage.get(slot)
+            batch.update(entries)
+            self.step.fix_entry(batch)
         self._stored = tuple(key for key in cast(tuple, self.step.entry_keys) if key not in entries)
+        return fixed
 
     def __call__(self) -> TensorDictBase:
         sampler = self.sampler
         checks.sampleable_size(self.replay.storage, type(self).__name__)
         tree, uniform, inputs = sampler.tree, sampler.uniforms(self.batch_size), sampler.graph_inputs()
-        first = self.step.entry_keys is None
-        if first:
-            self._fix_entry(uniform, inputs)
+        first = self._stored is None
+        fixed = first and self._fix_entry(uniform, inputs)
         try:
             with self.step.tracing():
                 out, abs_td, slot, value, valid = self.compile_clock(
                     self._fn, uniform, inputs, tree.sums, tree.mins, *self._storage_columns()
                 )
         except BaseException:
-            if first:
-                self.step.reset_entry()
+            if first:  # a first batch the loss refused does not fix the entry of the next one
+                self._stored = None
+                if fixed:
+                    self.step.reset_entry()
             raise
         raw = abs_td.detach().reshape(-1)
         if not bool(valid):
