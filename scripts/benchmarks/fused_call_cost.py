@@ -61,18 +61,16 @@ def main() -> None:
             break
     for _ in range(50):
         step()
-    sampler = step.sampler
-    uniform, inputs = sampler.uniforms(step.batch_size), sampler.graph_inputs()
-    columns = step._storage_columns()
+    arguments = step.graph_arguments(step.sampler.uniforms(step.batch_size))
     unguarded_fn = torch.compile(
-        types.MethodType(own_code(FusedReplayStep._graph), step),
+        types.MethodType(own_code(FusedReplayStep.graph), step),
         fullgraph=True,
         options={"guard_filter_fn": lambda entries: [False] * len(entries)},
     )
 
-    def graph(fn=step._fn):
+    def graph(fn=step.compiled_graph):
         with step.step.tracing():
-            fn(uniform, inputs, sampler.tree.sums, sampler.tree.mins, *columns)
+            fn(*arguments)
 
     def graph_unguarded():
         graph(unguarded_fn)

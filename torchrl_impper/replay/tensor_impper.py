@@ -26,7 +26,7 @@ import torch
 from torchrl_impper.replay.sampler import IMPPER_FILE, IMPPER_STATE_FIELDS, ImpPERSampler
 from torchrl_impper.replay.state_file import load_state
 from torchrl_impper.replay.sum_tree import TensorSumTree, compiled, find_leaves, write_leaves
-from torchrl_impper.replay.tensor_sampler import STATE_FILE, retransform, tree_file_state
+from torchrl_impper.replay.tensor_sampler import STATE_FILE, OnTensorTree, tree_file_state
 
 
 def draw_stored(sums: torch.Tensor, uniform: torch.Tensor, depth: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -42,7 +42,7 @@ def draw_stored(sums: torch.Tensor, uniform: torch.Tensor, depth: int) -> tuple[
     return slot, (sums[slot + (1 << depth)] / sums[1]).to(torch.get_default_dtype())
 
 
-class TensorImpPERSampler(ImpPERSampler):
+class TensorImpPERSampler(OnTensorTree, ImpPERSampler):
     """:class:`~torchrl_impper.ImpPERSampler` on a tensor sum tree.
 
     Args:
@@ -107,13 +107,6 @@ class TensorImpPERSampler(ImpPERSampler):
         self.tree = TensorSumTree(self._max_capacity, dtype=self.dtype)
         self._max_priority = (None, None)
 
-    @property
-    def device(self) -> torch.device:
-        return self.tree.sums.device
-
-    def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
-        retransform(self.tree, old_alpha, new_alpha, self._eps)
-
     # ----------------------------------------------------------------------------- the tree
     def _transformed(self, priority: torch.Tensor) -> torch.Tensor:
         """:math:`(p + \\epsilon)^\\alpha` in the tree's dtype, as the fused step's write computes it."""
@@ -129,10 +122,6 @@ class TensorImpPERSampler(ImpPERSampler):
         if not self.tree.total() > 0:
             raise RuntimeError(f"the stored priorities sum to {self.tree.total()}: nothing can be drawn")
         return draw_stored(self.tree.sums, self.uniforms(batch_size), self.tree.depth)
-
-    def uniforms(self, batch_size: int) -> torch.Tensor:
-        """The numbers in :math:`[0, 1)` a draw of ``batch_size`` slots descends the tree by."""
-        return torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=self.device)
 
     # ----------------------------------------------------------------------------- in a graph
     def graph_inputs(self) -> tuple[torch.Tensor, ...]:

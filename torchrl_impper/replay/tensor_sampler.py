@@ -111,7 +111,30 @@ def write_then_draw(
     return drawn, weight, tuple(column[drawn] for column in columns)
 
 
-class TensorPrioritizedSampler(PrioritizedSampler):
+class OnTensorTree:
+    """What the samplers whose trees are one :class:`~torchrl_impper.replay.sum_tree.TensorSumTree`
+    (``self.tree``) share, ahead of TorchRL's bases in their MRO: where the tree lives, the uniforms
+    a draw descends it by, and the re-transform when ``alpha`` changes."""
+
+    tree: TensorSumTree
+    dtype: torch.dtype
+    _rng: torch.Generator | None
+    _eps: float
+
+    @property
+    def device(self) -> torch.device:
+        return self.tree.sums.device
+
+    def uniforms(self, batch_size: int) -> torch.Tensor:
+        """The numbers in :math:`[0, 1)` a draw of ``batch_size`` slots descends the tree by: from
+        the buffer's generator, else torch's global RNG."""
+        return torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=self.device)
+
+    def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
+        retransform(self.tree, old_alpha, new_alpha, self._eps)
+
+
+class TensorPrioritizedSampler(OnTensorTree, PrioritizedSampler):
     """TorchRL's proportional PER sampler on a tensor sum tree.
 
     Args:
@@ -168,10 +191,6 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         self._highest = None
 
     @property
-    def device(self) -> torch.device:
-        return self.tree.sums.device
-
-    @property
     def beta(self) -> float:
         return self._beta
 
@@ -195,9 +214,6 @@ class TensorPrioritizedSampler(PrioritizedSampler):
         """:math:`\\epsilon`, the priority offset."""
         return self._eps
 
-    def _retransform_priority_trees(self, old_alpha: float, new_alpha: float) -> None:
-        retransform(self.tree, old_alpha, new_alpha, self._eps)
-
     def _place(self, storage: Storage | None) -> None:
         """With ``device=None``, moves the still-empty tree to the memory's device."""
         if self._device is not None or storage is None or self._highest is not None:
@@ -216,11 +232,6 @@ class TensorPrioritizedSampler(PrioritizedSampler):
             tree.sums, tree.mins, self.uniforms(batch_size), self.beta_tensor, tree.depth
         )
         return slot, {"priority_weight": weight}
-
-    def uniforms(self, batch_size: int) -> torch.Tensor:
-        """The numbers in :math:`[0, 1)` a draw of ``batch_size`` slots descends the tree by: from
-        the buffer's generator, else torch's global RNG."""
-        return torch.rand(batch_size, generator=self._rng, dtype=self.dtype, device=self.device)
 
     def graph_inputs(self) -> tuple[torch.Tensor, ...]:
         """The tensors :meth:`graph_draw` reads besides the tree: ``beta`` as a 0-d tensor."""

@@ -128,7 +128,7 @@ class FusedReplayStep:
         self.last_priority: torch.Tensor | None = None
         self._stored: tuple[Any, ...] | None = None  # the storage keys the loss reads, in the step's order
         self._columns: tuple[Any, tuple[torch.Tensor, ...]] | None = None  # (storage TensorDict, its tensors)
-        graph = types.MethodType(own_code(FusedReplayStep._graph), self)
+        graph = types.MethodType(own_code(FusedReplayStep.graph), self)
         compiled = torch.compile(graph, fullgraph=True, mode=step.mode) if step.compiled else graph
         self._fn: Callable[..., Any] = compiled
 
@@ -136,8 +136,14 @@ class FusedReplayStep:
     def compiled(self) -> bool:
         return self.step.compiled
 
+    @property
+    def compiled_graph(self) -> Callable[..., Any]:
+        """The graph as this step runs it (compiled, or the eager function), called on
+        :meth:`graph_arguments` inside ``step.tracing()``."""
+        return self._fn
+
     # ----------------------------------------------------------------------------- the graph
-    def _graph(
+    def graph(
         self,
         uniform: torch.Tensor,
         inputs: tuple[torch.Tensor, ...],
@@ -145,8 +151,9 @@ class FusedReplayStep:
         mins: torch.Tensor,
         *columns: torch.Tensor,
     ) -> tuple[dict[str, torch.Tensor], torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The traced function: the loss's outputs, the fresh |delta|, the slots, the values
-        written (the tree's old ones where the check failed) and whether the check passed."""
+        """The traced function, on :meth:`graph_arguments`: the loss's outputs, the fresh
+        |delta|, the slots, the values written (the tree's old ones where the check failed) and
+        whether the check passed."""
         depth, sampler = self.sampler.tree.depth, self.sampler
         slot, entries = sampler.graph_draw(sums, mins, uniform, *inputs)
         rows = iter(column[slot] for column in columns)
@@ -181,17 +188,21 @@ class FusedReplayStep:
         self._stored = tuple(key for key in cast(tuple, self.step.entry_keys) if key not in entries)
         return fixed
 
+    def graph_arguments(self, uniform: torch.Tensor) -> tuple[Any, ...]:
+        """The plain tensors at the graph's entry for a draw by ``uniform``: the uniforms, the
+        sampler's :meth:`graph_inputs`, the tree's two arrays and the stored columns the loss
+        reads (fixed by the first call)."""
+        tree = self.sampler.tree
+        return (uniform, self.sampler.graph_inputs(), tree.sums, tree.mins, *self._storage_columns())
+
     def __call__(self) -> TensorDictBase:
-        sampler = self.sampler
         checks.sampleable_size(self.replay.storage, type(self).__name__)
-        tree, uniform, inputs = sampler.tree, sampler.uniforms(self.batch_size), sampler.graph_inputs()
+        uniform = self.sampler.uniforms(self.batch_size)
         first = self._stored is None
-        fixed = first and self._fix_entry(uniform, inputs)
+        fixed = first and self._fix_entry(uniform, self.sampler.graph_inputs())
         try:
             with self.step.tracing():
-                out, abs_td, slot, value, valid = self.compile_clock(
-                    self._fn, uniform, inputs, tree.sums, tree.mins, *self._storage_columns()
-                )
+                out, abs_td, slot, value, valid = self.compile_clock(self._fn, *self.graph_arguments(uniform))
         except BaseException:
             if first:  # a first batch the loss refused does not fix the entry of the next one
                 self._stored = None
@@ -202,6 +213,6 @@ class FusedReplayStep:
         if not bool(valid):
             checks.check_priority(raw.cpu(), slot.numel())  # raises, naming the value
         top = int(raw.argmax())
-        sampler.record_write(slot, value, float(raw[top]), int(slot[top]))
+        self.sampler.record_write(slot, value, float(raw[top]), int(slot[top]))
         self.last_index, self.last_priority = slot, abs_td
         return TensorDict(out, batch_size=[])
