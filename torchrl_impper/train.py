@@ -12,8 +12,9 @@ Errors: a problem with the command line or the config (a bad value, an unwritabl
 environment that does not fit the algorithm, nothing to resume from, a folder that holds a run
 already) is one line on stderr. A single run's config, and every job of a ``-m`` sweep, is
 composed and validated before Hydra makes a folder, so a bad value leaves nothing behind (a bad
-sweep job is named by its number), and the job does not validate it again (:data:`CHECKED`);
-an error found while the run is built (an unknown environment) removes what the start wrote.
+sweep job is named by its number; the job validates its config again, 45 ms); an error found
+while the run is built (an unknown environment) removes what the start wrote. ``resume=true``
+continues a run outside Hydra's app (:func:`resume`): it makes no folder and composes nothing new.
 Resuming a finished run prints its result and changes nothing. A run stopped by SIGINT or SIGTERM
 saves a checkpoint, says where, and exits with the signal's code (``128 + signum``: 130, 143). An
 error raised while training prints its full traceback, which also goes to
@@ -23,21 +24,21 @@ error raised while training prints its full traceback, which also goes to
 from __future__ import annotations
 
 import difflib
-import os
+import itertools
 import shutil
 import sys
 import tempfile
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import cast
 
 import hydra
 from hydra import compose, initialize_config_dir
-from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.conf import HydraConf
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override
 from hydra.errors import HydraException, MissingConfigException
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -48,21 +49,25 @@ from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.distributed import CollectorWorkerError
 from torchrl_impper.trainers.config import register_configs, validate
 from torchrl_impper.trainers.resume import (
+    RUN_LOG,
     end_line,
     finished_message,
     finished_run,
     held_run_problem,
     is_resume,
-    restored_config,
-    resume_arguments,
+    override_key,
+    resumed_config,
 )
 
 register_configs()
 MULTIRUN = ("-m", "--multirun")
-# set by main() when it has validated the config of every job it hands to Hydra (a single run, a
-# sweep of Hydra's basic sweeper), so that a job does not validate it again; the launchers'
-# processes inherit it (a launcher whose jobs do not, Ray's, validates in each job)
-CHECKED = "IMPPER_TRAIN_CHECKED"
+RUN_DIR = "hydra.run.dir"  # the key that names a run's folder
+
+
+RESUME_FROM_CONFIG = (
+    "resume=true is read from the command line as typed, with the run folder: impper-train "
+    "hydra.run.dir=<run folder> resume=true (a config or a quoted value that sets resume starts no run)"
+)
 
 
 def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
@@ -70,11 +75,6 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
     (``done``, ``solved``, ``stopped``). A new run into a folder that holds one is refused
     (``ValueError``) before anything is written."""
     validate(cfg)
-    return _train(cfg, run_dir)
-
-
-def _train(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
-    """:func:`run` after the validation."""
     problem = None if cfg.resume else held_run_problem(run_dir, started=True)
     if problem:
         raise ValueError(problem)
@@ -107,31 +107,33 @@ def hydra_app(cfg: DictConfig) -> float:
 
 
 def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
+    run_dir = Path(hydra_cfg.runtime.output_dir)
+    fresh = _fresh_run_folder(run_dir)
+    named = _named_run_dir(hydra_cfg.overrides.hydra) is not None
+
+    def remove_start() -> None:
+        if fresh:
+            _remove_start(run_dir, named=named)
+
+    if cfg.resume:  # set by a config, not the command line (main() takes that one)
+        remove_start()
+        sys.exit(labelled(f"impper-train: error: {RESUME_FROM_CONFIG}"))
+    return _train_job(cfg, run_dir, on_refusal=remove_start)
+
+
+def _train_job(cfg: DictConfig, run_dir: Path, on_refusal: Callable[[], None]) -> float:
+    """:func:`run` as a command: its errors as the exit (one line for the command line or the
+    config, after ``on_refusal``; the traceback and a line for one raised while training), a stop
+    by a signal as ``128 + signum``; returns the greedy return."""
     from torchrl_impper.trainers.loop import TrainingError, report
 
-    run_dir = Path(hydra_cfg.runtime.output_dir)
-    fresh = not cfg.resume and _fresh_run_folder(run_dir)
-    if cfg.resume:
-        cfg, changed = restored_config(cfg, run_dir, hydra_cfg.overrides.task)
-        try:  # the run's config with today's machine (a logger changed on resume): before any line
-            validate(cfg)
-        except ValueError as err:
-            sys.exit(labelled(f"impper-train: error: resume=true: {err}"))
-        report(
-            run_dir,
-            f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
-            + (f", with {', '.join(changed)}" if changed else ""),
-        )
-    train = _train if cfg.resume or os.environ.get(CHECKED) == "1" else run  # validated once
     try:
-        result = train(cfg, run_dir)
+        result = run(cfg, run_dir)
     except (TrainingError, CollectorWorkerError) as err:  # raised while training: keep the traceback
         traceback.print_exception(err)
         sys.exit(labelled(f"impper-train: error: {err}"))
     except (ValueError, OSError) as err:  # the command line or the config: one line
-        if fresh:
-            named = any(o.startswith("hydra.run.dir=") for o in hydra_cfg.overrides.hydra)
-            _remove_start(run_dir, named=named)
+        on_refusal()
         sys.exit(labelled(f"impper-train: error: {err}"))
     if result["status"] == "stopped":  # its line named the checkpoint; the exit code, the signal
         sys.exit(128 + int(result["signal"]))
@@ -143,8 +145,7 @@ def _hydra_job(cfg: DictConfig, hydra_cfg: HydraConf) -> float:
 def output_dir_problem(argv: list[str]) -> str | None:
     """Why the run/sweep folder named on the command line (or the working directory) cannot be
     written, checked before Hydra tries to create it; ``None`` when it can."""
-    dirs = [arg.split("=", 1)[1] for arg in argv if arg.startswith(("hydra.run.dir=", "hydra.sweep.dir="))]
-    for folder in dirs or ["."]:
+    for folder in _named_folders(argv, RUN_DIR, "hydra.sweep.dir") or ["."]:
         existing = Path(folder).absolute()
         while not existing.exists():
             existing = existing.parent
@@ -158,9 +159,9 @@ def output_dir_problem(argv: list[str]) -> str | None:
 def _fresh_run_folder(run_dir: Path) -> bool:
     """Whether ``run_dir`` holds only what Hydra wrote as this run started (``.hydra/`` and an
     empty ``train.log``)."""
-    log = run_dir / "train.log"
+    log = run_dir / RUN_LOG
     names = sorted(p.name for p in run_dir.iterdir())
-    return names in ([".hydra", "train.log"], [".hydra"]) and (not log.exists() or log.stat().st_size == 0)
+    return names in ([".hydra", RUN_LOG], [".hydra"]) and (not log.exists() or log.stat().st_size == 0)
 
 
 def _remove_start(run_dir: Path, named: bool) -> None:
@@ -185,8 +186,14 @@ def compose_job(overrides: Sequence[str], with_hydra: bool = False) -> DictConfi
         return compose(config_name="config", overrides=list(overrides), return_hydra_config=with_hydra)
 
 
+def _named_folders(argv: Sequence[str], *keys: str) -> list[str]:
+    """The folders ``argv`` names by ``<key>=<folder>`` for one of ``keys``, in order."""
+    return [arg.split("=", 1)[1] for arg in argv if "=" in arg and arg.split("=", 1)[0] in keys]
+
+
 def _named_run_dir(argv: Sequence[str]) -> Path | None:
-    named = [arg.split("=", 1)[1] for arg in argv if arg.startswith("hydra.run.dir=")]
+    """The run folder ``argv`` names (``hydra.run.dir=``; the last, as Hydra takes it)."""
+    named = _named_folders(argv, RUN_DIR)
     return Path(named[-1]) if named else None
 
 
@@ -222,19 +229,17 @@ def composition_error(err: BaseException) -> str:
     return _first_line(err)
 
 
-def checked_arguments(argv: list[str]) -> tuple[list[str], bool]:
-    """The command line Hydra runs for one run's ``argv``, checked before Hydra makes the run
-    folder, and whether its config was validated: the composed config is validated, and
-    ``resume=true`` gets the run's own overrides
-    (:func:`~torchrl_impper.trainers.resume.resume_arguments`; the job validates the run's own
-    config). Raises ``ValueError`` (one line; :func:`composition_error` for a command line that
-    does not compose)."""
+def check_run(argv: Sequence[str]) -> None:
+    """Checks one run's command line (no ``resume=true``: :func:`resume`) before Hydra makes its
+    folder: the config composes and validates, and the named folder holds no run. Raises
+    ``ValueError`` (one line; :func:`composition_error` for a command line that does not
+    compose)."""
     try:
         cfg = compose_job(argv)
     except (HydraException, OmegaConfBaseException) as err:
         raise ValueError(composition_error(err)) from None
     if cfg.resume:
-        return resume_arguments(argv, compose_job), False
+        raise ValueError(RESUME_FROM_CONFIG)
     run_dir = _named_run_dir(argv)
     problem = held_run_problem(run_dir) if run_dir is not None else None
     if problem:  # before Hydra writes .hydra/ into it
@@ -243,7 +248,72 @@ def checked_arguments(argv: list[str]) -> tuple[list[str], bool]:
         validate(cfg)
     except OmegaConfBaseException as err:  # a value left missing (???) or an interpolation to one
         raise ValueError(str(err).splitlines()[0]) from None
-    return argv, True
+
+
+def _hydra_argument(arg: str) -> bool:
+    return arg.startswith(("hydra.", "hydra/"))
+
+
+def resume(argv: Sequence[str]) -> None:
+    """``impper-train hydra.run.dir=<run folder> resume=true [overrides]``: continues the run in
+    that folder under its own config, outside Hydra's app (a resume makes no folder and composes
+    no new config): :func:`~torchrl_impper.trainers.resume.resumed_config` says which overrides
+    it takes. A finished run is not continued: its result is printed, and nothing changes."""
+    if any(arg.startswith("-") for arg in argv):
+        sys.exit(
+            "impper-train: error: resume=true continues one run, without Hydra's flags "
+            "(-m, --config-name, ...): impper-train hydra.run.dir=<run folder> resume=true"
+        )
+    others = [arg for arg in argv if _hydra_argument(arg) and override_key(arg) != RUN_DIR]
+    if others:
+        sys.exit(
+            f"impper-train: error: resume=true takes the run folder (hydra.run.dir) and no other Hydra "
+            f"setting, got {others[0]}: the run keeps the Hydra settings it was started with"
+        )
+    run_dir = _named_run_dir(argv)
+    if run_dir is None:
+        sys.exit(
+            "impper-train: error: resume=true needs the run folder: "
+            "impper-train hydra.run.dir=<run folder> resume=true"
+        )
+    given = [arg for arg in argv if not _hydra_argument(arg) and override_key(arg) != "resume"]
+    try:
+        cfg, changed = resumed_config(run_dir, given, compose_job)
+    except ValueError as err:
+        sys.exit(f"impper-train: error: {err}")
+    result = finished_run(run_dir)
+    if result is not None:
+        print(finished_message(run_dir, result))
+        return
+    from torchrl_impper.trainers.loop import report
+
+    try:  # the run's config with today's machine (a logger changed on resume): before any line
+        validate(cfg)
+    except ValueError as err:
+        sys.exit(f"impper-train: error: resume=true: {err}")
+    report(
+        run_dir,
+        f"resume: the run's own config ({run_dir / '.hydra' / 'config.yaml'})"
+        + (f", with {', '.join(changed)}" if changed else ""),
+    )
+    _train_job(cfg, run_dir, on_refusal=lambda: None)
+
+
+def split_sweep(overrides: Sequence[Override]) -> list[list[str]] | None:
+    """The jobs of Hydra's basic sweeper for ``overrides``, in its order: the product of each
+    key's values, the keys in the order they first appear (a later override of a key takes its
+    place), the last key varying fastest; ``None`` for a sweep it does not take (an interval).
+    ``tests/integration/test_checked_before_start.py`` holds it to Hydra's own split."""
+    values: dict[str, list[str]] = {}
+    for override in overrides:
+        key = override.get_key_element()
+        if not override.is_sweep_override():
+            values[key] = [f"{key}={override.get_value_element_as_str()}"]
+        elif override.is_discrete_sweep():
+            values[key] = [f"{key}={value}" for value in override.sweep_string_iterator()]
+        else:
+            return None
+    return [list(job) for job in itertools.product(*values.values())]
 
 
 def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
@@ -265,14 +335,13 @@ def sweep_jobs(argv: Sequence[str]) -> list[list[str]] | None:
         )
     except (HydraException, OmegaConfBaseException) as err:
         raise ValueError(composition_error(err)) from None
-    if shared.hydra.sweeper._target_ != f"{BasicSweeper.__module__}.{BasicSweeper.__name__}":
+    if shared.hydra.runtime.choices.get("hydra/sweeper") != "basic":
         return None
     params = [f"{key}={value}" for key, value in (shared.hydra.sweeper.get("params") or {}).items()]
     try:
-        batches = BasicSweeper.split_arguments(parser.parse_overrides([*params, *overrides]), None)
+        return split_sweep(parser.parse_overrides([*params, *overrides]))
     except (HydraException, OmegaConfBaseException):
         return None
-    return [job for batch in batches for job in batch]
 
 
 def _job_dir(cfg: DictConfig) -> Path:
@@ -284,14 +353,14 @@ def _job_dir(cfg: DictConfig) -> Path:
         return Path("/nonexistent")
 
 
-def checked_sweep(argv: Sequence[str]) -> bool:
+def checked_sweep(argv: Sequence[str]) -> None:
     """Composes and validates every job of the sweep ``argv`` before the first one runs, and
     checks that no job's folder holds a run; raises ``ValueError`` (one line) naming the first bad
-    job by its number (Hydra's ``hydra.job.num``) and the overrides that make it. Returns whether
-    it knew the jobs (:func:`sweep_jobs`), so that each was validated."""
+    job by its number (Hydra's ``hydra.job.num``) and the overrides that make it. A sweep whose jobs
+    only Hydra knows (:func:`sweep_jobs` gives ``None``) is left to the jobs' own checks."""
     jobs = sweep_jobs(argv)
     if jobs is None:
-        return False
+        return
     for num, job in enumerate(jobs):
         label = " ".join(o for o in job if not all(o in other for other in jobs)) or " ".join(job)
         try:
@@ -307,7 +376,6 @@ def checked_sweep(argv: Sequence[str]) -> bool:
             raise ValueError(
                 f"sweep job {num} of {len(jobs)} ({label}): {reason.rstrip('.')}; no job was started"
             ) from None
-    return True
 
 
 def main() -> None:
@@ -315,35 +383,17 @@ def main() -> None:
     problem = output_dir_problem(argv)
     if problem:
         sys.exit(f"impper-train: error: {problem}")
-    checked = False
-    if any(arg.startswith("-") for arg in argv):  # Hydra's flags (-m, --help, --cfg): Hydra's job
-        if any(is_resume(arg) for arg in argv):
-            sys.exit(
-                "impper-train: error: resume=true continues one run, without Hydra's flags "
-                "(-m, --config-name, ...): impper-train hydra.run.dir=<run folder> resume=true"
-            )
-        if any(arg in MULTIRUN for arg in argv):
-            try:
-                checked = checked_sweep(argv)
-            except ValueError as err:
-                sys.exit(f"impper-train: error: {err}")
-    else:
-        try:
-            sys.argv[1:], checked = checked_arguments(argv)
-        except ValueError as err:
-            sys.exit(f"impper-train: error: {err}")
-        run_dir = _named_run_dir(argv)
-        resume = any(is_resume(arg) for arg in argv)
-        result = finished_run(run_dir) if run_dir is not None and resume else None
-        if result is not None:  # before Hydra opens anything in the folder
-            print(finished_message(cast(Path, run_dir), result))  # result is None without run_dir
-            return
-    if checked:
-        os.environ[CHECKED] = "1"
+    if any(is_resume(arg) for arg in argv):
+        resume(argv)
+        return
     try:
-        hydra_app()
-    finally:
-        os.environ.pop(CHECKED, None)
+        if any(arg in MULTIRUN for arg in argv):
+            checked_sweep(argv)
+        elif not any(arg.startswith("-") for arg in argv):  # Hydra's flags (--help, --cfg): Hydra's job
+            check_run(argv)
+    except ValueError as err:
+        sys.exit(f"impper-train: error: {err}")
+    hydra_app()
 
 
 if __name__ == "__main__":

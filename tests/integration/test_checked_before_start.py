@@ -15,7 +15,7 @@ import torch
 
 from tests.integration.helpers import cli, compose_config
 from tests.integration.test_run_folder import one_line_error, snapshot
-from torchrl_impper.train import sweep_jobs
+from torchrl_impper.train import split_sweep, sweep_jobs
 from torchrl_impper.trainers.config import validate
 
 
@@ -68,6 +68,33 @@ def test_sweep_jobs_are_hydras_jobs_in_hydras_order():
         ["env=walker2d", "replay=per", "seed=7"],
     ]
     assert sweep_jobs(["-m", "--cfg", "job", "seed=0,1"]) is None  # other Hydra flags: Hydra's call
+    basic = "hydra/sweeper=basic"  # Hydra's default, named
+    assert sweep_jobs(["-m", basic, "seed=0,1"]) == [[basic, "seed=0"], [basic, "seed=1"]]
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["seed=0,1,2", "replay=per,impper"],
+        ["replay=per,impper", "seed=range(3)", "env=cartpole", "seed=5,6"],
+        ["seed=0", "replay.alpha=0.4,0.6", "+extra=a,b"],
+        ["seed=interval(0,1)"],
+    ],
+)
+def test_the_split_is_hydras_basic_sweepers(overrides):
+    """The package reads no Hydra private (issue #47), so this test holds its split of a sweep
+    to Hydra's own (``BasicSweeper.split_arguments``, private): a Hydra upgrade that renumbers the
+    jobs fails here, not silently in the pre-check's job numbers."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    try:
+        hydras = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+    except HydraException:  # a sweep the basic sweeper does not take
+        hydras = None
+    assert split_sweep(parsed) == hydras
 
 
 @pytest.mark.slow
@@ -159,12 +186,14 @@ train.main()
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "validations"),
-    [([], 1), (["-m", "seed=0,1"], 2)],  # Hydra takes its flags first
+    # a sweep: both jobs before Hydra starts, then job 0's own, whose failure ends the sweep
+    [([], 2), (["-m", "seed=0,1"], 3)],  # Hydra takes its flags first
     ids=["run", "sweep"],
 )
-def test_the_command_line_validates_each_job_once(args, validations, tmp_path):
-    """Before Hydra starts (so that a bad value leaves nothing behind), and not again in the job:
-    the job fails while it builds (an unknown environment), after the validation."""
+def test_the_command_line_validates_before_hydra_starts_and_in_each_job(args, validations, tmp_path):
+    """Before Hydra starts (so that a bad value leaves nothing behind), then in the job again, as
+    nothing tells a job it was checked (issue #47: no environment handoff): the job fails while it
+    builds (an unknown environment), after its validation."""
     proc = subprocess.run(
         [sys.executable, "-c", COUNT_VALIDATIONS, *args, "debug=smoke", "env.name=NoSuchEnv-v0"],
         capture_output=True,

@@ -27,7 +27,7 @@ from tests.integration.test_resume import SHORT, train_in_process
 from torchrl_impper.trainers.checkpoints import PICKLED
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
-from torchrl_impper.trainers.resume import restored_config, resume_arguments
+from torchrl_impper.trainers.resume import resumed_config
 
 pytestmark = pytest.mark.slow  # a module fixture that trains, then a resume per case
 
@@ -189,13 +189,10 @@ def test_trust_pickle_may_be_given_with_resume(tmp_path):
     (tmp_path / ".hydra").mkdir()
     OmegaConf.save(compose_config(*SHORT), tmp_path / ".hydra" / "config.yaml")
     OmegaConf.save(OmegaConf.create(SHORT), tmp_path / ".hydra" / "overrides.yaml")
-    argv = [f"hydra.run.dir={tmp_path}", "resume=true", "checkpoint.trust_pickle=true"]
-    task = [
-        a for a in resume_arguments(argv, lambda overrides: compose_config(*overrides)) if "hydra" not in a
-    ]
-    assert task == [*SHORT, "checkpoint.trust_pickle=true", "resume=true"]
-    restored, changed = restored_config(compose_config(*task), tmp_path, task)
+    given = ["checkpoint.trust_pickle=true"]
+    restored, changed = resumed_config(tmp_path, given, lambda overrides: compose_config(*overrides))
     assert restored.checkpoint.trust_pickle is True and changed == ["checkpoint.trust_pickle=True"]
+    assert restored.resume is True
 
 
 def test_a_checkpoint_of_0_2_without_its_env_continues_with_a_new_episode(stopped_at_400, tmp_path, capsys):

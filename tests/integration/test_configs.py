@@ -8,7 +8,7 @@ from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
-from torchrl_impper.train import checked_arguments, compose_job
+from torchrl_impper.train import check_run, compose_job
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
 GROUPS = {
@@ -334,4 +334,4 @@ def test_hydras_composition_errors_are_one_line_with_what_to_type(argument, line
     """Hydra printed these as blocks (25 options and the search path; a 6-line conversion
     error) or advised ``+key=value``, which adds a key nothing reads (issue #46)."""
     with pytest.raises(ValueError, match=line):
-        checked_arguments([argument])
+        check_run([argument])

@@ -151,7 +151,7 @@ def test_sigkill_between_checkpoints_then_the_readme_resume_logs_each_frame_once
     assert refused.returncode != 0 and "Traceback" not in refused.stderr
     assert refused.stderr.strip().splitlines()[-1] == (
         "impper-train: error: resume=true continues the run under its own config, but seed=1 changes seed "
-        "from 0 (this run) to 1 (and 1 more); drop that override, or start a new run in another folder"
+        "from 0 (this run) to 1; drop that override, or start a new run in another folder"
     )
     assert scalars(killed) == left and saved_config_files(killed) == saved
 
@@ -195,6 +195,11 @@ def test_resume_needs_a_run_and_the_folder_stays_as_it_was(tmp_path):
         "drop resume=true to start a new run there"
     )
     assert not any(empty.iterdir())
+    proc = cli(f"hydra.run.dir={empty}", "resume=true", "hydra.job.chdir=true")
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "impper-train: error: resume=true takes the run folder (hydra.run.dir) and no other Hydra "
+        "setting, got hydra.job.chdir=true: the run keeps the Hydra settings it was started with"
+    )
     proc = cli(f"hydra.run.dir={tmp_path / 'missing'}", "resume=true")
     assert proc.returncode != 0 and not (tmp_path / "missing").exists()
     proc = cli("-m", "resume=true", "seed=0,1")

@@ -124,7 +124,7 @@ def test_a_resume_with_another_algo_names_the_group(finished):
     line = one_line_error(cli(f"hydra.run.dir={run_dir}", "resume=true", "algo=ddpg"))
     assert line.startswith(
         "impper-train: error: resume=true continues the run under its own config, but algo=ddpg changes "
-        "algo from 'dqn' (this run) to 'ddpg' ("
+        "algo from 'dqn' (this run) to 'ddpg'; drop that override"
     )
     assert "algo.actor_lr" not in line and line.endswith("start a new run in another folder")
     assert snapshot(run_dir) == before

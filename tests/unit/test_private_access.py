@@ -217,3 +217,53 @@ def test_the_scan_checks_inherited_privates_against_the_declarations():
     scan.classes.append(Example)
     scan.visit(ast.parse(textwrap.dedent(inspect.getsource(Example.read))))
     assert scan.found == ["example.py:2: self._tree_argmax (inherited from TorchRL, undeclared)"]
+
+
+def process_state_writes(tree: ast.AST) -> list[str]:
+    """What a source does that Hydra's public API is there for, or that leaks into other code:
+    an import from ``hydra._internal``, an assignment to ``sys.argv`` (or a slice of it), a write
+    into ``os.environ`` (``os.environ[k] = v``, ``os.environ.update``/``setdefault``/``putenv``)."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("hydra._internal"):
+            found.append(f"{node.lineno}: from {node.module} import")
+        elif isinstance(node, ast.Import):
+            internal = [alias.name for alias in node.names if alias.name.startswith("hydra._internal")]
+            found += [f"{node.lineno}: import {name}" for name in internal]
+        elif isinstance(node, ast.Assign | ast.AugAssign):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for target in targets:
+                base = target.value if isinstance(target, ast.Subscript) else target
+                if ast.unparse(base) in ("sys.argv", "os.environ"):
+                    found.append(f"{node.lineno}: {ast.unparse(target)} = ...")
+        elif isinstance(node, ast.Call) and ast.unparse(node.func) in (
+            "os.environ.update",
+            "os.environ.setdefault",
+            "os.putenv",
+        ):
+            found.append(f"{node.lineno}: {ast.unparse(node.func)}(...)")
+    return found
+
+
+def test_the_package_uses_hydras_public_api_and_leaves_argv_and_the_environment_alone():
+    """Issue #47: a Hydra upgrade cannot break the app through a private import, and no state is
+    handed to a job through the command line or the environment."""
+    found = [
+        f"{path.relative_to(PACKAGE)}:{line}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        for line in process_state_writes(ast.parse(path.read_text()))
+    ]
+    assert not found, "\n".join(found)
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        "from hydra._internal.core_plugins.basic_sweeper import BasicSweeper\n",
+        "import sys\nsys.argv[1:] = ['x']\n",
+        "import os\nos.environ['X'] = '1'\n",
+        "import os\nos.environ.update(X='1')\n",
+    ],
+)
+def test_the_process_state_scan_finds_each_kind(source):
+    assert len(process_state_writes(ast.parse(source))) == 1

@@ -54,6 +54,7 @@ from torchrl_impper.trainers.fused_replay import FusedReplayStep
 from torchrl_impper.trainers.fused_step import FusedStep
 from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.resume import (
+    RUN_LOG,
     finished_message,
     finished_run,
     held_run_problem,
@@ -61,7 +62,6 @@ from torchrl_impper.trainers.resume import (
 )
 from torchrl_impper.trainers.update import GradientStep
 
-RUN_LOG = "train.log"  # in the run folder: the run's messages, and the traceback of an error
 # raised while training
 ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
 

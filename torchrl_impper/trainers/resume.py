@@ -1,12 +1,12 @@
 """``resume=true``: a stopped run continues under its own config, and its metrics match the
 checkpoint it continues from.
 
-``impper-train hydra.run.dir=<run folder> resume=true`` reads the overrides the run was started
-with (``<run folder>/.hydra/overrides.yaml``, which Hydra wrote then) and runs under the config it
-saved (``.hydra/config.yaml``), never overwriting either. An override given with ``resume=true``
-that would change what the run computes is refused, naming the key, the run's value and the new
-one; one that repeats the run's own value is accepted, as are the keys of
-:data:`ALLOWED_ON_RESUME`, which change how a run reports, not what it computes.
+``impper-train hydra.run.dir=<run folder> resume=true`` runs, outside Hydra's app, under the
+config the run saved at its start (``.hydra/config.yaml``), never overwriting it
+(:func:`resumed_config`). An override given with it that would change what the run computes is
+refused, naming the key, the run's value and the new one; one of the run's own overrides, or one
+that sets the value the run has, is accepted, as are the keys of :data:`ALLOWED_ON_RESUME`, which
+change how a run reports, not what it computes.
 
 What a checkpoint holds, and how the run continues from one (the newest that verifies, the metric
 CSVs cut back to its frame), is :mod:`~torchrl_impper.trainers.checkpoints`.
@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
 
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -43,7 +44,9 @@ ALLOWED_ON_RESUME = (
 SAVED_CONFIG = Path(".hydra") / "config.yaml"  # in the run folder, as Hydra wrote it at the start
 SAVED_OVERRIDES = Path(".hydra") / "overrides.yaml"
 SAVED_HYDRA = Path(".hydra") / "hydra.yaml"
+RUN_LOG = "train.log"  # in the run folder (Hydra's job log, job name train): the run's messages, tracebacks
 FINISHED = "finished.json"  # in the run folder, written when the run has ended by its own rule
+ABSENT = "<absent>"  # the run's value of a key its config does not have
 
 
 def override_key(override: str) -> str:
@@ -57,36 +60,6 @@ def is_resume(override: str) -> bool:
     return key.lstrip("+") == "resume" and value.strip().lower() in ("true", "yes", "on", "1", "y")
 
 
-def _hydra_argument(override: str) -> bool:
-    return override.startswith(("hydra.", "hydra/"))
-
-
-def _leaves(cfg: DictConfig) -> dict[str, Any]:
-    """Every resolved value of ``cfg`` by dotted key (lists are values)."""
-    out: dict[str, Any] = {}
-
-    def walk(node: Any, prefix: str) -> None:
-        if isinstance(node, dict):
-            for key, value in node.items():
-                walk(value, f"{prefix}{key}.")
-        else:
-            out[prefix[:-1]] = node
-
-    walk(OmegaConf.to_container(cfg, resolve=True), "")
-    return out
-
-
-def _changes(before: DictConfig, after: DictConfig) -> list[tuple[str, Any, Any]]:
-    """``(key, value before, value after)`` for every key whose resolved value differs."""
-    old, new = _leaves(before), _leaves(after)
-    absent = "<absent>"
-    return [
-        (key, old.get(key, absent), new.get(key, absent))
-        for key in sorted(old.keys() | new.keys())
-        if old.get(key, absent) != new.get(key, absent)
-    ]
-
-
 def own_overrides(run_dir: Path) -> list[str]:
     """The overrides the run in ``run_dir`` was started with (a ``resume=`` among them dropped:
     runs resumed before this module kept it there)."""
@@ -94,88 +67,82 @@ def own_overrides(run_dir: Path) -> list[str]:
     return [o for o in overrides if override_key(o) != "resume"]
 
 
-def _composed(compose: Callable[[Sequence[str]], DictConfig], overrides: Sequence[str]) -> DictConfig:
-    try:
-        return compose(overrides)
-    except (HydraException, OmegaConfBaseException) as err:  # e.g. an override that no longer fits
-        raise ValueError(f"resume=true: {str(err).splitlines()[0]}") from None
+def _group_choices(run_dir: Path) -> dict[str, str]:
+    """The option of each config group the run was composed with (``{"algo": "dqn", ...}``), from
+    Hydra's record of the run (``.hydra/hydra.yaml``)."""
+    saved = run_dir / SAVED_HYDRA
+    choices = OmegaConf.select(OmegaConf.load(saved), "hydra.runtime.choices") if saved.is_file() else None
+    return {str(group): str(option) for group, option in (choices or {}).items()}
 
 
-def resume_arguments(argv: Sequence[str], compose: Callable[[Sequence[str]], DictConfig]) -> list[str]:
-    """The command line Hydra runs for ``argv`` (``resume=true``, one run): the run's own
-    overrides, then the given ones that change nothing it computes, then the Hydra arguments,
-    with ``hydra.output_subdir=null`` so that Hydra leaves the saved ``.hydra/`` alone.
+def resumed_config(
+    run_dir: Path, given: Sequence[str], compose: Callable[[Sequence[str]], DictConfig]
+) -> tuple[DictConfig, list[str]]:
+    """The config ``resume=true`` continues the run in ``run_dir`` under, and the allowed keys the
+    ``given`` overrides changed (``key=value``).
 
-    ``compose`` composes a list of overrides into the job config. Raises ``ValueError`` (one line)
-    when there is no run to resume in the folder, or an override would change what it computes.
+    It is the run's saved config (``.hydra/config.yaml``), typed by today's schema: ``compose``
+    composes the run's own overrides once, so that a key added to the schema since takes today's
+    default; the replay component nodes are taken as saved, whole (a node's arguments are its
+    class's constructor arguments, so none may come from configs edited since). A given override
+    is then one of these, else it is refused (``ValueError``, one line naming the key, the run's
+    value and the new one):
+
+    * one of the run's own overrides, or one that sets the value the run has (nothing to do);
+    * an override of a key of :data:`ALLOWED_ON_RESUME`, which is applied.
+
+    ``given`` holds no Hydra key and no ``resume=``: the caller's (``train.py``).
     """
-    run_dirs = [arg.split("=", 1)[1] for arg in argv if arg.startswith("hydra.run.dir=")]
-    if not run_dirs:
-        raise ValueError(
-            "resume=true needs the run folder: impper-train hydra.run.dir=<run folder> resume=true"
-        )
-    run_dir = Path(run_dirs[-1])
     if not (run_dir / SAVED_CONFIG).is_file() or not (run_dir / SAVED_OVERRIDES).is_file():
         raise ValueError(
             f"resume=true but {run_dir} holds no run to continue (no {SAVED_CONFIG}); "
             "drop resume=true to start a new run there"
         )
     own = own_overrides(run_dir)
-    given = [a for a in argv if not _hydra_argument(a) and override_key(a) != "resume" and a not in own]
-    before = _composed(compose, own)
-    for override in given:
-        changes = _changes(before, _composed(compose, [*own, override]))
-        refused = [change for change in changes if change[0] not in ALLOWED_ON_RESUME]
-        group = override_key(override)
-        if refused and all(change[0].startswith(f"{group}.") for change in refused):
-            # a config group (algo=ddpg): named by the group, not by the keys it sets
-            raise ValueError(
-                f"resume=true continues the run under its own config, but {override} changes {group} "
-                f"from {_group_choice(run_dir, group, own)!r} (this run) to {override.split('=', 1)[1]!r} "
-                f"({len(refused)} keys); drop that override, or start a new run in another folder"
-            )
-        if refused:  # named by the override's own key where it is one of them
-            key, old, new = min(refused, key=lambda change: change[0] != group)
-            more = f" (and {len(refused) - 1} more)" if len(refused) > 1 else ""
-            raise ValueError(
-                f"resume=true continues the run under its own config, but {override} changes {key} "
-                f"from {old!r} (this run) to {new!r}{more}; drop that override, or start a new run "
-                "in another folder"
-            )
-    hydra = [a for a in argv if _hydra_argument(a) and not a.startswith("hydra.output_subdir=")]
-    return [*own, *given, *hydra, "resume=true", "hydra.output_subdir=null"]
-
-
-def _group_choice(run_dir: Path, group: str, own: Sequence[str]) -> str:
-    """The option of the config group ``group`` the run was composed with (``dqn`` for ``algo``):
-    from Hydra's record of the run (``.hydra/hydra.yaml``), else from its overrides."""
-    saved = run_dir / SAVED_HYDRA
-    choices = OmegaConf.select(OmegaConf.load(saved), "hydra.runtime.choices") if saved.is_file() else None
-    if choices is not None and group in choices:
-        return str(choices[group])
-    given = [o.split("=", 1)[1] for o in own if override_key(o) == group and "=" in o]
-    return given[-1] if given else "its default"
-
-
-def restored_config(cfg: DictConfig, run_dir: Path, task: Sequence[str]) -> tuple[DictConfig, list[str]]:
-    """The run's saved config, typed by today's schema (``cfg``, composed from ``task``: the run's
-    own overrides, then those given with ``resume=true``, as :func:`resume_arguments` puts them),
-    with the values the given ones set for :data:`ALLOWED_ON_RESUME` keys.
-
-    The replay component nodes are taken as saved, whole: a node's arguments are its class's
-    constructor arguments, so none may come from configs edited since. Returns the config and
-    the allowed keys that changed (``key=value``).
-    """
-    given = list(task)[len(own_overrides(run_dir)) :]
     saved = OmegaConf.load(run_dir / SAVED_CONFIG)
-    restored = cast(DictConfig, OmegaConf.merge(cfg, saved))  # cfg is a DictConfig: so is the merge
+    try:
+        restored = cast(DictConfig, OmegaConf.merge(compose(own), saved))  # a DictConfig merge: one
+    except (HydraException, OmegaConfBaseException) as err:  # e.g. an override that no longer fits
+        raise ValueError(f"resume=true: {str(err).splitlines()[0]}") from None
     for name in REPLAY_COMPONENTS:
         restored.replay[name] = saved.replay[name]
+    choices = _group_choices(run_dir)
+    parser = OverridesParser.create()
     changed = []
-    for key in dict.fromkeys(override_key(o) for o in given):
-        if key in ALLOWED_ON_RESUME and OmegaConf.select(cfg, key) != OmegaConf.select(saved, key):
-            OmegaConf.update(restored, key, OmegaConf.select(cfg, key))
-            changed.append(f"{key}={OmegaConf.select(cfg, key)}")
+    for text in given:
+        if text in own:
+            continue
+        refusal = "drop that override, or start a new run in another folder"
+        try:
+            override = parser.parse_override(text)
+        except HydraException as err:
+            raise ValueError(f"resume=true: {text}: {str(err).splitlines()[0]}") from None
+        key = override.key_or_group
+        if override.is_sweep_override() or override.is_delete():
+            raise ValueError(
+                f"resume=true continues one run under its own config, but {text} sets no value; {refusal}"
+            )
+        new = override.value()
+        if key in choices:  # a config group (algo=ddpg): named by the group, not by the keys it sets
+            if str(new) != choices[key]:
+                raise ValueError(
+                    f"resume=true continues the run under its own config, but {text} changes {key} "
+                    f"from {choices[key]!r} (this run) to {new!r}; {refusal}"
+                )
+            continue
+        old = OmegaConf.select(restored, key, default=ABSENT)
+        if old == new:
+            continue
+        if key not in ALLOWED_ON_RESUME:
+            raise ValueError(
+                f"resume=true continues the run under its own config, but {text} changes {key} from "
+                f"{old!r} (this run) to {new!r}; {refusal}"
+            )
+        try:
+            OmegaConf.update(restored, key, new)
+        except OmegaConfBaseException as err:
+            raise ValueError(f"resume=true: {text}: {str(err).splitlines()[0]}") from None
+        changed.append(f"{key}={OmegaConf.select(restored, key)}")
     restored.resume = True
     return restored, changed
 
@@ -194,8 +161,8 @@ def held_run(run_dir: Path, *, started: bool = False) -> list[str]:
     if not started:
         held += [".hydra/"] if (run_dir / SAVED_CONFIG).exists() else []
         held += [name for name in ("config_resolved.yaml",) if (run_dir / name).exists()]
-        log = run_dir / "train.log"
-        held += ["train.log"] if log.is_file() and log.stat().st_size else []
+        log = run_dir / RUN_LOG
+        held += [RUN_LOG] if log.is_file() and log.stat().st_size else []
     return held
 
 
