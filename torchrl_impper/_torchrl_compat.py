@@ -115,12 +115,6 @@ def gymnasium_env(env: Any) -> Any:
     return env.base_env._env
 
 
-def set_training_env(collector: Collector, env: Any) -> None:
-    """Replaces what :func:`training_env` returns (a checkpoint of torchrl-impper 0.2 held the env
-    object itself)."""
-    collector.env.base_env._env = env
-
-
 def collector_state(collector: Collector) -> tuple[TensorDictBase, dict]:
     """``(carried step, trajectory-id counter state)`` of a single-env collector, for a resume
     mid-episode. ``Collector.state_dict`` keeps neither: not the step it carries to the next batch,

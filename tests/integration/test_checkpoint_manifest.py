@@ -9,8 +9,6 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -157,28 +155,21 @@ def test_a_missing_or_an_extra_file_is_caught(stopped_at_400, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_checkpoint_without_checksums_is_refused_until_vouched_for(stopped_at_400, tmp_path, capsys):
-    """What torchrl-impper 0.2 wrote (no checksums.json) is not loaded unverified; the message names
-    the command that vouches for it, after which it loads."""
+def test_a_checkpoint_without_checksums_is_refused(stopped_at_400, tmp_path, capsys):
+    """A save stopped before its checksums, or what torchrl-impper 0.2.0 wrote (no checksums.json),
+    is not loaded unverified, and the run folder is left as it was."""
     run_dir, older, latest = copy_of(stopped_at_400, tmp_path)
     for checkpoint in (older, latest):
         (checkpoint / CHECKSUMS).unlink()
+    before = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
     capsys.readouterr()
     with pytest.raises(FileNotFoundError) as raised:
         resume(run_dir)
     message = str(raised.value)
     assert message.startswith(f"resume=true but no checkpoint in {run_dir / 'checkpoints'} loads: ")
     assert f"no {CHECKSUMS}, so its files cannot be verified" in message
-    assert f"python -m torchrl_impper.trainers.checksums {latest}" in message
-    vouch = subprocess.run(
-        [sys.executable, "-m", "torchrl_impper.trainers.checksums", str(latest)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert vouch.returncode == 0 and vouch.stdout.strip() == f"wrote {latest / CHECKSUMS}"
-    path, trainer = resume(run_dir)
-    assert path == latest and trainer.counters.frames == 400
+    assert "torchrl-impper 0.2.0 or earlier (those do not load)" in message
+    assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == before
 
 
 def test_a_resumed_run_leaves_its_checkpoints_verifiable(stopped_at_400, tmp_path):

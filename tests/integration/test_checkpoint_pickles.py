@@ -2,9 +2,10 @@
 file at a time, to carry a pickle that creates a marker file when it is unpickled, and its
 ``checksums.json`` is rewritten to match (whoever writes a run folder writes its checksums too).
 ``resume=true`` refuses that checkpoint before anything of it loads (or, for the pickled env
-state of torchrl-impper 0.2, when that component loads), names the file, continues from the
-clean checkpoint before it, and the marker never appears. With ``checkpoint.trust_pickle=true``
-the pickles do load: the payloads are live, the refusal is what kept them from running."""
+state of torchrl-impper 0.2, which is never read, when that component loads), names the file,
+continues from the clean checkpoint before it, and the marker never appears. With
+``checkpoint.trust_pickle=true`` the file pickles do load: the payloads are live, the refusal is
+what kept them from running; the pickled env state is refused even then."""
 
 from __future__ import annotations
 
@@ -24,12 +25,12 @@ from torchrl.checkpoint import StateDictCheckpointAdapter
 from tests.integration.helpers import compose_config
 from tests.integration.test_checkpoint_manifest import REPLAY, copy_of
 from tests.integration.test_resume import SHORT, train_in_process
-from torchrl_impper.trainers.checkpoints import PICKLED
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.loop import OffPolicyTrainer
 from torchrl_impper.trainers.resume import resumed_config
 
 pytestmark = pytest.mark.slow  # a module fixture that trains, then a resume per case
+PICKLED = "env_carrier_trajectories"  # the key torchrl-impper 0.2 saved its pickled env state under
 
 
 class WritesMarker:
@@ -94,7 +95,7 @@ CASES: dict[str, tuple[str, Callable[[Path, WritesMarker], None]]] = {
 # the file the refusal names, where it is not the one rewritten
 NAMED = {
     "tensordict-field": "components/0004-loss/state/field/other.pickle",
-    "env-state": "'env_state': its state.json holds the environment as a pickle",
+    "env-state": "'env_state': its env state is not one this version writes",
 }
 
 
@@ -145,7 +146,8 @@ def test_a_checkpoint_carrying_a_pickle_is_refused_and_the_one_before_is_used(
     assert skipped.startswith(f"resume: skipped {latest} (") and NAMED.get(case, CASES[case][0]) in skipped, (
         out
     )
-    assert "checkpoint.trust_pickle=true" in skipped
+    if case != "env-state":  # refused whatever the option says
+        assert "checkpoint.trust_pickle=true" in skipped
     assert path == older and trainer.counters.frames == 200
     assert f"resume: continuing from {older} (200 frames)" in out
 
@@ -172,14 +174,17 @@ def test_a_memmap_is_read_as_numbers_whatever_its_bytes(stopped_at_400, tmp_path
     assert path == latest and not marker.exists()
 
 
-@pytest.mark.parametrize("case", ["prefetch-pkl", "env-state"])
-def test_trust_pickle_loads_them(case, stopped_at_400, tmp_path, capsys):
-    """``checkpoint.trust_pickle=true`` (a run folder its user trusts, one of torchrl-impper 0.2):
-    the pickles load, so these payloads run (and, not being a run's state, fail to load after)."""
+@pytest.mark.parametrize(("case", "runs"), [("prefetch-pkl", True), ("env-state", False)])
+def test_trust_pickle_loads_file_pickles_and_never_the_env_state_of_0_2(
+    case, runs, stopped_at_400, tmp_path, capsys
+):
+    """``checkpoint.trust_pickle=true`` (a run folder its user trusts): a file's pickles load, so
+    that payload runs (and, not being a run's state, fails to load after); torchrl-impper 0.2's
+    pickled env state is not read at all (checkpoints of 0.2.0 and earlier do not load)."""
     run_dir, _, latest = copy_of(stopped_at_400, tmp_path)
     marker = crafted(run_dir, latest, case)
     resume(run_dir, "checkpoint.trust_pickle=true")
-    assert marker.exists()
+    assert marker.exists() == runs
     assert re.search(rf"resume: skipped {re.escape(str(latest))} \(", capsys.readouterr().out)
 
 
@@ -193,16 +198,3 @@ def test_trust_pickle_may_be_given_with_resume(tmp_path):
     restored, changed = resumed_config(tmp_path, given, lambda overrides: compose_config(*overrides))
     assert restored.checkpoint.trust_pickle is True and changed == ["checkpoint.trust_pickle=True"]
     assert restored.resume is True
-
-
-def test_a_checkpoint_of_0_2_without_its_env_continues_with_a_new_episode(stopped_at_400, tmp_path, capsys):
-    """Where torchrl-impper 0.2 saved no env (one that did not pickle), there is no pickle to
-    refuse: the run continues from that checkpoint and says its episode restarts."""
-    run_dir, _, latest = copy_of(stopped_at_400, tmp_path)
-    pickled_env(latest / CASES["env-state"][0], None)
-    write_checksums(latest)
-    capsys.readouterr()
-    path, _ = resume(run_dir)
-    assert path == latest
-    said = "resume: this environment did not pickle (a checkpoint of torchrl-impper 0.2); its episode"
-    assert f"{said} restarts" in capsys.readouterr().out

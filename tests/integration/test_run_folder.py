@@ -202,18 +202,22 @@ def test_a_folder_that_holds_no_run_takes_a_new_run(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_finished_run_of_0_2_is_finished_too(finished, tmp_path):
-    """0.2 wrote no finished.json and no checksums: a newest checkpoint at the budget says it."""
+def test_a_run_of_0_2_does_not_load(finished, tmp_path):
+    """0.2.0 wrote no finished.json and no checksums: its checkpoints do not load (the CHANGELOG
+    says so), and its resume is one line that changes nothing but the log's lines."""
     run_dir = tmp_path / "run"
     shutil.copytree(finished[0], run_dir)
     (run_dir / "finished.json").unlink()
     for listing in run_dir.glob("checkpoints/*/checksums.json"):
         listing.unlink()
     before = snapshot(run_dir)
-    proc = cli(f"hydra.run.dir={run_dir}", "resume=true")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.startswith(f"resume: {run_dir} is finished (done: 300 frames, greedy return ")
-    assert snapshot(run_dir) == before
+    line = one_line_error(cli(f"hydra.run.dir={run_dir}", "resume=true"))
+    assert "no checkpoint in" in line and "torchrl-impper 0.2.0 or earlier (those do not load)" in line
+    after = snapshot(run_dir)  # the run's own files as they were (the folder's mtime: a write probe)
+    assert after["./"][0] == before["./"][0]
+    assert {k: v for k, v in after.items() if k not in ("./", "train.log")} == {
+        k: v for k, v in before.items() if k not in ("./", "train.log")
+    }
 
 
 @pytest.mark.slow

@@ -162,7 +162,6 @@ def test_collector_state_round_trips(built):
     env = compat.training_env(collector)
     carrier, trajectories = compat.collector_state(collector)
     assert isinstance(env, gymnasium.Env) and isinstance(carrier, TensorDictBase)
-    compat.set_training_env(collector, env)
     compat.load_collector_state(collector, carrier.clone(), trajectories)
     assert compat.training_env(collector) is env and (collector._carrier == carrier).all()
     assert compat.collector_state(collector)[1] == trajectories

@@ -243,7 +243,7 @@ def local_collection(
             storing_device="cpu",
             auto_register_policy_transforms=False,
         )
-    env_state = EnvState(collector, trust_pickle=cfg.checkpoint.trust_pickle)
+    env_state = EnvState(collector)
 
     def after_resume(frames: int) -> str | None:
         if env_state.restored:

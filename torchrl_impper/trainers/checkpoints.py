@@ -22,7 +22,6 @@ change) is :mod:`~torchrl_impper.trainers.resume`.
 from __future__ import annotations
 
 import os
-import pickle
 import re
 import shutil
 from collections.abc import Callable
@@ -40,7 +39,6 @@ from torchrl_impper._torchrl_compat import (
     load_collector_state,
     multistep_frames,
     set_multistep_frames,
-    set_training_env,
     training_env,
 )
 from torchrl_impper.envs.state import env_state, load_env_state
@@ -63,12 +61,11 @@ class EnvState:
     counter. Nothing of it is pickled. An env with a layer that has no data state (a vector env)
     restarts its episode on resume, which the trainer reports (:attr:`unsaved` says why).
 
-    A checkpoint of torchrl-impper 0.2 holds the env object, the carried step and the ids as one
-    pickle (:data:`PICKLED`): it loads only with ``trust_pickle`` (``checkpoint.trust_pickle``),
-    and is refused otherwise, naming the file."""
+    The env state of torchrl-impper 0.2 (the env object, the carried step and the ids as one
+    pickle) is refused, not read: checkpoints of 0.2.0 and earlier do not load."""
 
-    def __init__(self, collector: Collector | FrameCollector, trust_pickle: bool = False) -> None:
-        self.collector, self.trust_pickle = collector, trust_pickle
+    def __init__(self, collector: Collector | FrameCollector) -> None:
+        self.collector = collector
         self.restored: bool | None = None
         self.unsaved = "the checkpoint holds no state of the environment"
 
@@ -91,9 +88,11 @@ class EnvState:
         """Restores the environment mid-episode, in place. TorchRL's ``Collector.load_state_dict``
         starts a new trajectory id for a fresh episode; the episode continues here, so its counter
         is restored as well."""
-        if PICKLED in state:
-            self._load_pickled(state[PICKLED])
-            return
+        if "env" not in state:
+            raise ValueError(
+                "its env state is not one this version writes (torchrl-impper 0.2.0 and earlier pickled "
+                "the environment; their checkpoints do not load): start the run again in a new folder"
+            )
         self.restored = state["env"] is not None
         if not self.restored:
             self.unsaved = state["unsaved"]
@@ -116,26 +115,6 @@ class EnvState:
             self.collector.load_carried_state(carrier, trajectories)
         else:
             load_collector_state(self.collector, carrier, trajectories)
-
-    def _load_pickled(self, blob: bytes | None) -> None:
-        """What torchrl-impper 0.2 wrote: ``None`` where the env did not pickle, else the pickle."""
-        self.restored = blob is not None
-        if blob is None:
-            self.unsaved = "this environment did not pickle (a checkpoint of torchrl-impper 0.2)"
-            return
-        if not self.trust_pickle:
-            raise ValueError(
-                "its state.json holds the environment as a pickle (torchrl-impper 0.2 wrote it so), which "
-                "can run code when loaded: resume with checkpoint.trust_pickle=true only if you trust where "
-                "this run folder came from"
-            )
-        env, carrier, trajectories = pickle.loads(blob)  # checkpoint.trust_pickle=true: the user trusts it
-        set_training_env(self.collector, env)
-        self._load_carried(carrier, trajectories)
-
-
-#: the key of torchrl-impper 0.2's env state: the env, the carried step and the ids, one pickle
-PICKLED = "env_carrier_trajectories"
 
 
 def tensordict_of(tree: Any, batch_size: list[int], device: Any = None) -> TensorDictBase:

@@ -7,12 +7,8 @@ loads without a word. :func:`write_checksums` adds ``checksums.json`` to a publi
 so an edit of ``checksums.json`` itself is caught too), written into a hidden file and renamed
 into place, as the last thing of a save. :func:`checksum_problem` says what does not match before
 anything is loaded: a missing, extra, truncated or altered file, or no ``checksums.json`` at all
-(a checkpoint of torchrl-impper 0.2 or earlier, or a save stopped before its end), which is
-never loaded unverified.
-
-``python -m torchrl_impper.trainers.checksums <checkpoint folder>...`` writes ``checksums.json``
-for checkpoints you vouch for (those of torchrl-impper 0.2 or earlier), after which
-``resume=true`` loads them.
+(a save stopped before its end, or a checkpoint of torchrl-impper 0.2.0 or earlier, which does
+not load), which is never loaded unverified.
 """
 
 from __future__ import annotations
@@ -20,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import sys
 from pathlib import Path
 
 CHECKSUMS = "checksums.json"  # in each checkpoint folder, written last
@@ -76,9 +71,8 @@ def checksum_problem(checkpoint: Path) -> str | None:
     listing = checkpoint / CHECKSUMS
     if not listing.is_file():
         return (
-            f"no {CHECKSUMS}, so its files cannot be verified: a checkpoint of torchrl-impper 0.2 or "
-            "earlier, or a save stopped before its end; if you trust it, python -m "
-            f"torchrl_impper.trainers.checksums {checkpoint}"
+            f"no {CHECKSUMS}, so its files cannot be verified: a save stopped before its end, or a "
+            "checkpoint of torchrl-impper 0.2.0 or earlier (those do not load)"
         )
     try:
         record = json.loads(listing.read_text())
@@ -108,17 +102,3 @@ def checksum_problem(checkpoint: Path) -> str | None:
     if present:
         return f"{min(present)} is not among the files saved ({CHECKSUMS} does not list it)"
     return None
-
-
-def main(argv: list[str]) -> int:
-    """Vouches for the checkpoint folders in ``argv``: writes their ``checksums.json``."""
-    if not argv:
-        print("usage: python -m torchrl_impper.trainers.checksums <checkpoint folder>...", file=sys.stderr)
-        return 2
-    for folder in argv:
-        print(f"wrote {write_checksums(Path(folder))}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))

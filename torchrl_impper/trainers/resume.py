@@ -15,9 +15,7 @@ CSVs cut back to its frame), is :mod:`~torchrl_impper.trainers.checkpoints`.
 from __future__ import annotations
 
 import json
-import math
 import os
-import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, cast
@@ -27,8 +25,6 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from torchrl_impper.trainers.checkpoints import METRICS, last_logged
-from torchrl_impper.trainers.checksums import CHECKSUMS
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS
 
 # keys an override may change on resume: how the run reports and checkpoints, not what it computes
@@ -193,23 +189,9 @@ def write_finished(run_dir: Path, result: dict[str, Any]) -> None:
 
 def finished_run(run_dir: Path) -> dict[str, Any] | None:
     """The result of the run in ``run_dir`` if it has ended by its own rule (its budget, or its
-    solved threshold), else ``None``. A run of torchrl-impper 0.2 or earlier has no marker: it is
-    finished when its newest checkpoint, one without checksums, is at its frame budget."""
-    run_dir = Path(run_dir)
-    if (run_dir / FINISHED).is_file():
-        return json.loads((run_dir / FINISHED).read_text())
-    if not (run_dir / SAVED_CONFIG).is_file() or not (run_dir / "checkpoints").is_dir():
-        return None
-    budget = OmegaConf.select(OmegaConf.load(run_dir / SAVED_CONFIG), "collector.total_frames")
-    steps = {
-        int(match.group(1)): path
-        for path in (run_dir / "checkpoints").iterdir()
-        if (match := re.fullmatch(r"checkpoint-(\d+)", path.name))
-    }
-    if budget is None or not steps or max(steps) < budget or (steps[max(steps)] / CHECKSUMS).exists():
-        return None  # (a run of this version without its marker stopped before its end)
-    evaluated = last_logged(run_dir / METRICS, "eval/return")
-    return {"status": "done", "frames": max(steps), "eval_return": evaluated[1] if evaluated else math.nan}
+    solved threshold: ``finished.json``), else ``None``."""
+    marker = Path(run_dir) / FINISHED
+    return json.loads(marker.read_text()) if marker.is_file() else None
 
 
 def end_line(result: dict[str, Any]) -> str:
