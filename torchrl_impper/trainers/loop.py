@@ -89,10 +89,11 @@ class TrainingError(RuntimeError):
 
 @dataclass(frozen=True)
 class Cadence:
-    """The config values :meth:`OffPolicyTrainer.iteration` reads on every batch, read once: an
-    OmegaConf attribute read costs about 15 us, which a run of one frame per batch paid a dozen
-    times a frame."""
+    """The config values the loop reads on every batch, read once from the config (an OmegaConf
+    read is a chain of Python calls, which a run of one frame per batch would pay a dozen times a
+    frame)."""
 
+    total_frames: int
     frames_per_batch: int
     init_random_frames: int
     updates_per_batch: int
@@ -104,6 +105,7 @@ class Cadence:
     def of(cls, cfg: Any) -> Cadence:
         col = cfg.collector
         return cls(
+            total_frames=int(col.total_frames),
             frames_per_batch=int(col.frames_per_batch),
             init_random_frames=int(col.init_random_frames),
             updates_per_batch=int(col.updates_per_batch),
@@ -153,6 +155,14 @@ class OffPolicyTrainer:
         self.last_eval_return = self.last_train_return = float("nan")
         # called after each batch with (trainer, the batch's logs): a benchmark's or a test's probe
         self.on_batch: list[Callable[[OffPolicyTrainer, dict[str, float]], None]] = []
+        self._last_out: Any = None  # the last gradient step's output (last_output)
+        # the cadence (start_cadence sets them): the next frame of each, the train-time clock, the
+        # estimate's starting point (steps, frames, clock, compile seconds) and the compile said
+        self._next: dict[str, float] = {}
+        self._clock = time.perf_counter()
+        self._rate_from: tuple[int, int, float, float] | None = None
+        self._estimated = False
+        self._compile_said = 0.0
 
     def _use(self, parts: Parts) -> None:
         """Runs ``parts`` from now on, with fresh counters and a checkpoint over both."""
@@ -465,7 +475,7 @@ class OffPolicyTrainer:
         frame before it."""
         c = self.cadence
         since = self.counters.frames - (c.frames_per_batch if self.counters.pending_updates else 0)
-        self._rate_from: tuple[int, int, float, float] | None = None  # steps, frames, clock, compiling
+        self._rate_from = None
         self._estimated = False
         self._compile_said = self.update.compile_clock.seconds
         self._next = {
@@ -558,11 +568,11 @@ class OffPolicyTrainer:
             self._rate_from = (counters.updates, counters.frames, now, compiling)
             return
         updates, frames, since, compiled = self._rate_from
-        batches = (counters.updates - updates) // self.cfg.collector.updates_per_batch
+        batches = (counters.updates - updates) // self.cadence.updates_per_batch
         if batches < ESTIMATE_AFTER[0] and now - since < ESTIMATE_AFTER[1]:
             return
         rate = (counters.frames - frames) / max(now - since - (compiling - compiled), 1e-9)
-        left = self.cfg.collector.total_frames - counters.frames
+        left = self.cadence.total_frames - counters.frames
         self.say(
             f"estimate: {rate:,.0f} frames/s over {batches} learning batches, so about "
             f"{duration(left / rate)} for the remaining {left:,} frames (a rough estimate: evaluations "
@@ -643,7 +653,7 @@ class OffPolicyTrainer:
     @property
     def last_output(self) -> Any:
         """The loss's output TensorDict of the last gradient step (``None`` before the first)."""
-        return getattr(self, "_last_out", None)
+        return self._last_out
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.request_stop(signum)
