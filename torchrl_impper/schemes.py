@@ -1,31 +1,9 @@
 """Replay schemes: the one route from a scheme's config to its buffer, its schedule and its loss.
 
-=========  =============================  =========================  ==============================
-scheme     sampler                        schedule                   loss correction
-=========  =============================  =========================  ==============================
-uniform    ``RandomSampler``              none                       ``"none"`` (Vanilla-ER)
-per        ``CheckedPrioritizedSampler``  none                       ``"per"`` (Org-PER)
-oracle     ``CheckedPrioritizedSampler``  refresh all every R steps  ``"per"`` (real-priority PER)
-impper     ``ImpPERSampler``              refit K / predict D        ``"impper"``
-impper_sn  ``ImpPERSampler``              none                       ``"impper_sn"`` (self-normalised)
-laber      ``LaBERSampler``               gives it ``td_error``      ``"per"`` (LaBER-mean weights)
-=========  =============================  =========================  ==============================
-
-and the rank-based schemes (issue #36; docs/method.md section 6):
-
-===========  =====================  ==========================  =============================
-scheme       sampler                schedule                    loss correction
-===========  =====================  ==========================  =============================
-per_rank     ``RankBasedSampler``   none                        ``"per"`` (rank-based PER)
-impper_rank  ``RankImpPERSampler``  sketch refit every K        ``"impper_rank"``
-oracle_rank  ``RankBasedSampler``   fresh ranks every R steps   ``"per"`` (rank oracle)
-===========  =====================  ==========================  =============================
-
-``CheckedPrioritizedSampler`` is TorchRL's ``PrioritizedSampler`` with its priority updates
-checked (:mod:`torchrl_impper.replay.prioritized`).
-
-A scheme is one file, ``configs/replay/<name>.yaml`` on ``configs/replay/base.yaml``: ``_target_``
-nodes for its storage, sampler, writer, schedule and loss. Whatever composed the node (the
+A scheme is one file, ``configs/replay/<name>.yaml`` on ``configs/replay/base.yaml``
+(:data:`REPLAY_SCHEMES`): ``_target_`` nodes for its storage, sampler, writer, schedule and loss,
+which name its classes (nothing here repeats them; docs/method.md's table gives each scheme's
+sampling law, weights and cost). Whatever composed the node (the
 trainer's Hydra app, or :func:`scheme_config` for :func:`make_replay_buffer` and
 :func:`make_schedule`), it reaches its objects here: :func:`buffer_components` (the constructors
 a TorchRL buffer calls), :func:`build_schedule` and :func:`build_component` (the loss), each with
