@@ -17,8 +17,8 @@ progress: true           # tqdm progress bar
 
 compile:                   # TorchRL's sota-implementations keys and default (trainers/update.py)
   compile: true            # torch.compile the learner's step, Adam included (trainers/fused_step.py); the
-                           # first steps compile, about 17 s for CartPole on this CPU, said in one line:
-                           # docs/training.md. false: eager (debugging; the presets of short runs)
+                           # first steps compile, and the run says how long in one line (docs/training.md).
+                           # false: eager (debugging; the presets of short runs)
   compile_mode: null       # torch.compile's mode (null: its default)
 
 collector:

@@ -1,4 +1,4 @@
-"""The console: TorchRL's logger quiet unless asked, and the job label of a sweep (issue #33).
+"""The console: TorchRL's logger quiet unless asked, and the job label of a sweep.
 
 TorchRL 0.14.1 sets up its logger (``logging.getLogger("torchrl")``, ``torchrl/_utils.py``) at
 import: level ``RL_LOGGING_LEVEL`` (default ``INFO``), one stream handler on stdout whose

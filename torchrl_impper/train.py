@@ -12,7 +12,7 @@ Errors: a problem with the command line or the config (a bad value, an unwritabl
 environment that does not fit the algorithm, nothing to resume from, a folder that holds a run
 already) is one line on stderr. A single run's config, and every job of a ``-m`` sweep, is
 composed and validated before Hydra makes a folder, so a bad value leaves nothing behind (a bad
-sweep job is named by its number; the job validates its config again, 45 ms); an error found
+sweep job is named by its number; the job validates its config again, a cheap check); an error found
 while the run is built (an unknown environment) removes what the start wrote. ``resume=true``
 continues a run outside Hydra's app (:func:`resume`): it makes no folder and composes nothing new.
 Resuming a finished run prints its result and changes nothing. A run stopped by SIGINT or SIGTERM

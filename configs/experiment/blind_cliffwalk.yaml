@@ -19,7 +19,7 @@ algo:
   double_dqn: false           # Q-learning, as the paper's
   target_update_every: 1      # a target copy after every update: no target network
 replay:
-  batch_size: 8               # issue #12's calibration
+  batch_size: 8               # calibrated once before the study (docs/results.md, the Cliffwalk's design)
   beta_end: ${.beta}          # a fixed memory has no run length to anneal over: beta stays 0.4
   refit_every: 100            # K: one sweep of the 2^(n+1) items per 100 updates
   predict_every: 10           # D = K / 10

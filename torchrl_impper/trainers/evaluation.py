@@ -4,7 +4,7 @@ kept, so its memory does not grow with the episode's length.
 
 ``env.rollout(max_steps, policy, auto_cast_to_device=True)`` returns the same return
 (``("next", "episode_reward")`` of its last step) but keeps every step: on Atari two 4x84x84
-float stacks, about 360 KB a step, 9.7 GB for one 27,000-step episode (issue #46). Between two
+float stacks a step, gigabytes for one long episode (docs/training.md has the measured growth). Between two
 steps a ``stopped`` callable is asked whether the run was told to stop (SIGTERM, SIGINT), so an
 evaluation gives way within one step (:class:`EvaluationStopped`).
 """
