@@ -3,12 +3,8 @@
 One iteration, in the data path's order::
 
     collector batch -> replay.extend (TimestampWriter stamps it)
-    for each gradient step:
-        schedule.step()                       # Imp-PER: sweep/refit every K, predict every D
-        batch = replay.sample()               # PER sampling; p_j, Z~, min_q ride along
-        loss(batch) -> backward -> clip -> optimizer.step -> target update
-        replay.update_tensordict_priority(batch)   # |td| written back, slots re-stamped
-        beta annealing (TorchRL's LinearScheduler on the sampler's beta, when it has one)
+    for each gradient step: learner.step()    # schedule, draw, loss, optimiser, target, priorities
+                                              # (:mod:`.learner`)
 
 The loop is the same in every mode: with ``collector.backend=ray`` and ``replay.backend=ray`` the
 parts are TorchRL Ray workers and a replay actor (:mod:`torchrl_impper.distributed`), built by
@@ -46,12 +42,10 @@ from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.replay.schedule import SweepStopped
-from torchrl_impper.trainers.agent import Agent
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
-from torchrl_impper.trainers.fused_replay import FusedReplayStep
-from torchrl_impper.trainers.fused_step import FusedStep
+from torchrl_impper.trainers.learner import Learner
 from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.resume import (
     RUN_LOG,
@@ -60,7 +54,6 @@ from torchrl_impper.trainers.resume import (
     held_run_problem,
     write_finished,
 )
-from torchrl_impper.trainers.update import GradientStep
 
 # raised while training
 ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
@@ -155,7 +148,6 @@ class OffPolicyTrainer:
         self.last_eval_return = self.last_train_return = float("nan")
         # called after each batch with (trainer, the batch's logs): a benchmark's or a test's probe
         self.on_batch: list[Callable[[OffPolicyTrainer, dict[str, float]], None]] = []
-        self._last_out: Any = None  # the last gradient step's output (last_output)
         # the cadence (start_cadence sets them): the next frame of each, the train-time clock, the
         # estimate's starting point (steps, frames, clock, compile seconds) and the compile said
         self._next: dict[str, float] = {}
@@ -172,6 +164,7 @@ class OffPolicyTrainer:
         self.schedule = parts.schedule
         self.schedule.stopped = lambda: self._stop_signal is not None  # between a sweep's batches
         self.beta_scheduler, self.collector = parts.beta_scheduler, parts.collection.collector
+        self.learner = Learner(parts)
         self.counters = Counters()
         self.checkpoint = Checkpoint(**checkpoint_components(parts), counters=self.counters)
 
@@ -184,37 +177,11 @@ class OffPolicyTrainer:
 
     # ----------------------------------------------------------------------------- steps
     def train_step(self) -> dict[str, float]:
-        """One gradient step in the data path's order; returns sweep diagnostics on sweep steps."""
-        agent, logs = self.agent, {}
-        with timeit("sum_model"):
-            sweep = self.schedule.step()
-        if isinstance(self.update, FusedReplayStep):
-            with timeit("learner"):  # the draw and the priority write run inside the step's graph
-                out = self.update()
-                agent.target_updater.step()
-        else:
-            out = self._unfused_step(agent)
-        if self.beta_scheduler is not None:
-            self.beta_scheduler.step()
+        """One gradient step (:meth:`Learner.step <.learner.Learner.step>`), counted; returns
+        sweep diagnostics on sweep steps."""
+        logs = self.learner.step()
         self.counters.updates += 1
-        if sweep is not None:
-            logs.update({f"sweep/{key}": value for key, value in sweep.items()})
-        self._last_out = out
         return logs
-
-    def _unfused_step(self, agent: Agent) -> Any:
-        """Sample, learn, write the priorities: three calls (the buffer's, the step's, the buffer's)."""
-        update = cast(GradientStep | FusedStep, self.update)
-        with timeit("sample"):
-            batch = self.replay.sample()
-            if self.device.type != "cpu":  # the memory is on the CPU; TensorDict.to walks every entry
-                batch = batch.to(self.device)
-        with timeit("learner"):
-            out = update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
-            agent.target_updater.step()
-        with timeit("priority_update"):
-            self.replay.update_tensordict_priority(batch)
-        return out
 
     @torch.no_grad()
     def evaluate(self) -> float:
@@ -653,7 +620,7 @@ class OffPolicyTrainer:
     @property
     def last_output(self) -> Any:
         """The loss's output TensorDict of the last gradient step (``None`` before the first)."""
-        return self._last_out
+        return self.learner.last_output
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.request_stop(signum)
