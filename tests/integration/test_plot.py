@@ -474,6 +474,18 @@ def test_the_table8_ceilings_are_the_tasks_highest_returns(study):
     assert study.CELLS["table8_hopper"].ceiling is None
 
 
+def test_reachers_ceiling_is_its_rewards_bound(study):
+    """Reacher-v5's reward, -|fingertip - target| - 0.1 |a|^2, is at most 0 on every step (random
+    actions, the largest the action space allows among them), so a return is at most 0."""
+    gymnasium = pytest.importorskip("gymnasium")
+    env = gymnasium.make("Reacher-v5")
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    rewards = [env.step(env.action_space.sample())[1] for _ in range(200)]
+    rewards.append(env.step(env.action_space.high)[1])
+    assert max(rewards) <= 0.0 and study.CELLS["table8_reacher"].ceiling == 0.0
+
+
 def test_largest_mean_gain_is_imp_per_at_every_ceiling(study):
     per = {"a": 500.0, "b": 900.0}
     assert study.largest_mean_gain(per, {"a": 1000.0, "b": 1000.0}) == pytest.approx(
