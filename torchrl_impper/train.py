@@ -285,6 +285,7 @@ def resume(argv: Sequence[str]) -> None:
     if result is not None:
         print(finished_message(run_dir, result))
         return
+    run_dir = run_dir.absolute()  # as Hydra gives a run its folder: the lines name it whole
     from torchrl_impper.trainers.loop import report
 
     try:  # the run's config with today's machine (a logger changed on resume): before any line
