@@ -246,7 +246,7 @@ _TABLE8 = (
 # The ceilings (issue #48): 1,000 steps of InvertedPendulum's reward 1, and of InvertedDoublePendulum's
 # 10 - 0.01 x^2 - (y_tip - 2)^2 - (a velocity penalty >= 0), at most 9.36 a step: the tip is at most
 # y = 1.2 high (both poles upright). Reacher's reward, -|fingertip - target| - 0.1 |a|^2, is at most
-# 0 a step, so its return is at most 0 (docs/results.md section 8b says when this bound was added).
+# 0 a step, so its return is at most 0 (docs/results.md section 8c says when this bound was added).
 CEILINGS = {"inverted_pendulum": 1000.0, "inverted_double_pendulum": 9360.0, "reacher": 0.0}
 for _task, _frames, _table8 in (
     ("inverted_pendulum", 100_000, {"uniform": 120.0, "per": 105.0, "impper": 275.0}),
