@@ -84,12 +84,12 @@ def run(cfg: DictConfig, run_dir: Path) -> dict[str, float]:
     probe.unlink()
     if not cfg.resume:  # a resumed run keeps the file it started with
         (run_dir / "config_resolved.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    from torchrl_impper.trainers.loop import OffPolicyTrainer  # heavy imports after validation
+    from torchrl_impper.trainers.run import Run  # heavy imports after validation
 
     # building (environments, networks, the replay components) and resuming raise config errors;
     # an error in trainer.train()'s loop is a TrainingError
 
-    trainer = OffPolicyTrainer(cfg, run_dir)
+    trainer = Run(cfg, run_dir)
     try:
         return trainer.train()
     finally:
@@ -125,7 +125,7 @@ def _train_job(cfg: DictConfig, run_dir: Path, on_refusal: Callable[[], None]) -
     """:func:`run` as a command: its errors as the exit (one line for the command line or the
     config, after ``on_refusal``; the traceback and a line for one raised while training), a stop
     by a signal as ``128 + signum``; returns the greedy return."""
-    from torchrl_impper.trainers.loop import TrainingError, report
+    from torchrl_impper.trainers.run import TrainingError, report
 
     try:
         result = run(cfg, run_dir)
@@ -286,7 +286,7 @@ def resume(argv: Sequence[str]) -> None:
         print(finished_message(run_dir, result))
         return
     run_dir = run_dir.absolute()  # as Hydra gives a run its folder: the lines name it whole
-    from torchrl_impper.trainers.loop import report
+    from torchrl_impper.trainers.run import report
 
     try:  # the run's config with today's machine (a logger changed on resume): before any line
         validate(cfg)

@@ -9,7 +9,7 @@ fit at once). Side by side in one process, the order of the modes rotating each 
 * ``collect``: frames per second of the collector alone (each batch stored; no learning);
 * ``sample_update``: seconds per ``replay.sample()`` + ``replay.update_tensordict_priority()``
   on the same filled memory (``--fill`` items), the learner-side cost of a remote memory;
-* ``train``: a fresh ``OffPolicyTrainer.train()`` of ``--train-frames`` frames per mode, in each
+* ``train``: a fresh ``Run.train()`` of ``--train-frames`` frames per mode, in each
   of ``--train-rounds`` rounds (collection, ``updates_per_batch`` updates per batch, sweeps, the
   final checkpoint): frames/s and updates/s end to end, and the seconds to build it (Ray
   workers start).
@@ -38,7 +38,7 @@ import torch
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 MODES = {
@@ -66,14 +66,14 @@ def rotate(names: list[str], r: int) -> list[str]:
     return names[r % len(names) :] + names[: r % len(names)]
 
 
-def live_trainers(args: argparse.Namespace, root: Path) -> dict[str, tuple[OffPolicyTrainer, object]]:
+def live_trainers(args: argparse.Namespace, root: Path) -> dict[str, tuple[Run, object]]:
     """One trainer per mode with a collector that never ends, and its memory filled."""
     live = {}
     for mode in MODES:
         cfg = config(
             mode, args, "collector.total_frames=100_000_000", f"collector.init_random_frames={args.fill}"
         )
-        trainer = OffPolicyTrainer(cfg, root / mode)
+        trainer = Run(cfg, root / mode)
         batches = iter(trainer.collector)
         while len(trainer.replay) < args.fill:
             store(trainer, next(batches))
@@ -81,7 +81,7 @@ def live_trainers(args: argparse.Namespace, root: Path) -> dict[str, tuple[OffPo
     return live
 
 
-def store(trainer: OffPolicyTrainer, data) -> None:
+def store(trainer: Run, data) -> None:
     if data is not None:  # None: the Ray workers wrote the batch into the replay actor
         trainer.replay.extend(data.reshape(-1))
 
@@ -119,7 +119,7 @@ def measure_training(args: argparse.Namespace, root: Path) -> dict[str, dict[str
     for r in range(args.train_rounds):
         for mode in rotate(list(MODES), r):
             start = time.perf_counter()
-            trainer = OffPolicyTrainer(config(mode, args, *extra), root / f"train_{mode}_{r}")
+            trainer = Run(config(mode, args, *extra), root / f"train_{mode}_{r}")
             built = time.perf_counter()
             trainer.train()
             wall = time.perf_counter() - built

@@ -8,8 +8,8 @@ state. For each task (``--cases``) it builds, side by side:
   ``impper-train`` runs. The Hydra config is composed from ``torchrl_impper.train.CONFIG_DIR`` with
   the task's overrides, ``replay=<scheme>`` and the benchmark's own (no progress bar, no
   evaluation, no checkpoints; the preset's ``logger.every_frames``), plus
-  ``--project-overrides``; ``OffPolicyTrainer(cfg, run_dir)`` is built from it and advanced batch
-  by batch as ``OffPolicyTrainer.train()`` does: ``trainer.parts.collection.batches()`` (one
+  ``--project-overrides``; ``Run(cfg, run_dir)`` is built from it and advanced batch
+  by batch as ``Run.train()`` does: ``trainer.parts.collection.batches()`` (one
   iterator per trainer, kept across rounds) and ``trainer.iteration(data)`` per batch, inside
   TorchRL's ``timeit`` "collect" marks, minus the progress bar and the one-off wall-time estimate;
 * ``sb3``: Stable-Baselines3's DDPG or DQN at the settings of the task's preset (the project's
@@ -117,7 +117,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.replay import tensor_sampler
 from torchrl_impper.replay.sum_tree import compiled
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer, _next_multiple
+from torchrl_impper.trainers.run import Run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sampler import buffer_step, interleave  # noqa: E402  (the replay timing)
@@ -309,11 +309,11 @@ class Runner(Protocol):
 
 
 class ProjectRunner:
-    """The project's trainer, advanced batch by batch as ``OffPolicyTrainer.train()`` does."""
+    """The project's trainer, advanced batch by batch as ``Run.train()`` does."""
 
     def __init__(self, cfg: Any, run_dir: Path) -> None:
-        self.trainer = trainer = OffPolicyTrainer(cfg, run_dir)
-        trainer.start_cadence()  # what train() sets before its loop, which _iteration reads
+        self.trainer = trainer = Run(cfg, run_dir)
+        trainer.start_cadence()  # what train() sets before its loop, which iteration reads
         self.batches = trainer.parts.collection.batches()
 
     @property
@@ -341,7 +341,7 @@ class ProjectRunner:
         self.advance(steps - fpb)
         trainer.log_at(trainer.counters.frames + fpb)
         self.advance(fpb)
-        trainer.log_at(_next_multiple(trainer.counters.frames, every))
+        trainer.log_at((trainer.counters.frames // every + 1) * every)  # the next multiple, as train() has it
 
     def close(self) -> None:
         self.trainer.close()

@@ -5,7 +5,7 @@ Each (way, steps) pair runs in a fresh process: it builds the trainer of the pap
 as the issue ran it (``experiment=paper_atari env=breakout replay=per replay.capacity=1000``,
 ``eval.episodes=1``), reads its peak RSS (``VmHWM``), runs one evaluation episode of at most
 ``steps`` steps with the trainer's eval env and greedy policy, and reads the peak again.
-``evaluate`` is ``OffPolicyTrainer.evaluate`` (streamed:
+``evaluate`` is ``Run.evaluate`` (streamed:
 :func:`~torchrl_impper.trainers.evaluation.greedy_episode`); ``rollout`` is what it ran before,
 ``env.rollout(steps, policy, auto_cast_to_device=True)``, which keeps every step. The untrained
 greedy policy on Breakout never launches the ball, so it loses no life and the episode runs to its
@@ -35,7 +35,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 PRESET = (  # the issue's command
@@ -50,9 +50,9 @@ PRESET = (  # the issue's command
 WAYS = ("evaluate", "rollout")
 
 
-def one_episode(way: str, trainer: OffPolicyTrainer) -> dict[str, float]:
+def one_episode(way: str, trainer: Run) -> dict[str, float]:
     """Runs the trainer's evaluation (one episode, at most ``eval.max_steps`` steps) ``way``:
-    ``evaluate``, ``OffPolicyTrainer.evaluate``; ``rollout``, the ``env.rollout`` it ran before (which
+    ``evaluate``, ``Run.evaluate``; ``rollout``, the ``env.rollout`` it ran before (which
     also gives the steps the episode took)."""
     if way == "evaluate":
         return {"return": trainer.evaluate()}
@@ -70,7 +70,7 @@ def measure_one(way: str, steps: int) -> dict[str, float]:
         raise ValueError(f"way must be one of {WAYS}, got {way!r}")
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = OffPolicyTrainer(compose_job([*PRESET, f"eval.max_steps={steps}"]), Path(tmp))
+        trainer = Run(compose_job([*PRESET, f"eval.max_steps={steps}"]), Path(tmp))
         built = rss_bytes()["peak_rss_bytes"]
         start = time.perf_counter()
         episode = one_episode(way, trainer)

@@ -4,7 +4,7 @@ schemes, ``per_rank`` / ``impper_rank``), side by side.
 The paper's Table 4 split, on the trainers' own pipeline, for each case ``<task>:<batch>``
 (``cartpole``: the default DDQN MLP config; ``pong``: the Nature-CNN on Atari frames): one trainer
 per replay kind is built in this process, each buffer is filled by its collector, then rounds of
-``--updates`` training steps (``OffPolicyTrainer.train_step``: schedule, sample, learner, priority
+``--updates`` training steps (``Run.train_step``: schedule, sample, learner, priority
 update) alternate between the kinds, the order rotating each round. Per round and kind it records
 the wall time per step and TorchRL ``timeit``'s split; it reports medians over rounds and the
 median of per-round ratios to PER, to native PER and to rank-based PER (those measured).
@@ -50,7 +50,7 @@ from torchrl import timeit
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("uniform", "per", "native_per", "oracle", "impper", "per_rank", "impper_rank")
@@ -63,7 +63,7 @@ NEVER = 10**15  # a refit period no round reaches
 TASKS = {"cartpole": [], "pong": ["env=pong", "replay.refresh_every=100"]}
 
 
-def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, device: str) -> OffPolicyTrainer:
+def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, device: str) -> Run:
     overrides = [
         *TASKS[task],
         f"replay={'per' if kind == 'native_per' else kind}",
@@ -73,7 +73,7 @@ def build(kind: str, task: str, batch_size: int, fill: int, run_dir: Path, devic
         f"collector.init_random_frames={fill}",
         "compile.compile=false",  # eager, as the committed results (the native_per swap needs it)
     ]
-    trainer = OffPolicyTrainer(compose_job(overrides), run_dir)
+    trainer = Run(compose_job(overrides), run_dir)
     if kind == "native_per":  # TorchRL's own PER path: the inner loss reads priority_weight itself
         inner = trainer.agent.loss.loss_module
         inner.use_prioritized_weights, inner.reduction = True, "mean"
@@ -94,7 +94,7 @@ def synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def measure(trainers: dict[str, OffPolicyTrainer], rounds: int, updates: int) -> dict[str, dict]:
+def measure(trainers: dict[str, Run], rounds: int, updates: int) -> dict[str, dict]:
     times = {kind: {"total": [], **{part: [] for part in PARTS}} for kind in trainers}
     kinds = list(trainers)
     for r in range(rounds):
@@ -134,7 +134,7 @@ def summarize(times: dict[str, dict[str, list[float]]]) -> dict[str, dict]:
     return summary
 
 
-def sweep_cost(trainer: OffPolicyTrainer, fractions: list[float], repeats: int) -> dict[str, dict]:
+def sweep_cost(trainer: Run, fractions: list[float], repeats: int) -> dict[str, dict]:
     """Median seconds of one Imp-PER sweep + refit at each ``sweep_fraction``, and per step at K."""
     schedule, k = trainer.schedule, trainer.cfg.replay.refit_every
     configured = schedule.sweep_fraction

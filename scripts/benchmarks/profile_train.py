@@ -1,6 +1,6 @@
 """Where a training run's time goes: py-spy samples of the trainer's loop, summed by part.
 
-Builds the trainer the way ``impper-train`` does (the composed Hydra config, ``OffPolicyTrainer``),
+Builds the trainer the way ``impper-train`` does (the composed Hydra config, ``Run``),
 trains past the warm-up and any ``torch.compile`` untimed, then has ``py-spy record`` sample this
 process for ``--seconds`` while the loop goes on, and sums the samples by the part of the data path
 each falls in (the innermost listed frame of each stack wins, so a part excludes the parts it calls;
@@ -32,7 +32,7 @@ import torch
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 # (part, the frames that mark it: "function file" as py-spy names them, the frame it must be called
@@ -60,7 +60,7 @@ PARTS = (
         None,
     ),
     ("target update", ("ForeachSoftUpdate.step", "ForeachHardUpdate.step"), None),
-    ("metrics, logging", ("OffPolicyTrainer._periodic_metrics", "OffPolicyTrainer._log"), None),
+    ("metrics, logging", ("Run._periodic_metrics", "Run._log"), None),
 )
 
 
@@ -85,7 +85,7 @@ def summarize(raw: Path) -> dict[str, float]:
     for line in raw.read_text().splitlines():
         stack, _, samples = line.rpartition(" ")
         names = [frame_name(frame) for frame in stack.split(";")]
-        if not any(name.startswith("OffPolicyTrainer.iteration") or "Collector" in name for name in names):
+        if not any(name.startswith("Run.iteration") or "Collector" in name for name in names):
             continue  # another thread (tqdm's monitor, torch's compile workers)
         counts[part_of(names)] += int(samples)
     total = sum(counts.values())
@@ -115,7 +115,7 @@ def main() -> None:
         overrides.append(f"collector.init_random_frames={args.learning_starts}")
     cfg = compose_job(overrides)
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = OffPolicyTrainer(cfg, Path(tmp) / "run")
+        trainer = Run(cfg, Path(tmp) / "run")
         trainer.start_cadence()
         batches = iter(trainer.parts.collection.batches())
         while trainer.counters.updates < args.warmup_batches * cfg.collector.updates_per_batch:

@@ -4,7 +4,7 @@ Schaul et al. (2016, section 3.1, Fig. 1): a chain of ``n`` states, a memory hol
 transition of the ``2^n`` action sequences (``2^(n+1) - 2`` items), a linear Q on the one-hot
 state. Uniform replay needs exponentially many updates in ``n``; prioritisation fewer.
 
-Each run is the project's own trainer step (``OffPolicyTrainer.train_step``: schedule -> sample ->
+Each run is the project's own trainer step (``Run.train_step``: schedule -> sample ->
 DQN loss with the scheme's correction -> Adam -> target update -> priority update) on parts built
 by ``trainers.build`` from the Hydra config
 ``env=blind_cliffwalk env.n=<n> replay=<scheme> experiment=blind_cliffwalk seed=<s>``, with the
@@ -47,7 +47,7 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
 from torchrl_impper.envs import blind_cliffwalk_memory, blind_cliffwalk_q_star
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
@@ -78,7 +78,7 @@ def config(scheme: str, n: int, seed: int, extra: list[str]):
 def one_run(scheme: str, n: int, seed: int, args: argparse.Namespace) -> dict:
     cfg, overrides = config(scheme, n, seed, args.extra)
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = OffPolicyTrainer(cfg, Path(run_dir))
+        trainer = Run(cfg, Path(run_dir))
         try:
             trainer.replay.extend(blind_cliffwalk_memory(n, seed=seed))
             q_star = blind_cliffwalk_q_star(n, cfg.algo.gamma)

@@ -47,7 +47,7 @@ from probing import train_probed
 
 from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = {
@@ -76,7 +76,7 @@ ESTIMATORS = ("uniform", "stored", "importance", "importance_truncated")
 ERRORS = ("sum_ape", "min_q_ape", "q_ape_impper", "q_ape_stored")
 
 
-def probe(trainer: OffPolicyTrainer, rng: np.random.Generator, draws: int, batches: int) -> dict:
+def probe(trainer: Run, rng: np.random.Generator, draws: int, batches: int) -> dict:
     """One probe of the current state against the exact fresh priorities (see module doc)."""
     replay, sampler = trainer.replay, trainer.replay.sampler
     td = sweep_td_error(replay, trainer.agent.loss.td_error, device=trainer.device).double().numpy()

@@ -10,12 +10,12 @@ import numpy as np
 import torch
 
 from torchrl_impper.train import compose_job
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
-Probe = Callable[[OffPolicyTrainer, np.random.Generator], dict]
+Probe = Callable[[Run, np.random.Generator], dict]
 
 
-class ProbedTrainer(OffPolicyTrainer):
+class ProbedTrainer(Run):
     """The real trainer; every ``probe_every`` gradient steps ``probe(trainer, rng)`` records one
     probe under ``torch.no_grad()``, with its own generator (seeded from the run's seed), so that
     probing leaves the run's randomness alone."""

@@ -33,7 +33,7 @@ from probing import train_probed
 from torchrl_impper.analysis import environment
 from torchrl_impper.replay import sweep_td_error
 from torchrl_impper.replay.rank_impper import sketch_ranks
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 TASKS = {  # the settings of scripts/studies/priority_probes.py, so that the stages line up
@@ -53,7 +53,7 @@ def fresh_ranks(td: np.ndarray) -> np.ndarray:
     return ranks
 
 
-def probe(trainer: OffPolicyTrainer, rng: np.random.Generator, draws: int) -> dict:
+def probe(trainer: Run, rng: np.random.Generator, draws: int) -> dict:
     replay, sampler = trainer.replay, trainer.replay.sampler
     td = sweep_td_error(replay, trainer.agent.loss.td_error, device=trainer.device).double().numpy()
     n, alpha = td.size, sampler.alpha

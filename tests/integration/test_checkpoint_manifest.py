@@ -16,7 +16,7 @@ import pytest
 from tests.integration.helpers import compose_config
 from tests.integration.test_resume import SHORT, train_in_process
 from torchrl_impper.trainers.checksums import CHECKSUMS, checksum_problem
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 REPLAY = "components/0007-replay"
 EDITED = re.escape("does not match its sha256 (altered since it was saved)")
@@ -40,8 +40,8 @@ def copy_of(run_dir: Path, tmp_path: Path) -> tuple[Path, Path, Path]:
     return copy, *checkpoints
 
 
-def resume(run_dir: Path) -> tuple[Path, OffPolicyTrainer]:
-    trainer = OffPolicyTrainer(compose_config(*SHORT, "resume=true"), run_dir)
+def resume(run_dir: Path) -> tuple[Path, Run]:
+    trainer = Run(compose_config(*SHORT, "resume=true"), run_dir)
     try:
         return trainer.resume(), trainer
     finally:

@@ -26,8 +26,8 @@ from tests.integration.helpers import compose_config
 from tests.integration.test_checkpoint_manifest import REPLAY, copy_of
 from tests.integration.test_resume import SHORT, train_in_process
 from torchrl_impper.trainers.checksums import write_checksums
-from torchrl_impper.trainers.loop import OffPolicyTrainer
 from torchrl_impper.trainers.resume import resumed_config
+from torchrl_impper.trainers.run import Run
 
 pytestmark = pytest.mark.slow  # a module fixture that trains, then a resume per case
 PICKLED = "env_carrier_trajectories"  # the key torchrl-impper 0.2 saved its pickled env state under
@@ -107,8 +107,8 @@ def stopped_at_400(tmp_path_factory) -> Path:
     return run_dir
 
 
-def resume(run_dir: Path, *extra: str) -> tuple[Path, OffPolicyTrainer]:
-    trainer = OffPolicyTrainer(compose_config(*SHORT, "resume=true", *extra), run_dir)
+def resume(run_dir: Path, *extra: str) -> tuple[Path, Run]:
+    trainer = Run(compose_config(*SHORT, "resume=true", *extra), run_dir)
     try:
         return trainer.resume(), trainer
     finally:

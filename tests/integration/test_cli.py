@@ -12,7 +12,7 @@ import pytest
 
 from tests.integration.helpers import REPLAY_SCHEMES, cli, compose_config, scalars
 from torchrl_impper.train import run
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 TASKS = {"dqn": "cartpole", **dict.fromkeys(("ddpg", "td3", "sac"), "inverted_pendulum")}
 
@@ -159,8 +159,8 @@ def test_a_bad_loss_node_value_names_the_node(tmp_path):
 # An OSError while training (a full disk, say), raised from the first gradient step at or after
 # the given frame; before the fix the CLI turned it into one line without the frame or a traceback.
 FAIL_AFTER = """
-from torchrl_impper.trainers.loop import OffPolicyTrainer
-train_step = OffPolicyTrainer.train_step
+from torchrl_impper.trainers.run import Run
+train_step = Run.train_step
 
 def failing_train_step(self):
     if self.counters.frames >= {frames}:
@@ -173,7 +173,7 @@ def failing_train_step(self):
 def test_an_error_while_training_keeps_its_traceback(frames, checkpoint, tmp_path, monkeypatch):
     namespace = {}
     exec(FAIL_AFTER.format(frames=frames), namespace)
-    monkeypatch.setattr(OffPolicyTrainer, "train_step", namespace["failing_train_step"])
+    monkeypatch.setattr(Run, "train_step", namespace["failing_train_step"])
     with pytest.raises(Exception, match=f"^training failed at {frames} frames") as raised:
         run(compose_config("debug=smoke"), tmp_path)
     message = str(raised.value)
@@ -195,7 +195,7 @@ def test_an_error_while_training_keeps_its_traceback(frames, checkpoint, tmp_pat
 @pytest.mark.slow
 def test_the_cli_prints_the_traceback_of_an_error_while_training(tmp_path):
     code = FAIL_AFTER.format(frames=300) + (
-        "OffPolicyTrainer.train_step = failing_train_step\nfrom torchrl_impper.train import main\nmain()\n"
+        "Run.train_step = failing_train_step\nfrom torchrl_impper.train import main\nmain()\n"
     )
     proc = subprocess.run(
         [sys.executable, "-c", code, "debug=smoke", f"hydra.run.dir={tmp_path}"],

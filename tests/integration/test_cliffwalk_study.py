@@ -87,11 +87,11 @@ def test_exact_order_scheme_resorts_after_every_update(study, scheme, tmp_path):
     # more at the memory's fill), so every draw sees the exact order of the stored errors; the lazy
     # per_rank (resort_after 1, 126 items, 8 writes a step) re-sorts only at the fill in 12 steps.
     from torchrl_impper.envs import blind_cliffwalk_memory
-    from torchrl_impper.trainers.loop import OffPolicyTrainer
+    from torchrl_impper.trainers.run import Run
 
     cfg, overrides = study.config(scheme, 6, 0, [])
     assert overrides[2] == "replay=per_rank"
-    trainer = OffPolicyTrainer(cfg, tmp_path)
+    trainer = Run(cfg, tmp_path)
     try:
         sampler = trainer.replay.sampler
         resorts, exact_at_draw = [], []

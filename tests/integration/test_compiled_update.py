@@ -7,21 +7,21 @@ import pytest
 import torch
 
 from tests.integration.helpers import compose_config
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 pytestmark = pytest.mark.slow  # every test here takes seconds (CONTRIBUTING.md, tiers)
 
 STEPS = 6
 
 
-def _trainer(tmp_path, compiled: bool, scheme: str) -> OffPolicyTrainer:
+def _trainer(tmp_path, compiled: bool, scheme: str) -> Run:
     # replay.tree=torchrl: both on TorchRL's C++ trees, so that both draw the same batches (the
     # tensor tree's draw inside the compiled step is compared with its eager self in
     # tests/unit/test_fused_replay.py)
     cfg = compose_config(
         "debug=smoke", f"replay={scheme}", f"compile.compile={str(compiled).lower()}", "replay.tree=torchrl"
     )
-    trainer = OffPolicyTrainer(cfg, tmp_path / ("compiled" if compiled else "eager"))
+    trainer = Run(cfg, tmp_path / ("compiled" if compiled else "eager"))
     for data in trainer.collector:  # the same seeded random-action frames in both
         trainer.replay.extend(data)
         if len(trainer.replay) >= cfg.collector.init_random_frames:

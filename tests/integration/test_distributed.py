@@ -17,7 +17,7 @@ from tests.integration.helpers import compose_config, scalars
 from torchrl_impper import make_replay_buffer
 from torchrl_impper.distributed import INSTALL_HINT, CollectorWorkerError
 from torchrl_impper.trainers.config import validate
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 # every test here starts (or shares) a local Ray: seconds each (CONTRIBUTING.md, tiers)
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one local Ray at a time (tests/conftest.py)
@@ -66,11 +66,11 @@ def local_copy(cfg, state: dict):
     return rb
 
 
-def replay_only(trainer: OffPolicyTrainer) -> Checkpoint:
+def replay_only(trainer: Run) -> Checkpoint:
     return Checkpoint(replay=trainer.replay)
 
 
-def random_return(trainer: OffPolicyTrainer, episodes: int) -> float:
+def random_return(trainer: Run, episodes: int) -> float:
     """Mean return of uniform-random play on the evaluation environment."""
     env, returns = trainer.eval_env, []
     for episode in range(episodes):
@@ -82,7 +82,7 @@ def random_return(trainer: OffPolicyTrainer, episodes: int) -> float:
 @pytest.mark.slow
 def test_distributed_cartpole_two_writers_one_learner(tmp_path):
     cfg = compose_config(*RAY, *LEARN)
-    trainer = OffPolicyTrainer(cfg, tmp_path)
+    trainer = Run(cfg, tmp_path)
     try:
         result = trainer.train()
         assert result["frames"] == 2000
@@ -135,7 +135,7 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
 @pytest.mark.slow
 def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
     cfg = compose_config("debug=smoke", *RAY, "checkpoint.every_frames=0")
-    trainer = OffPolicyTrainer(cfg, tmp_path)
+    trainer = Run(cfg, tmp_path)
 
     def kill_worker_after_200_frames(trainer, logs):
         if trainer.counters.frames == 200:
@@ -169,7 +169,7 @@ def test_a_dead_worker_is_reported_and_the_buffer_survives(tmp_path):
 )
 def test_each_backend_alone_and_ddpg_run(overrides, tmp_path):
     cfg = compose_config("debug=smoke", "ray.log_to_driver=false", *overrides)
-    trainer = OffPolicyTrainer(cfg, tmp_path)
+    trainer = Run(cfg, tmp_path)
     try:
         assert trainer.train()["frames"] == 400
         assert len(trainer.replay) == 300  # the capacity: every frame reached the memory

@@ -1,6 +1,6 @@
 """The streamed greedy evaluation (issue #46): each episode is the episode ``env.rollout`` ran before
 (the same return, steps and use of the global RNG, for CartPole, a MuJoCo task and an Atari game,
-ended by a done and by the cap), ``OffPolicyTrainer.evaluate`` is the rollout-based mean under the
+ended by a done and by the cap), ``Run.evaluate`` is the rollout-based mean under the
 reseeding rule, and its peak memory does not grow with the episode's length."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from torchrl.envs import ExplorationType, set_exploration_type
 from tests.integration.helpers import compose_config
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.evaluation import EvaluationStopped, greedy_episode
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 # (overrides, caps): an untrained greedy policy drops CartPole's pole and InvertedPendulum's in
@@ -34,7 +34,7 @@ TASKS = [
 
 @torch.no_grad()
 def rollout_episode(env, policy, max_steps: int) -> tuple[float, int]:
-    """The evaluation episode as ``OffPolicyTrainer.evaluate`` ran it before: its return and steps."""
+    """The evaluation episode as ``Run.evaluate`` ran it before: its return and steps."""
     rollout = env.rollout(max_steps, policy, auto_cast_to_device=True)
     return float(rollout["next", "episode_reward"][-1]), rollout.shape[-1]
 
@@ -65,7 +65,7 @@ def test_a_streamed_episode_is_the_rollouts_episode(overrides, caps):
 
 
 def test_evaluate_is_the_rollout_mean_under_the_reseeding_rule(tmp_path):
-    trainer = OffPolicyTrainer(compose_config("debug=smoke", "eval.episodes=3"), tmp_path)
+    trainer = Run(compose_config("debug=smoke", "eval.episodes=3"), tmp_path)
     cfg, env, policy = trainer.cfg, trainer.eval_env, trainer.agent.greedy_policy
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         expected = []
@@ -81,7 +81,7 @@ def test_evaluate_is_the_rollout_mean_under_the_reseeding_rule(tmp_path):
 def test_a_stop_between_two_steps_drops_the_evaluation_as_it_was_before(tmp_path):
     """The stop check runs before each step: a stop set during the third step of the second episode
     ends the evaluation there, with the evaluation count and the global RNG as before it."""
-    trainer = OffPolicyTrainer(compose_config("debug=smoke", "eval.episodes=3"), tmp_path)
+    trainer = Run(compose_config("debug=smoke", "eval.episodes=3"), tmp_path)
     env = trainer.eval_env
     env.set_seed(trainer.cfg.seed + trainer.cfg.eval.reseed_stride)
     with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():

@@ -15,7 +15,7 @@ from tests.integration.helpers import MEASURED, REPLAY_SCHEMES, compose_config, 
 from tests.integration.test_resume import train_in_process
 from torchrl_impper import GatherStorage
 from torchrl_impper.train import run
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 pytestmark = pytest.mark.slow  # every test here takes seconds (CONTRIBUTING.md, tiers)
 
@@ -23,7 +23,7 @@ SMOKE = ["debug=smoke", "eval.max_steps=100"]
 ENVS = {"pong": ["env=pong", "replay.capacity=200"], "minatar_breakout": ["env=minatar_breakout"]}
 
 
-def train(run_dir: Path, *overrides: str, stop_at: int | None = None) -> OffPolicyTrainer:
+def train(run_dir: Path, *overrides: str, stop_at: int | None = None) -> Run:
     """600 frames in this process (``test_resume``'s preset), stopped at ``stop_at`` as SIGTERM would."""
     return train_in_process(run_dir, "eval.max_steps=100", *overrides, stop_at=stop_at)
 
@@ -98,7 +98,7 @@ def test_the_memory_in_a_ray_actor_with_two_interleaved_writers(local_ray, tmp_p
         "replay.backend=ray",
         "ray.log_to_driver=false",
     )
-    trainer = OffPolicyTrainer(cfg, tmp_path)
+    trainer = Run(cfg, tmp_path)
     try:
         assert trainer.train()["frames"] == 400
         assert trainer.replay.write_count == 400 and len(trainer.replay) == 300

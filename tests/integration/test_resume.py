@@ -20,9 +20,9 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_run_folder import STOP_AT
 from torchrl_impper._torchrl_compat import multistep_frames, sum_tree
-from torchrl_impper.trainers import loop
+from torchrl_impper.trainers import run as run_module
 from torchrl_impper.trainers.checksums import write_checksums
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 ARGS = ["debug=smoke", "collector.total_frames=1200", "checkpoint.every_frames=0", "logger.every_frames=50"]
 
@@ -48,7 +48,7 @@ SAVED_FILES = (".hydra/config.yaml", ".hydra/overrides.yaml", ".hydra/hydra.yaml
 
 def final_replay(run_dir: Path):
     """The replay buffer of the run's newest checkpoint, rebuilt from the run's config."""
-    trainer = OffPolicyTrainer(compose_config(*ARGS), run_dir / "reload")
+    trainer = Run(compose_config(*ARGS), run_dir / "reload")
     Checkpoint(replay=trainer.replay).load(
         CheckpointRotation(run_dir / "checkpoints", keep_last=2).latest(), components=["replay"]
     )
@@ -101,8 +101,8 @@ def test_kill_and_resume_equals_the_uninterrupted_run(tmp_path):
 # past its checkpoint at 400 and before the one at 600 (a kill at a frame known in advance).
 KILL_AT = """
 import os, signal
-from torchrl_impper.trainers.loop import OffPolicyTrainer
-iteration = OffPolicyTrainer.iteration
+from torchrl_impper.trainers.run import Run
+iteration = Run.iteration
 
 def iteration_then_kill(self, data):
     logs = iteration(self, data)
@@ -110,7 +110,7 @@ def iteration_then_kill(self, data):
         os.kill(os.getpid(), signal.SIGKILL)
     return logs
 
-OffPolicyTrainer.iteration = iteration_then_kill
+Run.iteration = iteration_then_kill
 from torchrl_impper.train import main
 main()
 """
@@ -217,9 +217,9 @@ SHORT = [
 ]
 
 
-def train_in_process(run_dir: Path, *extra: str, stop_at: int | None = None) -> OffPolicyTrainer:
+def train_in_process(run_dir: Path, *extra: str, stop_at: int | None = None) -> Run:
     """Trains in this process; ``stop_at``: stop there as SIGTERM would (checkpoint and return)."""
-    trainer = OffPolicyTrainer(compose_config(*SHORT, *extra), run_dir)
+    trainer = Run(compose_config(*SHORT, *extra), run_dir)
     if stop_at is not None:
         trainer.on_batch.append(lambda t, logs: t.request_stop() if t.counters.frames == stop_at else None)
     try:
@@ -284,7 +284,7 @@ def test_resume_skips_a_damaged_latest_checkpoint(part, how, straight_600, tmp_p
 @pytest.mark.filterwarnings("ignore:last_cursor is None")  # saving a buffer just loaded, before a write
 def test_a_save_killed_halfway_never_becomes_the_latest(tmp_path, capsys, monkeypatch):
     train_in_process(tmp_path, stop_at=400)
-    trainer = OffPolicyTrainer(compose_config(*SHORT), tmp_path)  # a live run at 400 frames
+    trainer = Run(compose_config(*SHORT), tmp_path)  # a live run at 400 frames
     rotation = trainer.checkpoints.rotation
     saved = rotation.checkpoints()
     trainer.resume()
@@ -343,7 +343,7 @@ def test_a_checkpoint_on_the_cpp_trees_resumes_on_the_tensor_tree(tmp_path, sche
     cpp = stopped.replay.sampler
     size = len(stopped.replay)
     stored = np.array([sum_tree(cpp)[i] for i in range(size)])
-    resumed = OffPolicyTrainer(compose_config(*SHORT, *common, "resume=true"), run)
+    resumed = Run(compose_config(*SHORT, *common, "resume=true"), run)
     try:
         resumed.resume()
         tree = resumed.replay.sampler
@@ -365,7 +365,7 @@ def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, tree, step):
     with Imp-PER's tensor tree drawn and written inside the step (replay.tree=auto, issue #45) and
     with TorchRL's C++ trees outside it."""
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
-    monkeypatch.setattr(loop, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
+    monkeypatch.setattr(run_module, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
     options = ("compile.compile=true", f"replay.tree={tree}")
     train_in_process(straight, *options)
     train_in_process(interrupted, *options, stop_at=400)
@@ -447,7 +447,7 @@ def test_n_step_frames_are_dropped_where_the_episodes_restart(tmp_path, capsys):
     args = ("replay.n_steps=3", "collector.num_envs=2")
     train_in_process(tmp_path, *args, stop_at=400)
     capsys.readouterr()
-    trainer = OffPolicyTrainer(compose_config(*SHORT, *args, "resume=true"), tmp_path)
+    trainer = Run(compose_config(*SHORT, *args, "resume=true"), tmp_path)
     try:
         trainer.resume()
         (transform,) = trainer.replay.transform

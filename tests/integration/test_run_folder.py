@@ -24,7 +24,7 @@ import pytest
 
 from tests.integration.helpers import cli, compose_config, scalars
 from torchrl_impper.train import run
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 # 300 frames, evaluated every 200: the end of the budget (300) is not an evaluation's cadence
 FINISHED = ["debug=smoke", "collector.total_frames=300"]
@@ -108,7 +108,7 @@ def test_resuming_a_finished_run_prints_its_result_and_changes_nothing(finished)
     )
     assert "last_cursor is None" not in proc.stderr
     assert snapshot(run_dir) == before
-    trainer = OffPolicyTrainer(compose_config(*FINISHED, "resume=true"), run_dir)  # in Python too
+    trainer = Run(compose_config(*FINISHED, "resume=true"), run_dir)  # in Python too
     try:
         ended = trainer.train()
     finally:
@@ -133,8 +133,8 @@ def test_a_resume_with_another_algo_names_the_group(finished):
 # A run stopped at 200 frames as SIGTERM stops it (the handler's flag, set at a known frame)
 STOP_AT = """
 import signal
-from torchrl_impper.trainers.loop import OffPolicyTrainer
-iteration = OffPolicyTrainer.iteration
+from torchrl_impper.trainers.run import Run
+iteration = Run.iteration
 
 def iteration_then_stop(self, data):
     logs = iteration(self, data)
@@ -142,7 +142,7 @@ def iteration_then_stop(self, data):
         self.request_stop(signal.SIGTERM)
     return logs
 
-OffPolicyTrainer.iteration = iteration_then_stop
+Run.iteration = iteration_then_stop
 from torchrl_impper.train import main
 main()
 """
@@ -183,7 +183,7 @@ def test_a_stop_says_where_and_how_to_resume_and_its_folder_is_kept_for_the_resu
         assert snapshot(run_dir) == before
 
     # the resumed run's greedy return is the one its logs hold, not nan, until it evaluates again
-    trainer = OffPolicyTrainer(compose_config("debug=smoke", "resume=true"), run_dir)
+    trainer = Run(compose_config("debug=smoke", "resume=true"), run_dir)
     try:
         trainer.resume()
         assert trainer.last_eval_return == scalars(run_dir)["eval/return"][-1][1]
@@ -228,7 +228,7 @@ def test_a_run_stopped_between_its_last_save_and_its_end_is_ended_by_its_resume(
     shutil.copytree(finished[0], run_dir)
     (run_dir / "finished.json").unlink()
     expected = scalars(run_dir)
-    trainer = OffPolicyTrainer(compose_config(*FINISHED, "resume=true"), run_dir)
+    trainer = Run(compose_config(*FINISHED, "resume=true"), run_dir)
     try:
         result = trainer.train()
     finally:

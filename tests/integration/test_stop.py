@@ -17,7 +17,7 @@ import pytest
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_resume import start
 from torchrl_impper.trainers.checksums import checksum_problem
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 pytestmark = pytest.mark.slow
 
@@ -91,10 +91,10 @@ def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exa
     assert (stopped / "finished.json").exists()
 
 
-def stopped_in_evaluation(run_dir: Path, *overrides: str, at_step: int) -> OffPolicyTrainer:
+def stopped_in_evaluation(run_dir: Path, *overrides: str, at_step: int) -> Run:
     """Trains debug=smoke CartPole in this process, stopped as SIGTERM stops it at the
     ``at_step``-th step of its first evaluation (the handler's flag, set at a known step)."""
-    trainer = OffPolicyTrainer(compose_config(*SHORT, *overrides), run_dir)
+    trainer = Run(compose_config(*SHORT, *overrides), run_dir)
     taken, step = itertools.count(1), trainer.eval_env.step
 
     def step_then_stop(td):
@@ -115,7 +115,7 @@ SHORT = ["debug=smoke", "checkpoint.every_frames=0", "logger.every_frames=50"]  
 
 
 def train(run_dir: Path, *overrides: str) -> dict:
-    trainer = OffPolicyTrainer(compose_config(*SHORT, *overrides), run_dir)
+    trainer = Run(compose_config(*SHORT, *overrides), run_dir)
     try:
         return trainer.train()
     finally:
@@ -143,7 +143,7 @@ def test_a_sweep_a_stop_gave_up_is_swept_again_and_its_batch_finished_on_resume(
     first."""
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     assert train(straight, *scheme, "replay.sweep_batch_size=64")["status"] == "done"
-    trainer = OffPolicyTrainer(compose_config(*SHORT, *scheme, "replay.sweep_batch_size=64"), stopped)
+    trainer = Run(compose_config(*SHORT, *scheme, "replay.sweep_batch_size=64"), stopped)
     schedule = trainer.schedule
     td_error = schedule.td_error_fn
 

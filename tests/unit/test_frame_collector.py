@@ -26,7 +26,7 @@ from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS, build
 from torchrl_impper.trainers.checkpoints import EnvState
 from torchrl_impper.trainers.frame_collector import FrameCollector
-from torchrl_impper.trainers.loop import OffPolicyTrainer
+from torchrl_impper.trainers.run import Run
 
 FRAMES, PER_BATCH, RANDOM = 1200, 10, 100
 
@@ -161,7 +161,7 @@ def test_a_default_run_is_the_run_torchrls_collector_gives(tmp_path):
     logs = {}
     for kind in ("auto", "torchrl"):
         cfg = compose_job(["debug=smoke", f"collector.kind={kind}"])
-        trainer = OffPolicyTrainer(cfg, tmp_path / kind)
+        trainer = Run(cfg, tmp_path / kind)
         trainer.train()
         trainer.close()
         logs[kind] = {

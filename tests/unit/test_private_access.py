@@ -21,6 +21,7 @@ import inspect
 import re
 import textwrap
 from pathlib import Path
+from typing import cast
 
 import pytest
 import tensordict
@@ -267,3 +268,55 @@ def test_the_package_uses_hydras_public_api_and_leaves_argv_and_the_environment_
 )
 def test_the_process_state_scan_finds_each_kind(source):
     assert len(process_state_writes(ast.parse(source))) == 1
+
+
+RUN_MODULES = ("torchrl_impper.trainers.run", "torchrl_impper.trainers.learner")
+
+
+def run_privates() -> frozenset[str]:
+    """The private names the ``Run`` and its ``Learner`` define (methods and attributes)."""
+    from torchrl_impper.trainers.learner import Learner
+    from torchrl_impper.trainers.run import Run
+
+    return frozenset(name for cls in (Run, Learner) for name in defined_names(cast(ast.AST, class_node(cls))))
+
+
+def private_reads(tree: ast.AST, names: frozenset[str]) -> list[str]:
+    """Each ``x._name`` (or ``getattr(x, "_name")``) of one of ``names`` in a source, and each
+    private name it imports from the run's or the learner's module."""
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module in RUN_MODULES:
+            found += [f"{node.lineno}: import {a.name}" for a in node.names if is_private(a.name)]
+        elif isinstance(node, ast.Attribute) and node.attr in names:
+            found.append(f"{node.lineno}: {ast.unparse(node)}")
+        elif isinstance(node, ast.Call) and ast.unparse(node.func) in ATTRIBUTE_CALLS and len(node.args) > 1:
+            name = node.args[1]
+            if isinstance(name, ast.Constant) and name.value in names:
+                found.append(f"{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_scripts_and_tests_use_the_runs_public_face():
+    """Issue #47: benchmarks, studies and tests drive a run through its hooks, ``iteration``,
+    ``train_step`` and the ``Learner``, never a private of either (``_iteration``, ``_next``,
+    ``_clock``, ...)."""
+    names = run_privates()
+    assert {"_next", "_clock", "_loop", "_log"} <= names  # the scan knows what it looks for
+    root = Path(__file__).resolve().parents[2]  # the repository
+    assert (root / "scripts" / "benchmarks" / "bench_speed.py").exists()
+    found = [
+        f"{path.relative_to(root)}:{line}"
+        for folder in ("scripts", "tests")
+        for path in sorted((root / folder).rglob("*.py"))
+        for line in private_reads(ast.parse(path.read_text()), names)
+    ]
+    assert not found, "\n".join(found)
+
+
+def test_the_run_private_scan_finds_a_read():
+    names = frozenset({"_next"})
+    assert len(private_reads(ast.parse("trainer._next['log'] = 0\n"), names)) == 1
+    assert len(private_reads(ast.parse("getattr(trainer, '_next')\n"), names)) == 1
+    assert private_reads(ast.parse("trainer.next_log\n"), names) == []
+    assert len(private_reads(ast.parse("from torchrl_impper.trainers.run import Run, _scalar\n"), names)) == 1

@@ -41,7 +41,7 @@ def adam(params: Iterable[torch.Tensor], algo: Any, *, lr: float | None = None) 
 
 @dataclass
 class Agent:
-    """The algorithm-specific parts; everything else is built by :mod:`.build` and run by :mod:`.loop`.
+    """The algorithm-specific parts; everything else is built by :mod:`.build` and run by :mod:`.run`.
 
     Attributes:
         loss: the wrapped loss (its ``loss_module`` is TorchRL's DQN, DDPG, TD3 or SAC loss).

@@ -1,4 +1,4 @@
-"""Builds the parts of an off-policy run from the config; :mod:`.loop` runs them.
+"""Builds the parts of an off-policy run from the config; :mod:`.run` runs them.
 
 ::
 

@@ -10,7 +10,7 @@
 
 On the tensor sum tree the draw, the loss, the optimiser and the priority write are one compiled
 graph (:class:`~.fused_replay.FusedReplayStep`); elsewhere they are three calls. The run
-(:class:`~.loop.OffPolicyTrainer`) decides when a step happens and counts it.
+(:class:`~.run.Run`) decides when a step happens and counts it.
 """
 
 from __future__ import annotations

@@ -124,10 +124,30 @@ class Counters:
         vars(self).update(state)
 
 
-class OffPolicyTrainer:
-    """Runs the loop over the parts :func:`~torchrl_impper.trainers.build.build` makes from
-    ``cfg`` (or over ``parts`` built elsewhere); ``run_dir`` receives the metrics (``logs/``),
-    the checkpoints (``checkpoints/``) and, if training fails, the traceback (``train.log``)."""
+class Run:
+    """Drives a run (collect, learn, log, evaluate, checkpoint, stop) over the parts
+    :func:`~torchrl_impper.trainers.build.build` makes from ``cfg`` (or over ``parts`` built
+    elsewhere); its :attr:`learner` does each gradient step. ``run_dir`` receives the metrics
+    (``logs/``), the checkpoints (``checkpoints/``) and, if training fails, the traceback
+    (``train.log``).
+
+    **Hooks**, in the manner of Stable-Baselines3's callbacks: lists of callables, each called
+    with the run and what just happened, in the order appended:
+
+    ========== ================================ ==============================================
+    hook       called                           with
+    ========== ================================ ==============================================
+    on_batch   after each collector batch       the batch's logs (after its log, evaluation and
+               (:meth:`iteration`)              checkpoint on cadence)
+    on_log     each time metrics are written    the metrics written at ``counters.frames``
+    on_eval    after each finished evaluation   its mean greedy return
+    on_stop    once, as :meth:`train` returns   its result (``done``, ``solved``, ``stopped``);
+               (not for a run finished before)  not called when it raises
+    ========== ================================ ==============================================
+
+    A hook stops the run by calling :meth:`request_stop` (the run stops as for SIGTERM: at the end
+    of the batch, with a checkpoint). An error a hook raises in the loop is an error while
+    training (:class:`TrainingError`, the traceback in ``train.log``)."""
 
     def __init__(self, cfg: Any, run_dir: Path, parts: Parts | None = None) -> None:
         self.cfg = cfg
@@ -146,8 +166,10 @@ class OffPolicyTrainer:
         self.last_good_checkpoint: Path | None = None  # the last one this run wrote or resumed from
         self._stop_signal: int | None = None
         self.last_eval_return = self.last_train_return = float("nan")
-        # called after each batch with (trainer, the batch's logs): a benchmark's or a test's probe
-        self.on_batch: list[Callable[[OffPolicyTrainer, dict[str, float]], None]] = []
+        self.on_batch: list[Callable[[Run, dict[str, float]], None]] = []
+        self.on_log: list[Callable[[Run, dict[str, float]], None]] = []
+        self.on_eval: list[Callable[[Run, float], None]] = []
+        self.on_stop: list[Callable[[Run, dict[str, Any]], None]] = []
         # the cadence (start_cadence sets them): the next frame of each, the train-time clock, the
         # estimate's starting point (steps, frames, clock, compile seconds) and the compile said
         self._next: dict[str, float] = {}
@@ -219,9 +241,16 @@ class OffPolicyTrainer:
         )
 
     def _log(self, metrics: dict[str, float]) -> None:
-        for name, value in metrics.items():
-            if value is not None and math.isfinite(value):
-                self.logger.log_scalar(name, value, step=self.counters.frames)
+        """Writes the finite ``metrics`` at the frame count, then calls :attr:`on_log` with them."""
+        written = {
+            name: value for name, value in metrics.items() if value is not None and math.isfinite(value)
+        }
+        if not written:
+            return
+        for name, value in written.items():
+            self.logger.log_scalar(name, value, step=self.counters.frames)
+        for hook in self.on_log:
+            hook(self, written)
 
     def _save(self) -> Path:
         """Saves a checkpoint (:meth:`~.checkpoints.RunCheckpoints.save`)."""
@@ -306,6 +335,8 @@ class OffPolicyTrainer:
                 signal.signal(sig, handler)
         if result["status"] != "stopped":  # done and solved have just saved: a checkpoint is set
             write_finished(self.run_dir, {**result, "checkpoint": cast(Path, self.last_good_checkpoint).name})
+        for hook in self.on_stop:
+            hook(self, result)
         return result
 
     def _loop(self) -> dict[str, Any]:
@@ -432,6 +463,8 @@ class OffPolicyTrainer:
         finally:
             self._clock = time.perf_counter()
         self.counters.unfinished_evaluation = 0
+        for hook in self.on_eval:
+            hook(self, self.last_eval_return)
         return {"time/train_seconds": self.counters.train_seconds, "eval/return": self.last_eval_return}
 
     def start_cadence(self) -> None:
