@@ -8,7 +8,9 @@ from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
+from torchrl_impper.replay.checks import OptionError
 from torchrl_impper.train import check_run, compose_job
+from torchrl_impper.trainers import config
 from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
 
 GROUPS = {
@@ -105,6 +107,16 @@ def test_a_bad_shared_field_is_refused_by_the_component_that_reads_it(scheme):
         ):
             validate(compose_config(f"replay={scheme}", f"replay.{field}={BAD_SHARED[field]}"))
         validate(compose_config(f"replay={scheme}", f"replay.{field}={GOOD_SHARED[field]}"))  # unread: taken
+
+
+def test_the_field_is_the_refused_options_not_a_word_of_the_message():
+    """Issue #47: the shared field a refusal names comes from the error's ``option`` (the check
+    was passed the argument's name), never from parsing the message."""
+    node = compose_config("replay=per").replay.sampler  # alpha: ${..alpha}
+    named = config._source(node, "replay.sampler", OptionError("alpha", "the exponent is out of range"))
+    assert named == "replay.alpha (replay.sampler's alpha)"
+    assert config._source(node, "replay.sampler", ValueError("alpha must be >= 0")) == "replay.sampler"
+    assert config._source(node, "replay.sampler", OptionError("resort_after", "...")) == "replay.sampler"
 
 
 def test_one_eps_reaches_every_sampler_that_takes_one():

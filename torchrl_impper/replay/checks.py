@@ -1,5 +1,5 @@
-"""Argument checks the replay components share: each returns the value it accepts, or raises a
-``ValueError`` that names the argument and repeats the value."""
+"""Argument checks the replay components share: each returns the value it accepts, or raises an
+:class:`OptionError` (a ``ValueError``) that names the argument and repeats the value."""
 
 from __future__ import annotations
 
@@ -9,6 +9,15 @@ from typing import Any, cast
 
 import numpy as np
 import torch
+
+
+class OptionError(ValueError):
+    """A refused argument; :attr:`option` is its name, so that a caller that took the value from a
+    config field names that field (``trainers/config.py``) without reading the message."""
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(message)
+        self.option = option
 
 
 def bind_options(target: type, options: dict[str, Any]) -> dict[str, Any]:
@@ -27,46 +36,47 @@ def bind_options(target: type, options: dict[str, Any]) -> dict[str, Any]:
 
 
 def check_positive_int(name: str, value: int) -> int:
-    """``value`` as an ``int`` >= 1, else a ``ValueError`` naming it."""
+    """``value`` as an ``int`` >= 1, else an :class:`OptionError` naming it."""
     if isinstance(value, bool) or int(value) != value or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {name}={value!r}.")
+        raise OptionError(name, f"{name} must be an integer >= 1, got {name}={value!r}.")
     return int(value)
 
 
 def check_alpha(alpha: float) -> float:
-    """A priority (or rank) exponent: finite and >= 0, else a ``ValueError`` that repeats it."""
+    """A priority (or rank) exponent: finite and >= 0, else an :class:`OptionError` that repeats it."""
     if not (alpha >= 0 and np.isfinite(alpha)):  # also False for NaN
-        raise ValueError(f"alpha must be a finite number >= 0, got alpha={alpha}.")
+        raise OptionError("alpha", f"alpha must be a finite number >= 0, got alpha={alpha}.")
     return float(alpha)
 
 
 def check_beta(beta: float) -> float:
-    """An importance exponent in [0, 1], else a ``ValueError`` that repeats it."""
+    """An importance exponent in [0, 1], else an :class:`OptionError` that repeats it."""
     if not 0.0 <= beta <= 1.0:  # also False for NaN
-        raise ValueError(f"beta must be in [0, 1], got beta={beta}.")
+        raise OptionError("beta", f"beta must be in [0, 1], got beta={beta}.")
     return float(beta)
 
 
 def check_eps(eps: float) -> float:
-    """A priority offset: finite and > 0, else a ``ValueError`` that repeats it."""
+    """A priority offset: finite and > 0, else an :class:`OptionError` that repeats it."""
     if not (eps > 0 and np.isfinite(eps)):
-        raise ValueError(f"eps must be a finite number > 0, got eps={eps}.")
+        raise OptionError("eps", f"eps must be a finite number > 0, got eps={eps}.")
     return float(eps)
 
 
 def check_fraction(name: str, value: float) -> float:
-    """``value`` as a ``float`` in [0, 1), else a ``ValueError`` naming it."""
+    """``value`` as a ``float`` in [0, 1), else an :class:`OptionError` naming it."""
     if not 0.0 <= value < 1.0:  # also refuses NaN
-        raise ValueError(f"{name} must be in [0, 1), got {name}={value}.")
+        raise OptionError(name, f"{name} must be in [0, 1), got {name}={value}.")
     return float(value)
 
 
 def check_sweep_fraction(value: float) -> float:
-    """``value`` as a ``float`` in (0, 1], else a ``ValueError`` that repeats it."""
+    """``value`` as a ``float`` in (0, 1], else an :class:`OptionError` that repeats it."""
     if isinstance(value, bool) or not isinstance(value, Real) or not 0.0 < value <= 1.0:  # NaN too
-        raise ValueError(
+        raise OptionError(
+            "sweep_fraction",
             f"sweep_fraction must be a number in (0, 1], got sweep_fraction={value!r}: 1 sweeps "
-            "every item, 0.1 a tenth of each fragment."
+            "every item, 0.1 a tenth of each fragment.",
         )
     return float(value)
 

@@ -449,7 +449,7 @@ def _validate_components(replay: DictConfig) -> None:
             elif hasattr(target, "check_options"):
                 target.check_options(**arguments)
         except (TypeError, ValueError) as err:
-            raise ValueError(f"{_source(node, path, str(err))}: {err}") from None
+            raise ValueError(f"{_source(node, path, err)}: {err}") from None
     read = {field for name in REPLAY_COMPONENTS for field in _shared_fields(replay[name]).values()}
     for field_name, check in SHARED_FIELD_CHECKS.items():
         if field_name not in read:
@@ -475,12 +475,12 @@ def _shared_fields(node: DictConfig) -> dict[str, str]:
     }
 
 
-def _source(node: DictConfig, path: str, message: str) -> str:
+def _source(node: DictConfig, path: str, err: Exception) -> str:
     """Where the value a component refused comes from: the shared field (``replay.alpha``) when
-    the node takes the argument the message names first (``alpha must be ...``) as
-    ``${..alpha}``, else the node (``replay.sampler``)."""
-    argument = message.split(" ", 1)[0]
-    shared = _shared_fields(node).get(argument)
+    the refused argument (:attr:`~torchrl_impper.replay.checks.OptionError.option`) is one the
+    node takes as ``${..alpha}``, else the node (``replay.sampler``)."""
+    argument = getattr(err, "option", None)
+    shared = _shared_fields(node).get(argument) if isinstance(argument, str) else None
     return f"replay.{shared} ({path}'s {argument})" if shared else path
 
 
