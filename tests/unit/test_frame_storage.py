@@ -278,7 +278,7 @@ def test_out_of_order_writes_and_item_assignment_are_refused(breakout):
         storage.set(torch.arange(5, 25), batch)
     with pytest.raises(NotImplementedError, match="round-robin order only"):
         storage[torch.arange(20)] = batch
-    with pytest.raises(ValueError, match=r"num_envs=0 must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"num_envs must be an integer >= 1, got num_envs=0"):
         FrameStorage(64, num_envs=0)
     assert len(storage) == 0
 

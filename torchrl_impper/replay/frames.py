@@ -60,6 +60,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from torchrl.data import LazyTensorStorage
 
+from torchrl_impper.replay.checks import check_positive_int
 from torchrl_impper.replay.state_file import load_state
 
 STACK_DIM = -3  # CatFrames(dim=-3): stacks are [N * c, H, W]
@@ -150,8 +151,7 @@ class FrameStorage(LazyTensorStorage):
             ("num_envs", num_envs),
             ("n_steps", n_steps),
         ):
-            if isinstance(value, bool) or int(value) != value or value < 1:
-                raise ValueError(f"FrameStorage: {name}={value!r} must be an integer >= 1")
+            check_positive_int(name, value)
         if not scale > 0:
             raise ValueError(f"FrameStorage: scale={scale!r} must be > 0 (255 for image frames)")
         horizon = int(n_steps) + int(frames_per_stack) - 1  # H: the furthest reference, in steps
