@@ -20,7 +20,7 @@ from torchrl.checkpoint import Checkpoint, CheckpointRotation
 from tests.integration.helpers import MEASURED, cli, compose_config, scalars
 from tests.integration.test_run_folder import STOP_AT
 from torchrl_impper._torchrl_compat import multistep_frames, sum_tree
-from torchrl_impper.trainers import run as run_module
+from torchrl_impper.trainers import progress as progress_module
 from torchrl_impper.trainers.checksums import write_checksums
 from torchrl_impper.trainers.run import Run
 
@@ -365,7 +365,7 @@ def test_a_compiled_run_resumes_exactly(tmp_path, monkeypatch, tree, step):
     with Imp-PER's tensor tree drawn and written inside the step (replay.tree=auto, issue #45) and
     with TorchRL's C++ trees outside it."""
     straight, interrupted = tmp_path / "straight", tmp_path / "interrupted"
-    monkeypatch.setattr(run_module, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
+    monkeypatch.setattr(progress_module, "ESTIMATE_AFTER", (10, 30.0))  # an estimate within this short run
     options = ("compile.compile=true", f"replay.tree={tree}")
     train_in_process(straight, *options)
     train_in_process(interrupted, *options, stop_at=400)

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import signal
-import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -32,7 +31,6 @@ from pathlib import Path
 from typing import Any, cast
 
 import torch
-import tqdm
 from torchrl import timeit
 from torchrl.checkpoint import Checkpoint, GlobalRNGState
 from torchrl.envs import ExplorationType, set_exploration_type
@@ -47,6 +45,7 @@ from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpo
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
 from torchrl_impper.trainers.learner import Learner
 from torchrl_impper.trainers.parts import Parts
+from torchrl_impper.trainers.progress import Progress, budget_line
 from torchrl_impper.trainers.resume import (
     RUN_LOG,
     finished_message,
@@ -56,7 +55,6 @@ from torchrl_impper.trainers.resume import (
 )
 
 # raised while training
-ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
 
 
 def report(run_dir: Path, message: str) -> None:
@@ -65,14 +63,6 @@ def report(run_dir: Path, message: str) -> None:
     print(labelled(message), flush=True)
     with (Path(run_dir) / RUN_LOG).open("a") as log:
         log.write(message + "\n")
-
-
-def duration(seconds: float) -> str:
-    """``42 s``, ``6.5 min``, ``3.2 h``, ``1.4 days``."""
-    for unit, size in (("days", 86_400), ("h", 3_600), ("min", 60)):
-        if seconds >= 2 * size:
-            return f"{seconds / size:.1f} {unit}"
-    return f"{seconds:.0f} s"
 
 
 class TrainingError(RuntimeError):
@@ -170,13 +160,9 @@ class Run:
         self.on_log: list[Callable[[Run, dict[str, float]], None]] = []
         self.on_eval: list[Callable[[Run, float], None]] = []
         self.on_stop: list[Callable[[Run, dict[str, Any]], None]] = []
-        # the cadence (start_cadence sets them): the next frame of each, the train-time clock, the
-        # estimate's starting point (steps, frames, clock, compile seconds) and the compile said
+        # the cadence (start_cadence sets them): the next frame of each, and the train-time clock
         self._next: dict[str, float] = {}
         self._clock = time.perf_counter()
-        self._rate_from: tuple[int, int, float, float] | None = None
-        self._estimated = False
-        self._compile_said = 0.0
 
     def _use(self, parts: Parts) -> None:
         """Runs ``parts`` from now on, with fresh counters and a checkpoint over both."""
@@ -343,18 +329,16 @@ class Run:
         """The loop of :meth:`train` over the collector's batches, after what a stop left undone
         (:meth:`_held_work`); returns :meth:`_result`."""
         cfg = self.cfg
-        self.say(self._budget())
-        bar = tqdm.tqdm(
-            total=cfg.collector.total_frames,
-            initial=self.counters.frames,
-            disable=not cfg.progress,
-            desc=labelled("").strip() or None,  # a sweep job's [job N]
-            unit="frames",
-            dynamic_ncols=True,
-            mininterval=1.0 if sys.stderr.isatty() else 60.0,  # a redirected stderr: a line a minute
+        self.say(budget_line(cfg, self.counters.frames))
+        progress = Progress(
+            cfg.collector.total_frames,
+            self.counters.frames,
+            self.cadence.updates_per_batch,
+            self.update.compile_clock,
+            self.say,
+            enabled=cfg.progress,
         )
         self.start_cadence()
-        shown = None
         try:
             ending, evaluated_at = self._held_work()
             if ending is not None:
@@ -366,18 +350,16 @@ class Run:
             for data in batches:
                 timeit.mark_end("collect")
                 logs = self.iteration(data)
-                self._report_compile()
                 if "eval/return" in logs:
                     evaluated_at = self.counters.frames
-                self._estimate()
-                shown = self._show(bar, shown)
+                progress.after_batch(self.counters.updates, self.counters.frames, self._returns())
                 ending = self._ending(logs)
                 if ending is not None:
                     return ending
                 timeit.mark_start("collect")
             if evaluated_at != self.counters.frames:  # the budget is spent: its end is evaluated
                 self._log(self._evaluation())
-                self._show(bar, shown)  # the bar's last line shows the return the end line gives
+                progress.show(self.counters.frames, self._returns())  # the bar's last: the end line's return
             return self._budget_end()
         except CollectorWorkerError as err:  # the learner's state is intact: save it
             self._failure(err)
@@ -388,17 +370,12 @@ class Run:
         except Exception as err:
             raise TrainingError(f"training failed {self._failure(err)}") from err
         finally:
-            bar.close()
+            progress.close()
             self.collector.shutdown()
 
-    def _show(self, bar: tqdm.tqdm, shown: tuple[float, float] | None) -> tuple[float, float]:
-        """Moves the bar to the frame count and, when they changed (formatting costs), shows the
-        last training and greedy returns; returns what it shows."""
-        bar.update(self.counters.frames - bar.n)
-        returns = (self.last_train_return, self.last_eval_return)
-        if returns != shown:
-            bar.set_postfix(train_return=returns[0], eval_return=returns[1], refresh=False)
-        return returns
+    def _returns(self) -> tuple[float, float]:
+        """The last training and greedy returns, as the progress bar shows them."""
+        return self.last_train_return, self.last_eval_return
 
     def _held_work(self) -> tuple[dict[str, Any] | None, int | None]:
         """What a stop left undone at the checkpoint's frame, run first on resume as the run would
@@ -475,9 +452,6 @@ class Run:
         frame before it."""
         c = self.cadence
         since = self.counters.frames - (c.frames_per_batch if self.counters.pending_updates else 0)
-        self._rate_from = None
-        self._estimated = False
-        self._compile_said = self.update.compile_clock.seconds
         self._next = {
             name: _next_multiple(since, every)
             for name, every in (
@@ -547,49 +521,6 @@ class Run:
             f"sweep at gradient step {self.counters.updates + 1} given up by signal {self._stop_signal} "
             f"({stop}); the resumed run sweeps again and finishes the batch"
         )
-
-    def _budget(self) -> str:
-        """The frame budget and where the run may stop early, said as the loop starts."""
-        cfg, frames = self.cfg, self.counters.frames
-        start = f", from {frames:,} (resumed)" if frames else ""
-        threshold, stop = cfg.eval.stop_return, ""
-        if threshold is not None:
-            stop = f"; stops early at a greedy return >= {threshold} (eval.stop_return)"
-        return f"budget: {cfg.collector.total_frames:,} frames (collector.total_frames){start}{stop}"
-
-    def _estimate(self) -> None:
-        """Once, after :data:`ESTIMATE_AFTER` learning batches or seconds: the wall time the rest
-        of the budget takes at the rate measured since learning began."""
-        counters = self.counters
-        if self._estimated or counters.updates == 0:
-            return
-        now, compiling = time.perf_counter(), self.update.compile_clock.seconds
-        if self._rate_from is None:
-            self._rate_from = (counters.updates, counters.frames, now, compiling)
-            return
-        updates, frames, since, compiled = self._rate_from
-        batches = (counters.updates - updates) // self.cadence.updates_per_batch
-        if batches < ESTIMATE_AFTER[0] and now - since < ESTIMATE_AFTER[1]:
-            return
-        rate = (counters.frames - frames) / max(now - since - (compiling - compiled), 1e-9)
-        left = self.cadence.total_frames - counters.frames
-        self.say(
-            f"estimate: {rate:,.0f} frames/s over {batches} learning batches, so about "
-            f"{duration(left / rate)} for the remaining {left:,} frames (a rough estimate: evaluations "
-            "ahead and a changing machine load are not in it, and the seconds spent compiling are "
-            "left out of the rate)"
-        )
-        self._estimated = True
-
-    def _report_compile(self) -> None:
-        """Says how long the learner's step took to trace and compile, once per compile."""
-        seconds = self.update.compile_clock.seconds
-        if seconds > self._compile_said:
-            self.say(
-                f"compiled the learner's step in {seconds - self._compile_said:.1f} s (torch.compile: "
-                "once per graph; compile.compile=false runs eager)"
-            )
-            self._compile_said = seconds
 
     def _due(self, name: str, every: int) -> bool:
         if self.counters.frames < self._next[name]:
