@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import pytest
 import torch
 from hydra.utils import get_object
@@ -117,6 +119,15 @@ def test_the_field_is_the_refused_options_not_a_word_of_the_message():
     assert named == "replay.alpha (replay.sampler's alpha)"
     assert config._source(node, "replay.sampler", ValueError("alpha must be >= 0")) == "replay.sampler"
     assert config._source(node, "replay.sampler", OptionError("resort_after", "...")) == "replay.sampler"
+
+
+def test_an_option_error_survives_pickling():
+    """A check that refuses inside a Ray replay actor reaches the driver pickled."""
+    back = pickle.loads(pickle.dumps(OptionError("alpha", "alpha must be a finite number >= 0")))
+    assert isinstance(back, ValueError) and (back.option, str(back)) == (
+        "alpha",
+        "alpha must be a finite number >= 0",
+    )
 
 
 def test_one_eps_reaches_every_sampler_that_takes_one():

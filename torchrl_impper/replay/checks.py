@@ -19,6 +19,9 @@ class OptionError(ValueError):
         super().__init__(message)
         self.option = option
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # pickled whole (a Ray actor's error)
+        return type(self), (self.option, str(self))
+
 
 def bind_options(target: type, options: dict[str, Any]) -> dict[str, Any]:
     """``options`` as ``target``'s constructor binds its keyword-only parameters, with the
