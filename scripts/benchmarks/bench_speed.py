@@ -336,12 +336,11 @@ class ProjectRunner:
         """``advance(steps)``, its last batch a logged one: dynamo keeps one graph per value of
         ``loss.report_diagnostics`` (trainers/update.py), so both compile here, not in a round.
         The log cadence then goes on at multiples of ``logger.every_frames``, as in ``train()``."""
-        trainer, every = self.trainer, self.trainer.cfg.logger.every_frames
-        fpb = self.trainer.cfg.collector.frames_per_batch
+        trainer, fpb = self.trainer, self.trainer.cfg.collector.frames_per_batch
         self.advance(steps - fpb)
         trainer.log_at(trainer.counters.frames + fpb)
         self.advance(fpb)
-        trainer.log_at((trainer.counters.frames // every + 1) * every)  # the next multiple, as train() has it
+        trainer.log_at()  # back on the cadence, as train() has it
 
     def close(self) -> None:
         self.trainer.close()

@@ -54,8 +54,6 @@ from torchrl_impper.trainers.resume import (
     write_finished,
 )
 
-# raised while training
-
 
 def report(run_dir: Path, message: str) -> None:
     """Prints ``message`` (after a sweep job's ``[job N]`` label) and appends it to
@@ -576,10 +574,13 @@ class Run:
         evaluation steps or sweep batches, with a checkpoint (:meth:`train`)."""
         self._stop_signal = signum
 
-    def log_at(self, frame: int) -> None:
+    def log_at(self, frame: int | None = None) -> None:
         """Makes the next log due at ``frame`` (the batch that reaches it logs, and computes the
-        loss's diagnostics at its last step); the cadence goes on from there."""
-        self._next["log"] = frame
+        loss's diagnostics at its last step); the cadence goes on from there. ``None``: back on
+        the cadence, at the next multiple of ``logger.every_frames`` after the frame count."""
+        self._next["log"] = (
+            _next_multiple(self.counters.frames, self.cadence.log_every) if frame is None else frame
+        )
 
     @property
     def last_output(self) -> Any:
