@@ -20,6 +20,8 @@ compile:                   # TorchRL's sota-implementations keys and default (tr
                            # first steps compile, and the run says how long in one line (docs/training.md).
                            # false: eager (debugging; the presets of short runs)
   compile_mode: null       # torch.compile's mode (null: its default)
+  guards: all              # all: dynamo's guards; tensors: its tensor guards and the step's own check of
+                           # what it read from Python (faster calls; trainers/traced_values.py)
 
 collector:
   total_frames: 60_000     # env steps

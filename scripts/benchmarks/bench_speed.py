@@ -5,11 +5,12 @@ A benchmark, not a test: nothing here gates CI. Everything runs in one process w
 state. For each task (``--cases``) it builds, side by side:
 
 * ``project_<scheme>`` for each ``--schemes`` value: this project's trainer through the code path
-  ``impper-train`` runs. The Hydra config is composed from ``torchrl_impper.train.CONFIG_DIR`` with
-  the task's overrides, ``replay=<scheme>`` and the benchmark's own (no progress bar, no
-  evaluation, no checkpoints; the preset's ``logger.every_frames``), plus
-  ``--project-overrides``; ``Run(cfg, run_dir)`` is built from it and advanced batch
-  by batch as ``Run.train()`` does: ``trainer.parts.collection.batches()`` (one
+  ``impper-train`` runs (and ``project_<scheme>_guards_tensors`` beside it with ``--guards all
+  tensors``: the same run at ``compile.guards=tensors``). The Hydra config is composed from
+  ``torchrl_impper.train.CONFIG_DIR`` with the task's overrides, ``replay=<scheme>`` and the
+  benchmark's own (no progress bar, no evaluation, no checkpoints; the preset's
+  ``logger.every_frames``), plus ``--project-overrides``; ``Run(cfg, run_dir)`` is built from it
+  and advanced batch by batch as ``Run.train()`` does: ``trainer.parts.collection.batches()`` (one
   iterator per trainer, kept across rounds) and ``trainer.iteration(data)`` per batch, inside
   TorchRL's ``timeit`` "collect" marks, minus the progress bar and the one-off wall-time estimate;
 * ``sb3``: Stable-Baselines3's DDPG or DQN at the settings of the task's preset (the project's
@@ -85,6 +86,7 @@ from __future__ import annotations
 import argparse
 import copy
 import inspect
+import itertools
 import json
 import math
 import os
@@ -118,6 +120,7 @@ from torchrl_impper.replay import tensor_sampler
 from torchrl_impper.replay.sum_tree import compiled
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.run import Run
+from torchrl_impper.trainers.traced_values import GUARD_CHOICES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sampler import buffer_step, interleave  # noqa: E402  (the replay timing)
@@ -617,10 +620,11 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
     overrides = [*benchmark_overrides(args, total), *args.project_overrides]
     runners: dict[str, Runner] = {}
     built = {}
-    for scheme in args.schemes:
-        cfg = compose_config(task, [f"replay={scheme}", *overrides])
-        runners[f"project_{scheme}"] = ProjectRunner(cfg, run_root / f"{name}_{scheme}")
-        built[f"project_{scheme}"] = [*task.overrides, f"replay={scheme}", *overrides]
+    for scheme, guards in itertools.product(args.schemes, args.guards):
+        label = f"project_{scheme}" + ("" if guards == "all" else f"_guards_{guards}")
+        chosen = [f"replay={scheme}", *overrides, *([] if guards == "all" else [f"compile.guards={guards}"])]
+        runners[label] = ProjectRunner(compose_config(task, chosen), run_root / f"{name}_{label}")
+        built[label] = [*task.overrides, *chosen]
     runners["sb3"] = sb3 = SB3Runner(s, args.seed)
     runners["plain"] = PLAIN[s.algo](s, args.seed)
     if torch.get_num_threads() != 1:
@@ -988,6 +992,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--schemes", nargs="+", default=list(SCHEMES), choices=list(SCHEMES))
+    parser.add_argument(
+        "--guards",
+        nargs="+",
+        default=["all"],
+        choices=GUARD_CHOICES,
+        help="compile.guards of the project's runners: one runner per scheme and value "
+        "(project_<scheme> for all, project_<scheme>_guards_<value> otherwise)",
+    )
     parser.add_argument("--rounds", type=int, default=None, help="rounds (default 5; --replay: 21)")
     parser.add_argument(
         "--steps", type=int, default=None, help="env steps per runner per round (walker 1000, cartpole 2000)"
@@ -1026,7 +1038,8 @@ def main() -> None:
     torch.set_num_threads(1)
     # The project's trainers share GradientStep's code object, so dynamo keeps every trainer's graphs
     # (about 3 each) under one recompile limit (8): raised so that each compiles as it would alone.
-    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 8 * len(args.schemes))
+    runners = len(args.schemes) * len(args.guards)
+    torch._dynamo.config.recompile_limit = max(torch._dynamo.config.recompile_limit, 8 * runners)
     warnings.filterwarnings("ignore", message="Got conflicting batch_sizes")  # rb.sample(B) is intended
     results: dict[str, Any] = {
         "command": shlex.join(["python", *sys.argv]),

@@ -10,7 +10,10 @@ interleaved rounds (medians of ``--calls`` calls each):
   Inductor's wrappers, the kernels);
 * ``graph_unguarded``: the same graph compiled with every guard dropped
   (``guard_filter_fn`` returning ``False`` for each): unsafe, a measurement of what the guards
-  cost only; nothing in the package runs it.
+  cost only; nothing in the package runs it;
+* ``whole_tensor_guards``: ``step()`` of the same run built at ``compile.guards=tensors`` (dynamo's
+  tensor and global-state guards, and the step's own check of what it read from Python);
+* ``traced_check``: that check alone (``check_traced``, :mod:`torchrl_impper.trainers.traced_values`).
 
 The differences are the Python around the graph (``whole - graph``) and the guards
 (``graph - graph_unguarded``). Writes ``--out`` (JSON) with the machine and versions.
@@ -35,6 +38,7 @@ from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.fused_replay import FusedReplayStep
 from torchrl_impper.trainers.fused_step import own_code
+from torchrl_impper.trainers.traced_values import keep_tensor_and_state_guards
 
 
 def per_call_us(fn, calls: int) -> float:
@@ -44,6 +48,21 @@ def per_call_us(fn, calls: int) -> float:
     return (time.perf_counter() - start) / calls * 1e6
 
 
+def warm_step(overrides: list[str]) -> FusedReplayStep:
+    """The run's step, its memory filled with the run's own warm-up frames, after 50 calls."""
+    parts = build(compose_job(overrides))
+    step = parts.update
+    if not isinstance(step, FusedReplayStep):
+        sys.exit(f"the default run's step is {type(step).__name__}, not FusedReplayStep")
+    for data in parts.collection.batches():
+        parts.replay.extend(data)
+        if len(parts.replay) >= 3000:
+            break
+    for _ in range(50):
+        step()
+    return step
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=7)
@@ -51,22 +70,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    parts = build(compose_job(["replay=impper"]))
-    step = parts.update
-    if not isinstance(step, FusedReplayStep):
-        sys.exit(f"the default run's step is {type(step).__name__}, not FusedReplayStep")
-    for data in parts.collection.batches():  # the run's warm-up frames
-        parts.replay.extend(data)
-        if len(parts.replay) >= 3000:
-            break
-    for _ in range(50):
-        step()
+    step, filtered = (warm_step(["replay=impper", f"compile.guards={g}"]) for g in ("all", "tensors"))
     arguments = step.graph_arguments(step.sampler.uniforms(step.batch_size))
-    unguarded_fn = torch.compile(
-        types.MethodType(own_code(FusedReplayStep.graph), step),
-        fullgraph=True,
-        options={"guard_filter_fn": lambda entries: [False] * len(entries)},
-    )
+    counted: dict[str, int] = {}
+
+    def drop_all(entries):  # and count them: every guard dynamo made, and how many tensors keeps
+        counted.update(made=len(entries), kept_by_tensors=sum(keep_tensor_and_state_guards(entries)))
+        return [False] * len(entries)
+
+    graph_fn = types.MethodType(own_code(FusedReplayStep.graph), step)
+    unguarded_fn = torch.compile(graph_fn, fullgraph=True, options={"guard_filter_fn": drop_all})
 
     def graph(fn=step.compiled_graph):
         with step.step.tracing():
@@ -75,7 +88,13 @@ def main() -> None:
     def graph_unguarded():
         graph(unguarded_fn)
 
-    timed = {"whole": step, "graph": graph, "graph_unguarded": graph_unguarded}
+    timed = {
+        "whole": step,
+        "graph": graph,
+        "graph_unguarded": graph_unguarded,
+        "whole_tensor_guards": filtered,
+        "traced_check": filtered.check_traced,
+    }
     for fn in timed.values():  # the unguarded graph compiles here
         fn()
     rounds: dict[str, list[float]] = {name: [] for name in timed}
@@ -91,6 +110,8 @@ def main() -> None:
         "median_us": medians,
         "python_around_the_graph_us": medians["whole"] - medians["graph"],
         "guards_us": medians["graph"] - medians["graph_unguarded"],
+        "tensor_guards_saved_us": medians["whole"] - medians["whole_tensor_guards"],
+        "guards": counted,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
@@ -98,6 +119,7 @@ def main() -> None:
         print(f"{name}: {value:.0f} us")
     around, guards = result["python_around_the_graph_us"], result["guards_us"]
     print(f"python around the graph {around:.0f} us, guards {guards:.0f} us")
+    print(f"compile.guards=tensors saves {result['tensor_guards_saved_us']:.0f} us a call; guards {counted}")
 
 
 if __name__ == "__main__":

@@ -171,6 +171,15 @@ def test_replay_base_is_not_a_scheme():
             "compile.compile=false compile.compile_mode=max-autotune",
             r"compile_mode=max-autotune is read only when compiling",
         ),
+        ("compile.guards=none", r"compile.guards='none' is not one of"),
+        (
+            "compile.compile=false compile.guards=tensors",
+            r"compile.guards=tensors .* add compile.compile=true",
+        ),
+        (
+            "experiment=mujoco_td3 compile.guards=tensors",
+            r"compile.guards=tensors is for the fused step .* algo=td3",
+        ),
     ],
 )
 def test_bad_values_fail_validation(override, match):

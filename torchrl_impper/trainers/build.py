@@ -88,7 +88,9 @@ def build(cfg: DictConfig) -> Parts:
             num_steps=learning_batches * col.updates_per_batch,
         )
     collection = COLLECTOR_BUILDERS[cfg.collector.backend](cfg, env, agent, replay, device)
-    update: Any = learner_step(agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode)
+    update: Any = learner_step(
+        agent, compile=cfg.compile.compile, mode=cfg.compile.compile_mode, guards=cfg.compile.guards
+    )
     if on_tensor_tree:  # the draw and the priority write inside the step's graph
         update = FusedReplayStep(replay, update)
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)

@@ -42,6 +42,7 @@ from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler, RealPrioritySchedule
 from torchrl_impper.replay.checks import check_alpha, check_beta, check_eps
 from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
+from torchrl_impper.trainers.traced_values import GUARD_CHOICES
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
@@ -200,6 +201,7 @@ class CompileConfig:
 
     compile: bool = MISSING
     compile_mode: str | None = MISSING  # torch.compile's mode: null (its default), max-autotune, ...
+    guards: str = MISSING  # all: dynamo's guards; tensors: tensor guards + the step's check (traced_values)
 
 
 @dataclass
@@ -308,6 +310,18 @@ def validate(cfg: Any) -> None:
         f"compile.compile_mode={cfg.compile.compile_mode} is read only when compiling: add "
         "compile.compile=true, or drop compile.compile_mode",
     )
+    _choice("compile.guards", cfg.compile.guards, GUARD_CHOICES)
+    if cfg.compile.guards != "all":
+        _check(
+            cfg.compile.compile,
+            f"compile.guards={cfg.compile.guards} filters the compiled step's guards: add "
+            "compile.compile=true, or drop compile.guards",
+        )
+        _check(
+            algo.name != "td3",
+            f"compile.guards={cfg.compile.guards} is for the fused step (one Adam: DQN, DDPG, SAC); algo=td3 "
+            "steps its optimisers eagerly beside a compiled loss: drop compile.guards",
+        )
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     if "target_tau" in algo:
         _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")

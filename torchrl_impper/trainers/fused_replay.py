@@ -53,6 +53,7 @@ from torchrl_impper.replay.sum_tree import write_leaves
 from torchrl_impper.replay.tensor_impper import TensorImpPERSampler
 from torchrl_impper.replay.tensor_sampler import TensorPrioritizedSampler
 from torchrl_impper.trainers.fused_step import FusedStep, own_code
+from torchrl_impper.trainers.traced_values import TracedValues, compile_graph
 
 # the samplers whose draw is tensor code on a tensor tree (graph_inputs, graph_draw, record_write)
 TREE_SAMPLERS = (TensorPrioritizedSampler, TensorImpPERSampler)
@@ -80,8 +81,8 @@ class FusedReplayStep:
     Args:
         replay: the buffer (its sampler one of :data:`TREE_SAMPLERS`, its storage 1-D tensors,
             no transform).
-        step: the learner's step; it compiles this graph as it compiles its own (its ``compiled``
-            and ``mode``), and its ``compile_clock`` counts this graph's compiles.
+        step: the learner's step; it compiles this graph as it compiles its own (its ``compiled``,
+            ``mode`` and ``guards``), and its ``compile_clock`` counts this graph's compiles.
         batch_size: items per draw (default: the buffer's ``batch_size``).
 
     Calling it draws, learns and writes, and returns the loss's output TensorDict (detached);
@@ -129,8 +130,25 @@ class FusedReplayStep:
         self._stored: tuple[Any, ...] | None = None  # the storage keys the loss reads, in the step's order
         self._columns: tuple[Any, tuple[torch.Tensor, ...]] | None = None  # (storage TensorDict, its tensors)
         graph = types.MethodType(own_code(FusedReplayStep.graph), self)
-        compiled = torch.compile(graph, fullgraph=True, mode=step.mode) if step.compiled else graph
+        compiled = compile_graph(graph, mode=step.mode, guards=step.guards) if step.compiled else graph
         self._fn: Callable[..., Any] = compiled
+        self.traced = TracedValues(self.traced_roots, skip=("report_diagnostics",))  # as FusedStep's
+
+    def traced_roots(self) -> list[tuple[Any, ...]]:
+        """What :meth:`graph` reads from Python besides the step's (:meth:`FusedStep.traced_roots`):
+        the batch size, the sampler's ``alpha`` and ``eps`` and the tree's depth."""
+        sampler = self.sampler
+        return [
+            *self.step.traced_roots(),
+            ("FusedReplayStep", vars(self), ("batch_size", "sampler", "step")),
+            ("sampler", vars(sampler), ("_alpha", "_eps", "tree")),
+            ("sampler.tree", vars(sampler.tree), ("depth",)),
+        ]
+
+    def check_traced(self) -> None:
+        """:meth:`FusedStep.check_traced` for this graph."""
+        if self.step.guards == "tensors" and self.traced.fixed:
+            self.traced.check()
 
     @property
     def compiled(self) -> bool:
@@ -197,6 +215,9 @@ class FusedReplayStep:
 
     def __call__(self) -> TensorDictBase:
         checks.sampleable_size(self.replay.storage, type(self).__name__)
+        tensors = self.step.guards == "tensors"
+        if tensors and self.traced.fixed:
+            self.traced.verify()  # before the uniforms: a refusal leaves the RNG as it was
         uniform = self.sampler.uniforms(self.batch_size)
         first = self._stored is None
         fixed = first and self._fix_entry(uniform, self.sampler.graph_inputs())
@@ -209,6 +230,8 @@ class FusedReplayStep:
                 if fixed:
                     self.step.reset_entry()
             raise
+        if tensors and not self.traced.fixed:
+            self.traced.fix()  # after the first call, as FusedStep's
         raw = abs_td.detach().reshape(-1)
         if not bool(valid):
             checks.check_priority(raw.cpu(), slot.numel())  # raises, naming the value

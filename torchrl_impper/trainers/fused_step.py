@@ -51,6 +51,7 @@ from tensordict.utils import NestedKey
 
 from torchrl_impper._torchrl_compat import compiled_graph_count, set_trace_autograd_ops
 from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.trainers.traced_values import TracedValues, compile_graph
 
 CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_'s offset of the total norm
 
@@ -183,6 +184,9 @@ class FusedStep:
             function eagerly (for debugging: same arithmetic, no fusion).
         mode: ``torch.compile``'s ``mode`` (``None``: its default; ``"reduce-overhead"``: CUDA
             graphs on a GPU).
+        guards: ``"all"``, dynamo's guards; ``"tensors"``, its tensor and global-state guards
+            only, with the step checking before each call that what it read from Python when
+            traced is unchanged (:mod:`~.traced_values`; a change is refused, naming it).
 
     Calling it with a sampled batch (a TensorDict with the keys the loss reads) runs the step,
     writes the fresh :math:`|\\tilde\\delta|` into the batch under the loss's priority key (for
@@ -222,20 +226,37 @@ class FusedStep:
         *,
         compile: bool = True,
         mode: str | None = None,
+        guards: str = "all",
     ) -> None:
         if not grad_clip > 0:
             raise ValueError(f"grad_clip must be > 0, got grad_clip={grad_clip}.")
+        if guards != "all" and not compile:
+            raise ValueError(f"guards={guards!r} filters the compiled graph's guards: pass compile=True.")
         self.loss = loss
         self.optimizer = optimizer
         self.groups = _adam_groups(optimizer)
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
-        self.compiled, self.mode = compile, mode
+        self.compiled, self.mode, self.guards = compile, mode, guards
         self.params: list[torch.Tensor] = []  # what Adam steps, read at the first call (lazy modules)
         self.entry_keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
         step = types.MethodType(own_code(FusedStep.learn), self)
-        self._fn: Callable[..., Any] = torch.compile(step, fullgraph=True, mode=mode) if compile else step
+        self._fn: Callable[..., Any] = compile_graph(step, mode=mode, guards=guards) if compile else step
         self.compile_clock = CompileClock()
+        # what the graph read from Python; report_diagnostics is set by tracing() for every call
+        self.traced = TracedValues(self.traced_roots, skip=("report_diagnostics",))
+
+    def traced_roots(self) -> list[tuple[Any, ...]]:
+        """What :meth:`learn` reads from Python (:class:`~.traced_values.TracedValues`): the
+        step's settings, its loss's modules, the optimiser's parameter groups and what it steps."""
+        return [("FusedStep", vars(self))]
+
+    def check_traced(self) -> None:
+        """Under ``guards="tensors"``, after the first call: refuses a change to what the graph
+        read from Python when traced (:class:`~.traced_values.TracedValueChanged`), so that a
+        caller can check before it changes anything; the call that follows does not check again."""
+        if self.guards == "tensors" and self.traced.fixed:
+            self.traced.check()
 
     def learn(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """The step on the entry's leaves (one per :attr:`entry_keys`), as the graph traces it:
@@ -307,6 +328,9 @@ class FusedStep:
         if first:
             self.fix_entry(batch)
         leaves = [batch.get(key) for key in cast(tuple, self.entry_keys)]
+        tensors = self.guards == "tensors"
+        if tensors and self.traced.fixed:
+            self.traced.verify()
         try:
             with self.tracing():
                 out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
@@ -314,5 +338,7 @@ class FusedStep:
             if first:
                 self.reset_entry()
             raise
+        if tensors and not self.traced.fixed:
+            self.traced.fix()  # after the first call (TracedValues: a lazy cache it filled is kept)
         batch.set(self.loss.priority_key, abs_td)
         return TensorDict(out, batch_size=[])

@@ -37,6 +37,8 @@ class Learner:
         """One gradient step; returns the sweep's diagnostics (``sweep/<key>``) on a step that
         sweeps, else nothing."""
         logs: dict[str, float] = {}
+        if isinstance(self.update, FusedReplayStep | FusedStep):
+            self.update.check_traced()  # compile.guards=tensors: a refusal before anything changes
         with timeit("sum_model"):
             sweep = self.schedule.step()
         if isinstance(self.update, FusedReplayStep):

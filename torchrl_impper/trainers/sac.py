@@ -46,6 +46,9 @@ def make_sac_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         delay_qvalue=True,
     )
     inner.make_value_estimator(gamma=algo.gamma)
+    # TorchRL registers the target-entropy buffer at the property's first read: read it now, so
+    # that the compiled step is traced with it (else the first read outside it re-traces the step)
+    inner.target_entropy  # noqa: B018
     loss = wrap_loss(inner, weight_actor=algo.weight_actor)
     optimizer = group_optimizers(
         adam(inner.actor_network_params.values(True, True), algo, lr=algo.actor_lr),

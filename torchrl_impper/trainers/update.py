@@ -73,11 +73,20 @@ class GradientStep:
         return out
 
 
-def learner_step(agent: Agent, *, compile: bool, mode: str | None = None) -> GradientStep | FusedStep:
+def learner_step(
+    agent: Agent, *, compile: bool, mode: str | None = None, guards: str = "all"
+) -> GradientStep | FusedStep:
     """The trainers' step: compiled, the whole step as one graph (:class:`FusedStep`) where the
     agent's optimiser is one ``torch.optim.Adam`` (DQN, DDPG, SAC), else the compiled loss and
     backward with the optimiser eager (TD3's delayed actor updates); eager, :class:`GradientStep`
-    (PyTorch's fused Adam kernel, the arithmetic of the runs made before the fused step)."""
+    (PyTorch's fused Adam kernel, the arithmetic of the runs made before the fused step).
+    ``guards`` is :class:`FusedStep`'s; the other steps refuse any but ``"all"``."""
     if compile and type(agent.optimizer) is torch.optim.Adam:
-        return FusedStep(agent.loss, agent.optimizer, agent.loss_keys, agent.grad_clip, mode=mode)
+        loss, optimizer = agent.loss, agent.optimizer
+        return FusedStep(loss, optimizer, agent.loss_keys, agent.grad_clip, mode=mode, guards=guards)
+    if guards != "all":
+        raise ValueError(
+            f"guards={guards!r} filters the fused step's guards; this agent runs GradientStep (an optimiser "
+            f"other than one Adam, or compile={compile}): use guards='all'."
+        )
     return GradientStep(agent, compile=compile, mode=mode)
