@@ -59,9 +59,7 @@ def test_a_changed_learning_rate_is_refused_with_nothing_changed(runs) -> None:
     group = run.agent.optimizer.param_groups[0]
     lr, before, updates = group["lr"], _state(run), run.counters.updates
     group["lr"] = lr * 10
-    with pytest.raises(
-        TracedValueChanged, match=r"\['lr'\] was 0.001 at .* first call and is 0.01"
-    ):
+    with pytest.raises(TracedValueChanged, match=r"\['lr'\] was 0.001 at .* first call and is 0.01"):
         run.train_step()
     assert run.counters.updates == updates
     for a, b in zip(before, _state(run), strict=True):  # the schedule, the draw and Adam did not run

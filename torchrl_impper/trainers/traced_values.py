@@ -3,7 +3,7 @@ own guards on it are filtered out (``compile.guards=tensors``).
 
 Dynamo bakes every plain Python value its trace reads (Adam's ``lr``, the clip, PER's ``alpha``,
 a module's ``training`` flag) into the graph and guards the graph with a check per value and per
-object on the path to it (on the default run's step, GUARD_COUNT), most of them on the
+object on the path to it (on the default run's step, about two thousand), most of them on the
 structure of TorchRL's loss and of tensordict (types, ``hasattr``, identities, lengths). With
 ``compile.guards=all`` (the default) dynamo runs them all and re-traces when one fails. With
 ``compile.guards=tensors`` the graph keeps dynamo's guards on tensors (shape, dtype, device,
