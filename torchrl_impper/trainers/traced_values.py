@@ -98,10 +98,11 @@ class TracedValues:
     ``roots()`` gives ``(label, object)`` pairs, or ``(label, mapping, keys)`` for only those keys
     of a mapping (a sampler's ``__dict__`` holds values that change every step, like its annealed
     ``beta``, beside the ones a graph reads). A root is walked through: a module's ``__dict__``
-    (its settings, its ``_modules``, its ``_parameters`` and ``_buffers``, its hook dicts), a
-    dict's and a list's items; a module
-    reached again is not walked twice. A tensor is left to dynamo's tensor guards; any other
-    object is held by identity only.
+    (its settings, its ``_modules``, its ``_parameters`` and ``_buffers``, its hook dicts; not
+    the ``__dict__``'s own size, as modules cache lazily, nor a ``TensorDictParams``, whose leaves
+    are tensors), a dict's and a list's items; a module reached again is not walked twice. A
+    tensor's values are left to dynamo's tensor guards (a parameter is held by identity too); any
+    other object is held by identity only.
 
     >>> import torch
     >>> opt = torch.optim.Adam(torch.nn.Linear(2, 1).parameters(), lr=1e-3)
