@@ -13,7 +13,7 @@ interleaved rounds (medians of ``--calls`` calls each):
   cost only; nothing in the package runs it;
 * ``whole_tensor_guards``: ``step()`` of the same run built at ``compile.guards=tensors`` (dynamo's
   tensor and global-state guards, and the step's own check of what it read from Python);
-* ``traced_check``: that check alone (``check_traced``, :mod:`torchrl_impper.trainers.traced_values`).
+* ``traced_check``: that check alone (``traced.check``, :mod:`torchrl_impper.trainers.traced_values`).
 
 The differences are the Python around the graph (``whole - graph``) and the guards
 (``graph - graph_unguarded``). Writes ``--out`` (JSON) with the machine and versions.
@@ -93,7 +93,7 @@ def main() -> None:
         "graph": graph,
         "graph_unguarded": graph_unguarded,
         "whole_tensor_guards": filtered,
-        "traced_check": filtered.check_traced,
+        "traced_check": filtered.traced.check,
     }
     for fn in timed.values():  # the unguarded graph compiles here
         fn()

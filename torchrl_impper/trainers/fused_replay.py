@@ -132,7 +132,9 @@ class FusedReplayStep:
         graph = types.MethodType(own_code(FusedReplayStep.graph), self)
         compiled = compile_graph(graph, mode=step.mode, guards=step.guards) if step.compiled else graph
         self._fn: Callable[..., Any] = compiled
-        self.traced = TracedValues(self.traced_roots, skip=("report_diagnostics",))  # as FusedStep's
+        self.traced = TracedValues(  # as FusedStep's
+            self.traced_roots, skip=("report_diagnostics",), active=step.guards == "tensors"
+        )
 
     def traced_roots(self) -> list[tuple[Any, ...]]:
         """What :meth:`graph` reads from Python besides the step's (:meth:`FusedStep.traced_roots`):
@@ -144,11 +146,6 @@ class FusedReplayStep:
             ("sampler", vars(sampler), ("_alpha", "_eps", "tree")),
             ("sampler.tree", vars(sampler.tree), ("depth",)),
         ]
-
-    def check_traced(self) -> None:
-        """:meth:`FusedStep.check_traced` for this graph."""
-        if self.step.guards == "tensors" and self.traced.fixed:
-            self.traced.check()
 
     @property
     def compiled(self) -> bool:
@@ -215,9 +212,7 @@ class FusedReplayStep:
 
     def __call__(self) -> TensorDictBase:
         checks.sampleable_size(self.replay.storage, type(self).__name__)
-        tensors = self.step.guards == "tensors"
-        if tensors and self.traced.fixed:
-            self.traced.verify()  # before the uniforms: a refusal leaves the RNG as it was
+        self.traced.verify()  # before the uniforms: a refusal leaves the RNG as it was
         uniform = self.sampler.uniforms(self.batch_size)
         first = self._stored is None
         fixed = first and self._fix_entry(uniform, self.sampler.graph_inputs())
@@ -230,8 +225,7 @@ class FusedReplayStep:
                 if fixed:
                     self.step.reset_entry()
             raise
-        if tensors and not self.traced.fixed:
-            self.traced.fix()  # after the first call, as FusedStep's
+        self.traced.after_call()
         raw = abs_td.detach().reshape(-1)
         if not bool(valid):
             checks.check_priority(raw.cpu(), slot.numel())  # raises, naming the value

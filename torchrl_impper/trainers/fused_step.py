@@ -243,20 +243,16 @@ class FusedStep:
         step = types.MethodType(own_code(FusedStep.learn), self)
         self._fn: Callable[..., Any] = compile_graph(step, mode=mode, guards=guards) if compile else step
         self.compile_clock = CompileClock()
-        # what the graph read from Python; report_diagnostics is set by tracing() for every call
-        self.traced = TracedValues(self.traced_roots, skip=("report_diagnostics",))
+        # what the graph read from Python, checked under guards="tensors": traced.check() refuses a
+        # change (a caller checks before it changes anything); report_diagnostics is tracing()'s
+        self.traced = TracedValues(
+            self.traced_roots, skip=("report_diagnostics",), active=guards == "tensors"
+        )
 
     def traced_roots(self) -> list[tuple[Any, ...]]:
         """What :meth:`learn` reads from Python (:class:`~.traced_values.TracedValues`): the
         step's settings, its loss's modules, the optimiser's parameter groups and what it steps."""
         return [("FusedStep", vars(self))]
-
-    def check_traced(self) -> None:
-        """Under ``guards="tensors"``, after the first call: refuses a change to what the graph
-        read from Python when traced (:class:`~.traced_values.TracedValueChanged`), so that a
-        caller can check before it changes anything; the call that follows does not check again."""
-        if self.guards == "tensors" and self.traced.fixed:
-            self.traced.check()
 
     def learn(self, batch_size: int, *leaves: torch.Tensor) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
         """The step on the entry's leaves (one per :attr:`entry_keys`), as the graph traces it:
@@ -328,9 +324,7 @@ class FusedStep:
         if first:
             self.fix_entry(batch)
         leaves = [batch.get(key) for key in cast(tuple, self.entry_keys)]
-        tensors = self.guards == "tensors"
-        if tensors and self.traced.fixed:
-            self.traced.verify()
+        self.traced.verify()
         try:
             with self.tracing():
                 out, abs_td = self.compile_clock(self._fn, batch.batch_size[0], *leaves)
@@ -338,7 +332,6 @@ class FusedStep:
             if first:
                 self.reset_entry()
             raise
-        if tensors and not self.traced.fixed:
-            self.traced.fix()  # after the first call (TracedValues: a lazy cache it filled is kept)
+        self.traced.after_call()
         batch.set(self.loss.priority_key, abs_td)
         return TensorDict(out, batch_size=[])

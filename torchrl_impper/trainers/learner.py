@@ -38,7 +38,7 @@ class Learner:
         sweeps, else nothing."""
         logs: dict[str, float] = {}
         if isinstance(self.update, FusedReplayStep | FusedStep):
-            self.update.check_traced()  # compile.guards=tensors: a refusal before anything changes
+            self.update.traced.check()  # compile.guards=tensors: a refusal before anything changes
         with timeit("sum_model"):
             sweep = self.schedule.step()
         if isinstance(self.update, FusedReplayStep):

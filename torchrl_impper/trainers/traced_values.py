@@ -118,9 +118,16 @@ class TracedValues:
     >>> traced.check()
     """
 
-    def __init__(self, roots: Callable[[], Iterable[tuple[Any, ...]]], *, skip: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        roots: Callable[[], Iterable[tuple[Any, ...]]],
+        *,
+        skip: tuple[str, ...] = (),
+        active: bool = True,
+    ) -> None:
         self.roots = roots
         self.skip = frozenset(skip)  # attribute names not held (set for every call by the caller)
+        self.active = active  # False (compile.guards=all): dynamo's guards check; these calls do nothing
         self.fixed = False
         self._checked = False  # a check() passed since the last verify()
         self._held: list[tuple[str, Any, Any]] = []  # (label, container, key): a value or an object
@@ -181,8 +188,17 @@ class TracedValues:
         a tuple compares identity before equality) and the sizes."""
         return tuple(map(getitem, self._nodes, self._keys)), tuple(map(len, self._sized))
 
+    def after_call(self) -> None:
+        """After a call of the graph: :meth:`fix` at the first (the trace has run; what it cached
+        lazily is kept)."""
+        if self.active and not self.fixed:
+            self.fix()
+
     def check(self) -> None:
-        """Raises :class:`TracedValueChanged` naming the first change since :meth:`fix`."""
+        """Raises :class:`TracedValueChanged` naming the first change since :meth:`fix` (nothing
+        to check before it)."""
+        if not (self.active and self.fixed):
+            return
         try:
             same = self._read() == self._traced
         except Exception:  # a key gone, or an object whose == is not a bool (a TensorDict's)
