@@ -51,12 +51,33 @@ from torchrl_impper.trainers.run import Run
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
-RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank")  # issue #36 (docs/results.md section 9)
+RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank", "laber_rank")  # issues #36, #49 (results.md 9)
 # A re-sort runs once the priority writes since the last one reach resort_after x N; a step writes
 # B >= 1, so resort_after = 1e-9 re-sorts after every step for N up to 1e9: the exact order of the
 # stored errors at every draw (issue #49, docs/results.md section 9f).
 EXACT_RESORT_AFTER = 1e-9
-VARIANTS = {"per_rank_exact": ("per_rank", [f"+replay.sampler.resort_after={EXACT_RESORT_AFTER}"])}
+VARIANTS = {
+    "per_rank_exact": ("per_rank", [f"+replay.sampler.resort_after={EXACT_RESORT_AFTER}"]),
+    # rank-based LaBER without writing its candidates' fresh errors: the draw's effect alone (9h)
+    "laber_rank_nowrite": ("laber_rank", ["replay.sampler.write_candidates=false"]),
+    # rank-based PER at Schaul et al.'s own alpha and beta (their Table 3, rank-based) (9h)
+    "per_rank_schaul": ("per_rank", ["replay.alpha=0.7", "replay.beta=0.5"]),
+}
+# (a, b): the summary gives P(a needs fewer updates than b) where both ran, besides P(a < per)
+PAIRS = (
+    ("impper_rank", "per_rank"),
+    ("oracle_rank", "per_rank"),
+    ("per_rank_exact", "per_rank"),
+    ("oracle_rank", "per_rank_exact"),
+    ("per_rank", "uniform"),
+    ("laber_rank", "per_rank"),
+    ("laber_rank", "per_rank_exact"),
+    ("laber_rank", "laber_rank_nowrite"),
+    ("laber_rank_nowrite", "per_rank"),
+    ("oracle_rank", "laber_rank"),
+    ("per_rank_schaul", "per_rank"),
+    ("oracle_rank", "per_rank_schaul"),
+)
 
 
 def config(scheme: str, n: int, seed: int, extra: list[str]):
@@ -133,22 +154,9 @@ def summary(runs: list[dict]) -> dict:
             }
             if "per" in cells and scheme != "per":  # fewer updates is better: P(-X > -Y)
                 row[scheme]["p_fewer_updates_than_per"] = probability_of_improvement(-logs, -cells["per"])
-            if "per_rank" in cells and scheme in ("impper_rank", "oracle_rank"):
-                row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
-                    -logs, -cells["per_rank"]
-                )
-            if "per_rank" in cells and scheme == "per_rank_exact":
-                row[scheme]["p_fewer_updates_than_per_rank"] = probability_of_improvement(
-                    -logs, -cells["per_rank"]
-                )
-            if "per_rank_exact" in cells and scheme == "oracle_rank":
-                row[scheme]["p_fewer_updates_than_per_rank_exact"] = probability_of_improvement(
-                    -logs, -cells["per_rank_exact"]
-                )
-            if "uniform" in cells and scheme == "per_rank":
-                row[scheme]["p_fewer_updates_than_uniform"] = probability_of_improvement(
-                    -logs, -cells["uniform"]
-                )
+        for a, b in PAIRS:
+            if {a, b} <= set(cells):
+                row[a][f"p_fewer_updates_than_{b}"] = probability_of_improvement(-cells[a], -cells[b])
         if {"uniform", "per", "oracle"} <= set(cells):
             row["oracle_per_gap_log2"] = stats["per"]["iqm"] - stats["oracle"]["iqm"]
         if {"per_rank", "impper_rank"} <= set(cells):
@@ -156,6 +164,13 @@ def summary(runs: list[dict]) -> dict:
         if {"per_rank", "per_rank_exact", "oracle_rank"} <= set(cells):
             row["gap_split"] = gap_split(cells["per_rank"], cells["per_rank_exact"], cells["oracle_rank"])
             row["exact_order_verdict"] = exact_order_verdict(row)
+        for scheme in ("laber_rank", "laber_rank_nowrite"):
+            if {"per_rank", scheme, "oracle_rank"} <= set(cells):
+                row[f"gap_split_{scheme}"] = gap_split(cells["per_rank"], cells[scheme], cells["oracle_rank"])
+        if {"per_rank", "per_rank_exact", "oracle_rank", "laber_rank", "laber_rank_nowrite"} <= set(cells):
+            row["laber_rank_verdict"] = laber_rank_verdict(row)
+        if {"per_rank", "per_rank_schaul", "oracle_rank"} <= set(cells):
+            row["schaul_verdict"] = schaul_verdict(row)
         out[str(n)] = row
     return out
 
@@ -208,6 +223,22 @@ def gap_split(lazy, exact, oracle, *, reps: int = 2000, seed: int = 0) -> dict:
     return out
 
 
+def half_the_gap(split: dict) -> str:
+    """Section 9f's rule 1 on a :func:`gap_split`: by the CI of ``D``."""
+    low, high = split["d"]["ci"]
+    return (
+        "closes at least half" if low > 0 else "closes less than half" if high < 0 else "half: not detected"
+    )
+
+
+def beats(row: dict, a: str, b: str) -> bool:
+    """9c's rule: ``a``'s IQM of log2(updates) below ``b``'s and the CI of P(a needs fewer updates
+    than b) above 0.5."""
+    return row[a]["iqm_log2_updates"] < row[b]["iqm_log2_updates"] and (
+        row[a][f"p_fewer_updates_than_{b}"]["ci"][0] > 0.5
+    )
+
+
 def exact_order_verdict(row: dict) -> dict[str, str]:
     """docs/results.md section 9f's rule (issue #49, written before the runs), per n:
 
@@ -218,20 +249,51 @@ def exact_order_verdict(row: dict) -> dict[str, str]:
        "not detected";
     3. "the oracle still beats exact order" if the CI of P(oracle_rank needs fewer updates than
        per_rank_exact) lies above 0.5, else "not detected"."""
-    low, high = row["gap_split"]["d"]["ci"]
-    half = (
-        "closes at least half" if low > 0 else "closes less than half" if high < 0 else "half: not detected"
-    )
-    exact, lazy = row["per_rank_exact"], row["per_rank"]
-    beats = exact["iqm_log2_updates"] < lazy["iqm_log2_updates"] and (
-        exact["p_fewer_updates_than_per_rank"]["ci"][0] > 0.5
-    )
     left = row["oracle_rank"]["p_fewer_updates_than_per_rank_exact"]["ci"][0] > 0.5
     return {
-        "half_the_gap": half,
-        "exact_vs_lazy": "exact order beats lazy" if beats else "not detected",
+        "half_the_gap": half_the_gap(row["gap_split"]),
+        "exact_vs_lazy": "exact order beats lazy"
+        if beats(row, "per_rank_exact", "per_rank")
+        else "not detected",
         "stale_errors": "the oracle still beats exact order" if left else "not detected",
     }
+
+
+def laber_rank_verdict(row: dict) -> dict[str, str]:
+    """docs/results.md section 9h's rule (issue #49 step 3, written before the runs), per n:
+
+    1. half the gap, for ``laber_rank`` (the primary) and ``laber_rank_nowrite``: 9f's rule 1 on
+       ``G = I(per_rank) - I(oracle_rank)`` and ``E = I(per_rank) - I(scheme)``;
+    2. "beats per_rank", "beats exact order" (``per_rank_exact``) and "the refresh helps"
+       (``laber_rank`` against ``laber_rank_nowrite``), each by 9c's rule, else "not detected";
+    3. "the oracle still beats laber_rank" if the CI of P(oracle_rank needs fewer updates than
+       laber_rank) lies above 0.5, else "not detected"."""
+    left = row["oracle_rank"]["p_fewer_updates_than_laber_rank"]["ci"][0] > 0.5
+    return {
+        "half_the_gap": half_the_gap(row["gap_split_laber_rank"]),
+        "half_the_gap_nowrite": half_the_gap(row["gap_split_laber_rank_nowrite"]),
+        "vs_per_rank": "beats per_rank" if beats(row, "laber_rank", "per_rank") else "not detected",
+        "vs_exact_order": "beats exact order"
+        if beats(row, "laber_rank", "per_rank_exact")
+        else "not detected",
+        "refresh": "the refresh helps" if beats(row, "laber_rank", "laber_rank_nowrite") else "not detected",
+        "oracle": "the oracle still beats laber_rank" if left else "not detected",
+    }
+
+
+def schaul_verdict(row: dict) -> dict[str, str]:
+    """Section 9h's rule for ``per_rank_schaul`` (alpha 0.7, beta 0.5) against ``per_rank`` (0.6,
+    0.4), per n, by 9c's rule both ways; and whether the oracle (at 0.6, 0.4) still beats it."""
+    if beats(row, "per_rank_schaul", "per_rank"):
+        settings = "Schaul et al.'s settings need fewer updates"
+    elif row["per_rank"]["iqm_log2_updates"] < row["per_rank_schaul"]["iqm_log2_updates"] and (
+        row["per_rank_schaul"]["p_fewer_updates_than_per_rank"]["ci"][1] < 0.5
+    ):
+        settings = "Schaul et al.'s settings need more updates"
+    else:
+        settings = "no difference detected"
+    left = row["oracle_rank"]["p_fewer_updates_than_per_rank_schaul"]["ci"][0] > 0.5
+    return {"settings": settings, "oracle": "the oracle still beats it" if left else "not detected"}
 
 
 def reuse(results: dict, source: Path, schemes, ns, seeds) -> int:
@@ -266,15 +328,21 @@ def main() -> None:
     parser.add_argument("--check-every", type=int, default=10)
     parser.add_argument("--max-updates", type=int, default=40_000)
     parser.add_argument("--extra", nargs="*", default=[], help="more config overrides")
-    parser.add_argument("--reuse", type=Path, help="a results file whose matching runs are copied, not run")
+    parser.add_argument(
+        "--reuse",
+        type=Path,
+        nargs="+",
+        default=[],
+        help="results files whose matching runs are copied, not run",
+    )
     parser.add_argument(
         "--out", type=Path, default=ROOT / "results" / "cliffwalk_study" / "cliffwalk_study.json"
     )
     args = parser.parse_args()
     results = json.loads(args.out.read_text()) if args.out.exists() else {"runs": []}
-    if args.reuse is not None:
-        copied = reuse(results, args.reuse, args.schemes, args.n, args.seeds)
-        print(f"reused {copied} runs from {args.reuse}", flush=True)
+    for source in args.reuse:
+        copied = reuse(results, source, args.schemes, args.n, args.seeds)
+        print(f"reused {copied} runs from {source}", flush=True)
     done = {(r["scheme"], r["n"], r["seed"]) for r in results["runs"]}
     results["environment"] = environment()
     results["command"] = " ".join(["python", *sys.argv])
@@ -303,7 +371,11 @@ def main() -> None:
         print(
             f"n={n}: median updates {cells}"
             + (f"; {row['rank_verdict']}" if "rank_verdict" in row else "")
-            + (f"; {row['exact_order_verdict']}" if "exact_order_verdict" in row else "")
+            + "".join(
+                f"; {row[key]}"
+                for key in ("exact_order_verdict", "laber_rank_verdict", "schaul_verdict")
+                if key in row
+            )
         )
 
 

@@ -186,3 +186,88 @@ def test_summary_splits_the_gap_and_reuse_copies_missing_runs(study, tmp_path):
         ("per_rank", 1),
     ]
     assert all(r["reused_from"]["commit"] == "abc1234" for r in results["runs"][1:])
+
+
+def test_laber_rank_and_schaul_verdicts_from_the_rule(study):
+    # docs/results.md section 9h's rule on hand-made rows: D's CI for the half; 9c's rule (IQM
+    # below and P's CI above 0.5) for each "beats"; P's CI alone for the oracle.
+    def scheme(iqm, **p_ci):
+        return {
+            "iqm_log2_updates": iqm,
+            **{f"p_fewer_updates_than_{b}": {"ci": ci} for b, ci in p_ci.items()},
+        }
+
+    row = {
+        "gap_split_laber_rank": {"d": {"ci": [0.1, 0.8]}},
+        "gap_split_laber_rank_nowrite": {"d": {"ci": [-0.8, 0.1]}},
+        "per_rank": scheme(10.0),
+        "per_rank_exact": scheme(9.8),
+        "laber_rank_nowrite": scheme(9.9),
+        "laber_rank": scheme(
+            9.0, per_rank=[0.6, 0.9], per_rank_exact=[0.5, 0.9], laber_rank_nowrite=[0.7, 1.0]
+        ),
+        "oracle_rank": scheme(8.5, laber_rank=[0.4, 0.8]),
+    }
+    assert study.laber_rank_verdict(row) == {
+        "half_the_gap": "closes at least half",
+        "half_the_gap_nowrite": "half: not detected",
+        "vs_per_rank": "beats per_rank",
+        "vs_exact_order": "not detected",  # 0.5 in the CI
+        "refresh": "the refresh helps",
+        "oracle": "not detected",
+    }
+    row["laber_rank"]["iqm_log2_updates"] = 10.5  # above per_rank's: no "beats", whatever P says
+    assert study.laber_rank_verdict(row)["vs_per_rank"] == "not detected"
+
+    def schaul(iqm, ci):
+        return {
+            "per_rank": scheme(10.0),
+            "per_rank_schaul": scheme(iqm, per_rank=ci),
+            "oracle_rank": scheme(8.0, per_rank_schaul=[0.7, 1.0]),
+        }
+
+    assert study.schaul_verdict(schaul(9.0, [0.6, 0.9])) == {
+        "settings": "Schaul et al.'s settings need fewer updates",
+        "oracle": "the oracle still beats it",
+    }
+    assert (
+        study.schaul_verdict(schaul(11.0, [0.1, 0.4]))["settings"]
+        == "Schaul et al.'s settings need more updates"
+    )
+    assert study.schaul_verdict(schaul(11.0, [0.3, 0.6]))["settings"] == "no difference detected"
+
+
+@pytest.mark.parametrize(
+    ("scheme", "write", "alpha", "beta"),
+    [
+        ("laber_rank", True, 0.6, 0.4),
+        ("laber_rank_nowrite", False, 0.6, 0.4),
+        ("per_rank_schaul", None, 0.7, 0.5),
+    ],
+)
+def test_section_9h_schemes_build_as_designed(study, scheme, write, alpha, beta, tmp_path):
+    # the study's trainer, 5 steps on the n = 6 memory: the sampler and its settings as 9h says
+    # (beta is not annealed: experiment=blind_cliffwalk sets beta_end to beta)
+    from torchrl_impper import RankLaBERSampler
+    from torchrl_impper.envs import blind_cliffwalk_memory
+    from torchrl_impper.trainers.run import Run
+
+    cfg, _ = study.config(scheme, 6, 0, [])
+    trainer = Run(cfg, tmp_path)
+    try:
+        sampler = trainer.replay.sampler
+        trainer.replay.extend(blind_cliffwalk_memory(6, seed=0))
+        keys = sampler.stored_keys()
+        for _ in range(5):
+            trainer.train_step()
+        assert (sampler.alpha, sampler.beta) == pytest.approx((alpha, beta))
+        if write is None:
+            assert type(sampler).__name__ == "RankBasedSampler"
+        else:
+            assert isinstance(sampler, RankLaBERSampler) and sampler.write_candidates is write
+            assert sampler.factor == 4
+            # 5 steps write 5 x 8 kept items; with the candidates, up to 5 x 40 slots change
+            changed = int((sampler.stored_keys() != keys).sum())
+            assert (changed > 40) is write
+    finally:
+        trainer.close()

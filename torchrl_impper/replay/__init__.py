@@ -3,10 +3,11 @@ sampler (PER; owns the estimator of Z~; tensor_sampler: PER on a tensor sum tree
 
 from torchrl_impper.replay.estimator import FreshSumEstimator
 from torchrl_impper.replay.frames import FrameStorage
-from torchrl_impper.replay.laber import LaBERSampler, LaBERSchedule
+from torchrl_impper.replay.laber import FreshPrioritySampler, LaBERSampler, LaBERSchedule
 from torchrl_impper.replay.prioritized import CheckedPrioritizedSampler
 from torchrl_impper.replay.rank import RankBasedSampler
 from torchrl_impper.replay.rank_impper import RankImpPERSampler
+from torchrl_impper.replay.rank_laber import RankLaBERSampler
 from torchrl_impper.replay.sampler import IMPPER_STATE_FIELDS, ImpPERSampler, impper_state
 from torchrl_impper.replay.schedule import (
     ImpPERSchedule,
@@ -27,6 +28,7 @@ __all__ = [
     "IMPPER_STATE_FIELDS",
     "CheckedPrioritizedSampler",
     "FrameStorage",
+    "FreshPrioritySampler",
     "FreshSumEstimator",
     "GatherStorage",
     "ImpPERSampler",
@@ -35,6 +37,7 @@ __all__ = [
     "LaBERSchedule",
     "RankBasedSampler",
     "RankImpPERSampler",
+    "RankLaBERSampler",
     "RealPrioritySchedule",
     "ReplaySchedule",
     "SlotTimestamps",

@@ -20,10 +20,12 @@ itself. The weights go into the batch as TorchRL's ``priority_weight``, which
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from functools import partial
-from typing import Any
+from typing import Any, cast
 
+import numpy as np
 import torch
 from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.samplers import Sampler
@@ -35,7 +37,53 @@ from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn, sweep_td_e
 PriorityFn = Callable[[torch.Tensor], torch.Tensor]  # slots -> fresh |td_error| of those slots
 
 
-class LaBERSampler(Sampler):
+class FreshPrioritySampler:
+    """A sampler whose draw asks the learner's network for fresh ``|td_error|``: its
+    ``priority_fn`` (slots -> fresh ``|td_error|``), which :class:`LaBERSchedule` sets.
+
+    Subclasses draw inside :meth:`_refused_draw_changes_nothing` and read the fresh errors with
+    :meth:`_fresh`, so that a refused draw leaves the random generators as they were.
+    """
+
+    priority_fn: PriorityFn | None
+    _rng: torch.Generator | None  # TorchRL's buffer sets it to its generator (None: the global ones)
+
+    @contextmanager
+    def _refused_draw_changes_nothing(self) -> Iterator[None]:
+        """Puts the sampler's generator back (torch's and NumPy's global ones where the buffer
+        has none) when the body raises."""
+        rng = self._rng
+        torch_state = torch.random.get_rng_state() if rng is None else rng.get_state()
+        numpy_state = np.random.get_state() if rng is None else None
+        try:
+            yield
+        except BaseException:
+            if numpy_state is None:
+                cast(torch.Generator, rng).set_state(torch_state)
+            else:
+                torch.random.set_rng_state(torch_state)
+                np.random.set_state(numpy_state)
+            raise
+
+    def _fresh(self, slots: torch.Tensor) -> torch.Tensor:
+        """The fresh ``|td_error|`` of ``slots`` (float64); refuses a missing ``priority_fn`` and
+        an answer of another length or with a negative or non-finite value."""
+        if self.priority_fn is None:
+            raise RuntimeError(
+                f"{type(self).__name__} has no priority_fn: build LaBERSchedule(replay_buffer, "
+                "loss.td_error) once, or pass priority_fn= (slots -> fresh |td_error|)."
+            )
+        fresh = self.priority_fn(slots).double()
+        if fresh.shape != slots.shape or not ((fresh >= 0) & torch.isfinite(fresh)).all():
+            raise ValueError(
+                f"{type(self).__name__}: priority_fn returned {tuple(fresh.shape)} values for "
+                f"{slots.numel()} slots, or a |td_error| that is negative or non-finite (nan, inf): "
+                f"{fresh.tolist()[:8]}..."
+            )
+        return fresh
+
+
+class LaBERSampler(FreshPrioritySampler, Sampler):
     """Draws ``factor * batch_size`` slots uniformly and keeps ``batch_size`` of them by fresh |d|.
 
     Args:
@@ -59,26 +107,10 @@ class LaBERSampler(Sampler):
         self.priority_fn = priority_fn
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        if self.priority_fn is None:
-            raise RuntimeError(
-                "LaBERSampler has no priority_fn: build LaBERSchedule(replay_buffer, loss.td_error) "
-                "once, or pass priority_fn= (slots -> fresh |td_error|)."
-            )
         size = sampleable_size(storage, "LaBERSampler")
-        rng = self._rng  # a refused draw puts it back (the global one where the buffer has none)
-        before = torch.random.get_rng_state() if rng is None else rng.get_state()
-        large = torch.randint(size, (self.factor * batch_size,), generator=rng)
-        priority = self.priority_fn(large).double() + self.eps
-        if priority.shape != large.shape or not ((priority > 0) & torch.isfinite(priority)).all():
-            if rng is None:
-                torch.random.set_rng_state(before)
-            else:
-                rng.set_state(before)
-            raise ValueError(
-                f"LaBERSampler: priority_fn returned {tuple(priority.shape)} values for "
-                f"{large.numel()} slots, or a |td_error| that is negative or non-finite (nan, inf): "
-                f"{(priority - self.eps).tolist()[:8]}..."
-            )
+        with self._refused_draw_changes_nothing():
+            large = torch.randint(size, (self.factor * batch_size,), generator=self._rng)
+            priority = self._fresh(large) + self.eps
         pick = torch.multinomial(priority, batch_size, replacement=True, generator=self._rng)
         weight = priority.mean() / priority[pick]  # LaBER-mean
         return large[pick], {"priority_weight": weight.float()}
@@ -103,7 +135,8 @@ class LaBERSampler(Sampler):
 
 
 class LaBERSchedule(ReplaySchedule):
-    """Gives a buffer's :class:`LaBERSampler` the network's fresh TD error; nothing per step.
+    """Gives a buffer's :class:`LaBERSampler` (or any :class:`FreshPrioritySampler`, e.g.
+    :class:`~torchrl_impper.RankLaBERSampler`) the network's fresh TD error; nothing per step.
 
     The sampler's ``priority_fn`` becomes :func:`~torchrl_impper.sweep_td_error` over the large
     batch's slots: the stored items, through the buffer's sampling transform, on ``device``, into
@@ -111,7 +144,7 @@ class LaBERSchedule(ReplaySchedule):
     ``|d|``.
 
     Raises:
-        TypeError: when the buffer is not sampled by a :class:`LaBERSampler` in this process (a
+        TypeError: when the buffer is not sampled by a :class:`FreshPrioritySampler` in this process (a
             Ray replay actor cannot call the learner's network: use ``replay.backend=local``).
     """
 
@@ -128,13 +161,13 @@ class LaBERSchedule(ReplaySchedule):
         super().__init__()
         options = self.check_options(sweep_batch_size=sweep_batch_size, device=device)
         sampler = replay_buffer.sampler
-        if not isinstance(sampler, LaBERSampler):
+        if not isinstance(sampler, FreshPrioritySampler):
             sampler_type = getattr(sampler, "sampler_type", type(sampler))
             where = " in a remote replay actor" if hasattr(sampler, "sampler_type") else ""
             raise TypeError(
-                f"LaBERSchedule needs a buffer sampled by torchrl_impper.LaBERSampler in this process, got "
-                f"{sampler_type.__name__}{where}: LaBER's draw runs the learner's network, so keep the "
-                "memory local (replay.backend=local)."
+                "LaBERSchedule needs a buffer sampled by torchrl_impper.LaBERSampler or RankLaBERSampler "
+                f"in this process, got {sampler_type.__name__}{where}: LaBER's draw runs the learner's "
+                "network, so keep the memory local (replay.backend=local)."
             )
         sampler.priority_fn = partial(
             _fresh_priorities,

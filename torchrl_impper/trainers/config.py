@@ -39,7 +39,13 @@ from torchrl_impper.config_nodes import builds, constructor_signature
 from torchrl_impper.distributed.runtime import ray_missing
 from torchrl_impper.envs import ENV_MAKERS
 from torchrl_impper.objectives import ImpPERLoss
-from torchrl_impper.replay import ImpPERSampler, ImpPERSchedule, LaBERSampler, RealPrioritySchedule
+from torchrl_impper.replay import (
+    ImpPERSampler,
+    ImpPERSchedule,
+    LaBERSampler,
+    RankLaBERSampler,
+    RealPrioritySchedule,
+)
 from torchrl_impper.replay.checks import check_alpha, check_beta, check_eps
 from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
 from torchrl_impper.trainers.traced_values import GUARD_CHOICES
@@ -256,6 +262,7 @@ _PARTIAL = (("_partial_", bool, field(default=True)),)  # the buffer (or the tra
 COMPONENT_NODES = {
     "impper_sampler_node": builds(ImpPERSampler, exclude=("dtype",), extra=_PARTIAL),
     "laber_sampler_node": builds(LaBERSampler, exclude=("priority_fn",), extra=_PARTIAL),
+    "rank_laber_sampler_node": builds(RankLaBERSampler, exclude=("priority_fn",), extra=_PARTIAL),
     "impper_schedule_node": builds(ImpPERSchedule, skip=2, extra=_PARTIAL),
     # weight_actor is the algorithm's (algo.weight_actor): the trainer passes it
     "impper_loss_node": builds(ImpPERLoss, skip=1, exclude=("weight_actor",), extra=_PARTIAL),
