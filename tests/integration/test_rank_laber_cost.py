@@ -1,0 +1,65 @@
+"""scripts/benchmarks/rank_laber_cost.py (issue #49, docs/results.md section 9h) at a toy size: each
+scheme's trainer holds the filled memory, re-sorted, and the results file holds one row per scheme
+with the machine and the load average."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "scripts" / "benchmarks" / "rank_laber_cost.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("rank_laber_cost", BENCH)
+    module = sys.modules["rank_laber_cost"] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_results_file(tmp_path, monkeypatch):
+    bench = _module()
+    out = tmp_path / "cost.json"
+    argv = ["rank_laber_cost.py", "--capacity", "2000", "--rounds", "2", "--calls", "2", "--warmup", "1"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--extra", "compile.compile=false", "--out", str(out)])
+    bench.main()
+    results = json.loads(out.read_text())
+    assert [r["scheme"] for r in results["rows"]] == ["per_rank", "laber_rank", "laber_rank_nowrite"]
+    assert results["rows"][0]["ratio_to_per_rank"] == pytest.approx(1.0)
+    assert all(r["step_us"] > 0 and len(r["rounds_us"]) == 2 for r in results["rows"])
+    assert results["environment"]["versions"]["torch"]
+    assert results["settings"]["extra"] == ["compile.compile=false"]
+
+
+def test_capacity_must_be_a_multiple_of_the_collected_transitions(monkeypatch):
+    bench = _module()
+    monkeypatch.setattr(sys, "argv", ["rank_laber_cost.py", "--capacity", "1500"])
+    with pytest.raises(SystemExit):
+        bench.main()
+
+
+def test_the_memory_is_filled_with_the_stored_errors_and_re_sorted(tmp_path):
+    import numpy as np
+    import torch
+
+    from torchrl_impper.train import compose_job
+    from torchrl_impper.trainers.run import Run
+
+    bench = _module()
+    run = Run(compose_job(["replay=laber_rank", "replay.capacity=2000", "compile.compile=false"]), tmp_path)
+    try:
+        data = bench.collected(run, bench.COLLECTED)
+        assert len(data) == bench.COLLECTED and "observation" in data.keys()
+        errors = torch.rand(2000, dtype=torch.float64)
+        bench.filled(run, data, 2000, errors)
+        assert len(run.replay) == 2000
+        np.testing.assert_array_equal(run.replay.sampler.stored_keys(), errors.numpy())
+        ranks = np.empty(2000, dtype=np.int64)
+        ranks[np.argsort(-errors.numpy(), kind="stable")] = np.arange(1, 2001)
+        np.testing.assert_array_equal(run.replay.sampler.ranks(), ranks)
+    finally:
+        run.close()
