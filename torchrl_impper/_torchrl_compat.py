@@ -11,6 +11,8 @@ declared here. docs/api.md ("Private TorchRL access") lists them with the upstre
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import torch
@@ -230,3 +232,20 @@ def compiled_graph_count() -> int:
     from torch._dynamo.utils import counters
 
     return counters["stats"]["unique_graphs"]
+
+
+@contextmanager
+def compile_watch(on_start: Callable[[], None], on_end: Callable[[], None]) -> Iterator[None]:
+    """Calls ``on_start`` when dynamo starts compiling (tracing a frame, then Inductor) and
+    ``on_end`` when it is done, while the ``with`` body runs (``torch._dynamo.callback``'s
+    handler, which no public function exposes)."""
+    from torch._dynamo.callback import callback_handler
+
+    start, end = (lambda args: on_start()), (lambda args: on_end())
+    callback_handler.register_start_callback(start)
+    callback_handler.register_end_callback(end)
+    try:
+        yield
+    finally:
+        callback_handler.remove_start_callback(start)
+        callback_handler.remove_end_callback(end)

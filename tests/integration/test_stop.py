@@ -1,8 +1,10 @@
-"""A stop during an evaluation or a sweep (issue #46): SIGTERM a few seconds into a long final
-evaluation ends the real CLI within seconds, with the signal's exit code and a verified checkpoint,
-and the resumed run evaluates the dropped evaluation again and ends as the uninterrupted run does;
-a stop in a periodic evaluation is run again first on resume, and a stop inside an Imp-PER sweep
-or an oracle refresh is swept again and its batch finished on resume, exactly."""
+"""A stop during an evaluation, a sweep or a compile (issue #46): SIGTERM a few seconds into a long
+final evaluation ends the real CLI within seconds, with the signal's exit code and a verified
+checkpoint, and the resumed run evaluates the dropped evaluation again and ends as the
+uninterrupted run does; SIGTERM during the first compile ends it within seconds too, and the run
+resumes from the checkpoint written before that step; a stop in a periodic evaluation is run again
+first on resume, and a stop inside an Imp-PER sweep or an oracle refresh is swept again and its
+batch finished on resume, exactly."""
 
 from __future__ import annotations
 
@@ -89,6 +91,59 @@ def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exa
     assert metrics == deterministic(scalars(straight))
     assert metrics["eval/return"][0][0] == 200 and metrics["eval/return"][0][1] < 0
     assert (stopped / "finished.json").exists()
+
+
+# compiled debug=smoke CartPole: the first gradient step (at 110 frames) compiles the learner's step,
+# 6 s or more here; Inductor's caches off, so that the second run compiles as long as the first
+COMPILED = ["debug=smoke", "compile.compile=true", "checkpoint.every_frames=0", "logger.every_frames=100"]
+
+
+def wait_for_checkpoint(run_dir: Path, proc, timeout: float = 300) -> Path:
+    """Waits until ``run_dir`` holds a verified checkpoint (its checksums.json, written last)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        done = sorted((run_dir / "checkpoints").glob("*/checksums.json"))
+        if done:
+            return done[0].parent
+        time.sleep(0.05)
+    raise AssertionError(f"no checkpoint in {run_dir} (exit {proc.poll()})")
+
+
+def test_sigterm_during_the_first_compile_stops_within_seconds_and_resumes_exactly(tmp_path, monkeypatch):
+    """The run checkpoints before its first gradient step, which compiles; a SIGTERM half a
+    second later ends the compile and the run within seconds, saves nothing more, and the resumed
+    run (compiling again) ends as the uninterrupted run does."""
+    monkeypatch.setenv("TORCHINDUCTOR_FORCE_DISABLE_CACHES", "1")
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    reference = start(straight, args=COMPILED)
+    victim = start(stopped, args=COMPILED)
+    checkpoint = wait_for_checkpoint(stopped, victim)
+    assert checkpoint.name == "checkpoint-000000000110"  # the first learning batch, before its step
+    time.sleep(0.5)
+    sent = time.time()
+    victim.send_signal(signal.SIGTERM)
+    out, err = victim.communicate(timeout=60)
+    assert time.time() - sent < 10
+    assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]
+    given_up, line = out.strip().splitlines()[-2:]
+    assert given_up == (
+        "torch.compile at gradient step 1 given up by signal 15; the step's state is half-made, so "
+        "nothing after the newest checkpoint is saved"
+    )
+    assert line == (
+        f"stopped by signal 15 at 110 frames, in torch.compile: the newest checkpoint {checkpoint} "
+        f"(110 frames); resume with impper-train hydra.run.dir={stopped} resume=true"
+    )
+    assert [p.name for p in (stopped / "checkpoints").iterdir()] == [checkpoint.name]
+    assert checksum_problem(checkpoint) is None and not (stopped / "finished.json").exists()
+
+    proc = cli(f"hydra.run.dir={stopped}", "resume=true")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"resume: continuing from {checkpoint} (110 frames)" in proc.stdout
+    assert "compiled the learner's step" in proc.stdout
+    _, err = reference.communicate(timeout=600)
+    assert reference.returncode == 0, err[-2000:]
+    assert deterministic(scalars(stopped)) == deterministic(scalars(straight))
 
 
 def stopped_in_evaluation(run_dir: Path, *overrides: str, at_step: int) -> Run:

@@ -42,6 +42,7 @@ from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.replay.schedule import SweepStopped
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
+from torchrl_impper.trainers.compile_stop import CompileStop, CompileStopped
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
 from torchrl_impper.trainers.learner import Learner
 from torchrl_impper.trainers.parts import Parts
@@ -152,7 +153,10 @@ class Run:
             self.run_dir, cfg.checkpoint.keep_last, self.say, trust_pickle=cfg.checkpoint.trust_pickle
         )
         self.last_good_checkpoint: Path | None = None  # the last one this run wrote or resumed from
+        self._good_state: tuple[int, int] | None = None  # its (frames, gradient steps)
         self._stop_signal: int | None = None
+        self._compile_stop = CompileStop(bool(cfg.compile.compile))
+        self._stopped_in_compile = False  # a stop ended a step inside torch.compile: nothing saved since
         self.last_eval_return = self.last_train_return = float("nan")
         self.on_batch: list[Callable[[Run, dict[str, float]], None]] = []
         self.on_log: list[Callable[[Run, dict[str, float]], None]] = []
@@ -239,7 +243,7 @@ class Run:
     def _save(self) -> Path:
         """Saves a checkpoint (:meth:`~.checkpoints.RunCheckpoints.save`)."""
         path = self.checkpoints.save(self.checkpoint, self.counters.frames)
-        self.last_good_checkpoint = path
+        self.last_good_checkpoint, self._good_state = path, (self.counters.frames, self.counters.updates)
         return path
 
     def resume(self) -> Path:
@@ -255,7 +259,7 @@ class Run:
         evaluated = last_logged(self.run_dir / METRICS, "eval/return")
         if evaluated is not None:  # the return the run last reported, until it evaluates again
             self.last_eval_return = evaluated[1]
-        self.last_good_checkpoint = path
+        self.last_good_checkpoint, self._good_state = path, (self.counters.frames, self.counters.updates)
         return path
 
     def _load(self, path: Path) -> int:
@@ -310,10 +314,11 @@ class Run:
                 raise ValueError(problem)
         previous = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
-            if self.counters.frames >= cfg.collector.total_frames and not self.counters.pending_updates:
-                result = self._end_of_resumed_budget()
-            else:
-                result = self._loop()
+            with self._compile_stop.watch():
+                if self.counters.frames >= cfg.collector.total_frames and not self.counters.pending_updates:
+                    result = self._end_of_resumed_budget()
+                else:
+                    result = self._loop()
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
@@ -493,10 +498,16 @@ class Run:
             last = cadence.updates_per_batch - 1
             for step in range(first_step, cadence.updates_per_batch):
                 self.agent.loss.report_diagnostics = log_due and step == last
+                if self._compile_stop.first_step_due:
+                    self._save_before_compile(step)
                 try:
-                    logs.update(self.train_step())
+                    with self._compile_stop.step():
+                        logs.update(self.train_step())
                 except SweepStopped as stop:
                     self._hold_batch(logs, step, stop)
+                    return logs
+                except CompileStopped:
+                    self._give_up_compile(logs)
                     return logs
         self.counters.pending_updates = 0
         if self._due("log", cadence.log_every):
@@ -513,11 +524,42 @@ class Run:
         the global RNG are as before it), logs its episode return now (the resumed run does not
         have the batch) and says so in one line."""
         self.counters.pending_updates = self.cadence.updates_per_batch - step
-        if "train/episode_return" in logs:
-            self._log({"train/episode_return": logs["train/episode_return"]})
+        self._log_episode_return(logs)
         self.say(
             f"sweep at gradient step {self.counters.updates + 1} given up by signal {self._stop_signal} "
             f"({stop}); the resumed run sweeps again and finishes the batch"
+        )
+
+    def _log_episode_return(self, logs: dict[str, float]) -> None:
+        if "train/episode_return" in logs:
+            self._log({"train/episode_return": logs["train/episode_return"]})
+
+    def _save_before_compile(self, step: int) -> None:
+        """Checkpoints the state before this process's first gradient step, the batch's steps from
+        ``step`` on pending (as a sweep given up leaves them): a stop during the step's compile
+        resumes from here (:mod:`~.compile_stop`). A resumed run that holds this state already
+        writes nothing."""
+        if self._good_state == (self.counters.frames, self.counters.updates):
+            return
+        held, self.counters.pending_updates = (
+            self.counters.pending_updates,
+            self.cadence.updates_per_batch - step,
+        )
+        try:
+            self._save()
+        finally:
+            self.counters.pending_updates = held
+
+    def _give_up_compile(self, logs: dict[str, float]) -> None:
+        """A stop ended the step inside ``torch.compile``: its state is half-made and is not saved
+        (:meth:`_stopped` names the newest checkpoint instead); the batch's episode return is
+        logged now, as for a sweep given up."""
+        self._stopped_in_compile = True
+        self._log_episode_return(logs)
+        self.say(
+            f"torch.compile at gradient step {self.counters.updates + 1} given up by signal "
+            f"{self._stop_signal}; the step's state is half-made, so nothing after the newest checkpoint "
+            "is saved"
         )
 
     def _due(self, name: str, every: int) -> bool:
@@ -540,11 +582,17 @@ class Run:
         return None
 
     def _stopped(self) -> str:
-        """Saves the checkpoint of a stop by signal; says where it is and how to resume."""
-        return (
-            f"stopped by signal {self._stop_signal} at {self.counters.frames} frames: checkpoint "
-            f"{self._save()}; resume with impper-train hydra.run.dir={self.run_dir} resume=true"
-        )
+        """Saves the checkpoint of a stop by signal (after a compile given up, names the newest
+        one instead); says where it is and how to resume."""
+        resume = f"resume with impper-train hydra.run.dir={self.run_dir} resume=true"
+        if self._stopped_in_compile:
+            frames, _ = cast(tuple[int, int], self._good_state)  # the first step's checkpoint at least
+            return (
+                f"stopped by signal {self._stop_signal} at {self.counters.frames} frames, in torch.compile: "
+                f"the newest checkpoint {self.last_good_checkpoint} ({frames} frames); {resume}"
+            )
+        where = f"stopped by signal {self._stop_signal} at {self.counters.frames} frames"
+        return f"{where}: checkpoint {self._save()}; {resume}"
 
     def _periodic_metrics(self) -> dict[str, float]:
         metrics = {f"time/{key}": value for key, value in timeit.todict(percall=True).items()}
@@ -589,6 +637,7 @@ class Run:
 
     def _on_signal(self, signum: int, frame: Any) -> None:
         self.request_stop(signum)
+        self._compile_stop.raise_if_compiling(signum)  # a step being compiled ends now
 
 
 def _scalar(value: Any) -> float:
