@@ -58,6 +58,17 @@ def wait_for_row(path: Path, frames: int, proc, timeout: float = 180) -> None:
     raise AssertionError(f"no row at {frames} frames in {path} (exit {proc.poll()})")
 
 
+def sigterm_ends_it_within_seconds(proc) -> list[str]:
+    """Sends SIGTERM to ``proc``, checks it exits within 10 s with the signal's code, and returns
+    the last two lines it printed."""
+    sent = time.time()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert time.time() - sent < 10
+    assert proc.returncode == 128 + signal.SIGTERM, err[-2000:]
+    return out.strip().splitlines()[-2:]
+
+
 def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exactly(tmp_path):
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     reference = start(straight, args=FINAL)
@@ -65,12 +76,7 @@ def test_sigterm_in_a_long_final_evaluation_stops_within_seconds_and_resumes_exa
     # the last batch's metrics are logged before the final evaluation starts
     wait_for_row(stopped / "logs" / "metrics" / "scalars" / "memory" / "rss_bytes.csv", 200, victim)
     time.sleep(5)
-    sent = time.time()
-    victim.send_signal(signal.SIGTERM)
-    out, err = victim.communicate(timeout=30)
-    assert time.time() - sent < 10
-    assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]
-    dropped, line = out.strip().splitlines()[-2:]
+    dropped, line = sigterm_ends_it_within_seconds(victim)
     said = re.fullmatch(DROPPED, dropped)
     assert said is not None, dropped
     assert int(said["episodes"]) < 3 and int(said["episodes"]) + int(said["steps"]) > 0
@@ -120,12 +126,7 @@ def test_sigterm_during_the_first_compile_stops_within_seconds_and_resumes_exact
     checkpoint = wait_for_checkpoint(stopped, victim)
     assert checkpoint.name == "checkpoint-000000000110"  # the first learning batch, before its step
     time.sleep(0.5)
-    sent = time.time()
-    victim.send_signal(signal.SIGTERM)
-    out, err = victim.communicate(timeout=60)
-    assert time.time() - sent < 10
-    assert victim.returncode == 128 + signal.SIGTERM, err[-2000:]
-    given_up, line = out.strip().splitlines()[-2:]
+    given_up, line = sigterm_ends_it_within_seconds(victim)
     assert given_up == (
         "torch.compile at gradient step 1 given up by signal 15; the step's state is half-made, so "
         "nothing after the newest checkpoint is saved"
