@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 BENCH = Path(__file__).resolve().parents[2] / "scripts" / "benchmarks" / "rank_laber_cost.py"
 
@@ -44,7 +45,6 @@ def test_capacity_must_be_a_multiple_of_the_collected_transitions(monkeypatch):
 
 def test_the_memory_is_filled_with_the_stored_errors_and_re_sorted(tmp_path):
     import numpy as np
-    import torch
 
     from torchrl_impper.train import compose_job
     from torchrl_impper.trainers.run import Run
@@ -61,5 +61,27 @@ def test_the_memory_is_filled_with_the_stored_errors_and_re_sorted(tmp_path):
         ranks = np.empty(2000, dtype=np.int64)
         ranks[np.argsort(-errors.numpy(), kind="stable")] = np.arange(1, 2001)
         np.testing.assert_array_equal(run.replay.sampler.ranks(), ranks)
+    finally:
+        run.close()
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_compiled_trainer_draws_with_its_steps_compiled_td_error(compiled, tmp_path):
+    """build() hands a LaBER schedule the fused step's compiled td_error when the run compiles,
+    the loss's eager one when it does not; the first steps run either way."""
+    from torchrl_impper.train import compose_job
+    from torchrl_impper.trainers.run import Run
+
+    bench = _module()
+    overrides = ["replay=laber_rank", "replay.capacity=2000", f"compile.compile={str(compiled).lower()}"]
+    run = Run(compose_job(overrides), tmp_path)
+    try:
+        td_error_fn = run.replay.sampler.priority_fn.args[1]
+        assert td_error_fn == (run.update.td_error if compiled else run.agent.loss.td_error)
+        bench.filled(run, bench.collected(run, bench.COLLECTED), 2000, torch.rand(2000, dtype=torch.float64))
+        for _ in range(3):
+            run.train_step()
+        if compiled:
+            assert run.update.fresh_keys is not None  # the candidates' pass ran compiled
     finally:
         run.close()

@@ -159,6 +159,22 @@ def test_compiled_step_matches_the_eager_one():
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("compile", [False, True])
+def test_td_error_is_the_losss_fresh_td_error_and_changes_nothing(compile):
+    """FusedStep.td_error (LaBER's per-step pass) is loss.td_error on the batch, before and after
+    a step (the first call fixes the entry); it changes no parameter and no Adam state."""
+    loss, optimizer = dqn("per")
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=0.5, compile=compile)
+    for seed in (0, 1):
+        before = [p.clone() for p in loss.parameters()]
+        got = step.td_error(batch(seed, True))
+        expected = loss.td_error(batch(seed, True))
+        torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
+        assert all(torch.equal(p, q) for p, q in zip(loss.parameters(), before, strict=True))
+        step(batch(seed + 10, True))
+    assert float(optimizer.state_dict()["state"][0]["step"]) == 2
+
+
 @pytest.mark.parametrize(
     ("make", "error", "words"),
     [

@@ -76,8 +76,8 @@ def sweep_td_error(
         data = storage.get(slice(start, end) if index is None else index[start:end])
         if len(transform):
             data = transform(data)
-        if device is not None:
-            data = data.to(device)
+        if device is not None and torch.device(device) != getattr(storage, "device", None):
+            data = data.to(device)  # (TensorDict.to walks every entry, even to where it is)
         chunks.append(td_error_fn(data).reshape(-1).cpu())
     return torch.cat(chunks)
 

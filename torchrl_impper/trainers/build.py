@@ -44,6 +44,7 @@ from torchrl_impper.distributed.replay import RemoteReplayBuffer, ReplayService
 from torchrl_impper.distributed.runtime import ray_init_config
 from torchrl_impper.envs import env_kind, make_env
 from torchrl_impper.replay.frames import FrameStorage
+from torchrl_impper.replay.laber import LaBERSchedule
 from torchrl_impper.schemes import buffer_components, build_component, build_schedule
 from torchrl_impper.trainers.agent import Agent
 from torchrl_impper.trainers.checkpoints import EnvState
@@ -51,6 +52,7 @@ from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.frame_collector import FrameCollector, unsupported
 from torchrl_impper.trainers.fused_replay import FusedReplayStep
+from torchrl_impper.trainers.fused_step import FusedStep
 from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
@@ -93,6 +95,8 @@ def build(cfg: DictConfig) -> Parts:
     )
     if on_tensor_tree:  # the draw and the priority write inside the step's graph
         update = FusedReplayStep(replay, update)
+    if isinstance(schedule, LaBERSchedule) and isinstance(update, FusedStep) and update.compiled:
+        schedule.use_td_error(update.td_error)  # the draw's forward pass every step, compiled too
     return Parts(device, env, eval_env, agent, update, replay, schedule, beta_scheduler, collection, shutdown)
 
 

@@ -240,8 +240,13 @@ class FusedStep:
         self.compiled, self.mode, self.guards = compile, mode, guards
         self.params: list[torch.Tensor] = []  # what Adam steps, read at the first call (lazy modules)
         self.entry_keys: tuple[NestedKey, ...] | None = None  # the entry's leaves, fixed at the first call
+        self.fresh_keys: tuple[NestedKey, ...] | None = None  # td_error's, fixed at its first call
         step = types.MethodType(own_code(FusedStep.learn), self)
         self._fn: Callable[..., Any] = compile_graph(step, mode=mode, guards=guards) if compile else step
+        fresh = types.MethodType(own_code(FusedStep.fresh), self)
+        self._fresh_fn: Callable[..., Any] = (
+            compile_graph(fresh, mode=mode, guards=guards) if compile else fresh
+        )
         self.compile_clock = CompileClock()
         # what the graph read from Python, checked under guards="tensors": traced.check() refuses a
         # change (a caller checks before it changes anything); report_diagnostics is tracing()'s
@@ -285,6 +290,32 @@ class FusedStep:
                     eps=group["eps"],
                 )
         return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
+
+    def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:
+        """The loss's fresh ``|td|`` on :attr:`fresh_keys`' leaves, without gradient, as its graph
+        traces it."""
+        batch = TensorDict({}, batch_size=[batch_size])
+        for key, leaf in zip(cast(tuple, self.fresh_keys), leaves, strict=True):
+            batch.set(key, leaf)
+        with torch.no_grad():
+            return self.loss.td_error(batch)
+
+    def td_error(self, batch: TensorDictBase) -> torch.Tensor:
+        """``loss.td_error(batch)`` as a second compiled graph over the entry's leaves, for a draw
+        that runs the network every step (LaBER's candidates; :meth:`LaBERSchedule.use_td_error
+        <torchrl_impper.LaBERSchedule.use_td_error>`): eager, TorchRL's loss forward on 128 items
+        costs about 2.8 ms of a 4.1 ms CartPole step (docs/results.md section 9i). Its entry is
+        the leaves of the loss's inputs the first batch holds (:attr:`fresh_keys`; a stored
+        batch has no ``priority_weight``, which the step's entry has); a lazy network gets its
+        shapes from one eager pass first. Its compiled arithmetic may differ from the eager
+        pass's in the last bits, as the step's does."""
+        if self.fresh_keys is None:
+            if any(isinstance(p, torch.nn.parameter.UninitializedParameter) for p in self.loss.parameters()):
+                return self.loss.td_error(batch)
+            held = set(batch.keys(True, True))
+            self.fresh_keys = tuple(key for key in self.loss.in_keys if key in held)
+        leaves = [batch.get(key) for key in self.fresh_keys]
+        return self.compile_clock(self._fresh_fn, batch.batch_size[0], *leaves)
 
     def fix_entry(self, batch: TensorDictBase) -> None:
         """Fixes the entry's keys (the loss's inputs ``batch`` holds; DDPG lists next actions it
