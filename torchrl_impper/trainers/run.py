@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import signal
+import sys
 import time
 import traceback
 from collections.abc import Callable
@@ -59,7 +60,10 @@ from torchrl_impper.trainers.resume import (
 def report(run_dir: Path, message: str) -> None:
     """Prints ``message`` (after a sweep job's ``[job N]`` label) and appends it to
     ``<run_dir>/train.log`` (Hydra's log file of the run)."""
-    print(labelled(message), flush=True)
+    # one write of the line and its newline: a parallel sweep's jobs share the terminal, and
+    # print's two writes (the text, then the end) can interleave with another job's
+    sys.stdout.write(labelled(message) + "\n")
+    sys.stdout.flush()
     with (Path(run_dir) / RUN_LOG).open("a") as log:
         log.write(message + "\n")
 
