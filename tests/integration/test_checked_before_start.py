@@ -31,8 +31,8 @@ from torchrl_impper.trainers.config import validate
         (
             ["replay=uniform,perr"],
             "sweep job 1 of 2 (replay=perr): replay=perr is not an option of replay (one of: base, impper, "
-            "impper_rank, impper_sn, laber, laber_rank, oracle, oracle_rank, per, per_rank, uniform); did you "
-            "mean replay=per?; no job was started",
+            "impper_rank, impper_sn, laber, laber_rank, oracle, oracle_rank, per, per_rank, uniform); did "
+            "you mean replay=per?; no job was started",
         ),
         (
             ["seed=0,1", "collector.total_frames=400,100"],
