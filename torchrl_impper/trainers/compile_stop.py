@@ -1,5 +1,5 @@
 """A stop signal during ``torch.compile`` (issue #46): the run's signal handler ends a gradient step
-whose graph is being compiled at once, instead of waiting out the compile (6-30 s here).
+whose graph is being compiled at once, instead of waiting out the compile (6-62 s here, docs/training.md).
 
 A compile runs inside a gradient step, after the step's schedule (Imp-PER's sweep) and its random
 draws: the step's state is half-made when the signal comes, so it is not saved. The run resumes
