@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
+from types import ModuleType
 
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
@@ -17,6 +19,19 @@ CONFIGS = Path(CONFIG_DIR)
 # resumed run logs them at the same frames, with other values
 MEASURED = ("time/", "memory/")
 REPLAY_SCHEMES = sorted(p.stem for p in (CONFIGS / "replay").glob("*.yaml") if p.stem != "base")
+
+
+SCRIPTS = Path(__file__).resolve().parents[2] / "scripts"
+
+
+def load_script(relative: str) -> ModuleType:
+    """The script ``scripts/<relative>`` (a study or a benchmark, not a package module) as a module,
+    registered in ``sys.modules`` under its stem (dataclasses and pickling look it up there)."""
+    path = SCRIPTS / relative
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = sys.modules[path.stem] = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def compose_config(*overrides: str) -> DictConfig:

@@ -3,23 +3,17 @@ study's probabilities and verdict (docs/results.md section 9c), from the rule's 
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-STUDIES = Path(__file__).resolve().parents[2] / "scripts" / "studies"
+from tests.integration.helpers import load_script
 
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("cliffwalk_study", STUDIES / "cliffwalk_study.py")
-    module = sys.modules["cliffwalk_study"] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("studies/cliffwalk_study.py")
 
 
 def _runs(updates: dict[str, list[int]]) -> list[dict]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -16,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.integration.helpers import cli
+from tests.integration.helpers import cli, load_script
 from torchrl_impper.analysis.runs import find_runs, group_runs
 
 STUDIES = Path(__file__).resolve().parents[2] / "scripts" / "studies"
@@ -107,10 +106,7 @@ def test_report_names_a_missing_metric(sweep):
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("data_utilization", STUDIES / "data_utilization.py")
-    module = sys.modules["data_utilization"] = importlib.util.module_from_spec(spec)  # dataclasses need it
-    spec.loader.exec_module(module)
-    return module
+    return load_script("studies/data_utilization.py")
 
 
 RANK_RUNS = STUDIES.parents[1] / "results" / "rank_study" / "runs" / "rank_cartpole"  # issue #36's runs

@@ -4,22 +4,17 @@ with the machine and the load average."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import pytest
 import torch
 
-BENCH = Path(__file__).resolve().parents[2] / "scripts" / "benchmarks" / "rank_laber_cost.py"
+from tests.integration.helpers import load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("rank_laber_cost", BENCH)
-    module = sys.modules["rank_laber_cost"] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/rank_laber_cost.py")
 
 
 def test_results_file(tmp_path, monkeypatch):

@@ -4,21 +4,16 @@ results file holds the machine, the load average and one row per (N, B)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
-from pathlib import Path
 
 import torch
 
-BENCH = Path(__file__).resolve().parents[2] / "scripts" / "benchmarks" / "resort_cost.py"
+from tests.integration.helpers import load_script
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("resort_cost", BENCH)
-    module = sys.modules["resort_cost"] = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/resort_cost.py")
 
 
 def test_exact_resorts_every_update_and_lazy_never():
