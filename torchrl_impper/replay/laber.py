@@ -169,14 +169,14 @@ class LaBERSchedule(ReplaySchedule):
                 f"in this process, got {sampler_type.__name__}{where}: LaBER's draw runs the learner's "
                 "network, so keep the memory local (replay.backend=local)."
             )
-        self._replay_buffer, self._sampler = replay_buffer, sampler
+        self._replay_buffer = replay_buffer
         self._batch_size, self._device = options["sweep_batch_size"], device
         self.use_td_error(td_error_fn)
 
     def use_td_error(self, td_error_fn: TDErrorFn) -> None:
         """Draws with ``td_error_fn`` from now on (the trainer passes its compiled step's
         :meth:`FusedStep.td_error <torchrl_impper.FusedStep.td_error>`: the same ``|d|``, one graph)."""
-        self._sampler.priority_fn = partial(
+        self._replay_buffer.sampler.priority_fn = partial(
             _fresh_priorities, self._replay_buffer, td_error_fn, self._batch_size, self._device
         )
 

@@ -246,8 +246,13 @@ class RankBasedSampler(PrioritizedSampler):
         keys = priority.double().reshape(-1).numpy()
         if keys.size != slots.size:
             keys = np.full(slots.size, keys[0])
+        self._store(slots, keys, self._rank_against_sort(keys), highest)
+
+    def _store(self, slots: np.ndarray, keys: np.ndarray, ranks: np.ndarray, highest: float) -> None:
+        """Writes checked priorities ``keys`` of ``slots`` with their ranks against the last
+        re-sort (``highest``: their largest)."""
         self._key[slots] = keys
-        self._rank[slots] = self._rank_against_sort(keys)
+        self._rank[slots] = ranks
         self._write_leaves(slots)
         self._max_key = max(self._max_key, highest)
         self._wrote(slots.size)

@@ -94,7 +94,9 @@ class RankLaBERSampler(FreshPrioritySampler, RankBasedSampler):
         with self._refused_draw_changes_nothing():
             slots, stored, root = self._draw(storage, self.factor * batch_size)  # stored: r^-alpha
             fresh = self._fresh(torch.from_numpy(slots))
-        target = self._weights[self._rank_against_sort(fresh.numpy()) - 1]  # r_hat^-alpha
+        keys = fresh.numpy()
+        ranks = self._rank_against_sort(keys)  # r_hat: the rank an update to |d~| gets
+        target = self._weights[ranks - 1]  # r_hat^-alpha
         ratio = target / stored  # w_j / root: the root cancels in the draw and in q_hat
         pick = torch.multinomial(torch.from_numpy(ratio), batch_size, replacement=True, generator=self._rng)
         kept = pick.numpy()
@@ -104,8 +106,8 @@ class RankLaBERSampler(FreshPrioritySampler, RankBasedSampler):
             "stored_probability": torch.from_numpy(stored[kept] / root),
             "priority_weight": torch.from_numpy((fresh_law * root / lowest) ** -self._beta),
         }
-        if self.write_candidates:
-            self.update_priority(torch.from_numpy(slots), fresh)
+        if self.write_candidates:  # update_priority's write, its checks and rank search done above
+            self._store(slots, keys, ranks, float(keys.max()))
         return torch.from_numpy(slots[kept]), info
 
     def __repr__(self) -> str:

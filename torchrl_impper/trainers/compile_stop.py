@@ -12,8 +12,7 @@ resume is exact either way.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager, nullcontext
+from contextlib import nullcontext
 from typing import Any
 
 from torchrl_impper._torchrl_compat import compile_watch
@@ -54,15 +53,17 @@ class CompileStop:
         """The next gradient step is this process's first, which compiles."""
         return self.enabled and not self.compiled
 
-    @contextmanager
-    def step(self) -> Iterator[None]:
-        """Marks a gradient step: a signal during a compile inside it raises :class:`CompileStopped`."""
+    def __enter__(self) -> CompileStop:
+        """``with compile_stop:`` marks a gradient step: a signal during a compile inside it raises
+        :class:`CompileStopped`. (A class's ``__enter__``/``__exit__``, not a generator: it runs
+        every step.)"""
         self._in_step = True
-        try:
-            yield
-        finally:
-            self._in_step = False
-        self.compiled = self.enabled
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, *rest: Any) -> None:
+        self._in_step = False
+        if kind is None:
+            self.compiled = self.enabled
 
     def raise_if_compiling(self, signum: int) -> None:
         """Called by the signal handler (after the stop is noted): ends the step being compiled."""

@@ -140,6 +140,14 @@ def _make_adam_state(optimizer: torch.optim.Optimizer) -> None:
                 }
 
 
+def _entry_batch(keys: tuple[NestedKey, ...], batch_size: int, leaves: Sequence[torch.Tensor]) -> TensorDict:
+    """The batch a compiled graph rebuilds from its entry's plain tensors (one per key)."""
+    batch = TensorDict({}, batch_size=[batch_size])
+    for key, leaf in zip(keys, leaves, strict=True):
+        batch.set(key, leaf)
+    return batch
+
+
 class CompileClock:
     """Wall seconds of the calls during which ``torch.compile`` traced and compiled (the first
     call of each graph, and any recompile), so that a rate measured over a run can leave them out
@@ -263,9 +271,7 @@ class FusedStep:
         """The step on the entry's leaves (one per :attr:`entry_keys`), as the graph traces it:
         the loss's outputs (detached) and the fresh |td|. A larger compiled function calls it
         inline (:class:`~torchrl_impper.FusedReplayStep`)."""
-        batch = TensorDict({}, batch_size=[batch_size])
-        for key, leaf in zip(cast(tuple, self.entry_keys), leaves, strict=True):
-            batch.set(key, leaf)
+        batch = _entry_batch(cast(tuple, self.entry_keys), batch_size, leaves)
         out = self.loss(batch)
         total = sum(out[key] for key in self.loss_keys)
         grads = torch.autograd.grad(total, self.params, allow_unused=True)
@@ -294,11 +300,8 @@ class FusedStep:
     def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:
         """The loss's fresh ``|td|`` on :attr:`fresh_keys`' leaves, without gradient, as its graph
         traces it."""
-        batch = TensorDict({}, batch_size=[batch_size])
-        for key, leaf in zip(cast(tuple, self.fresh_keys), leaves, strict=True):
-            batch.set(key, leaf)
         with torch.no_grad():
-            return self.loss.td_error(batch)
+            return self.loss.td_error(_entry_batch(cast(tuple, self.fresh_keys), batch_size, leaves))
 
     def td_error(self, batch: TensorDictBase) -> torch.Tensor:
         """``loss.td_error(batch)`` as a second compiled graph over the entry's leaves, for a draw

@@ -505,7 +505,7 @@ class Run:
                 if self._compile_stop.first_step_due:
                     self._save_before_compile(step)
                 try:
-                    with self._compile_stop.step():
+                    with self._compile_stop:
                         logs.update(self.train_step())
                 except SweepStopped as stop:
                     self._hold_batch(logs, step, stop)
