@@ -306,8 +306,8 @@ class FusedStep:
     def td_error(self, batch: TensorDictBase) -> torch.Tensor:
         """``loss.td_error(batch)`` as a second compiled graph over the entry's leaves, for a draw
         that runs the network every step (LaBER's candidates; :meth:`LaBERSchedule.use_td_error
-        <torchrl_impper.LaBERSchedule.use_td_error>`): eager, TorchRL's loss forward on 128 items
-        costs about 2.8 ms of a 4.1 ms CartPole step (docs/results.md section 9i). Its entry is
+        <torchrl_impper.LaBERSchedule.use_td_error>`; docs/results.md section 9i measures the step
+        with it against the eager pass). Its entry is
         the leaves of the loss's inputs the first batch holds (:attr:`fresh_keys`; a stored
         batch has no ``priority_weight``, which the step's entry has); a lazy network gets its
         shapes from one eager pass first. Its compiled arithmetic may differ from the eager
