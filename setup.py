@@ -7,5 +7,5 @@ from setuptools import find_packages, setup
 setup(
     packages=[*find_packages(include=["torchrl_impper", "torchrl_impper.*"]), "torchrl_impper.configs"],
     package_dir={"torchrl_impper.configs": "configs"},
-    package_data={"torchrl_impper": ["py.typed"], "torchrl_impper.configs": ["**/*.yaml"]},
+    package_data={"torchrl_impper": ["py.typed", "__init__.pyi"], "torchrl_impper.configs": ["**/*.yaml"]},
 )

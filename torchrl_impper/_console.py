@@ -4,8 +4,11 @@ TorchRL 0.14.1 sets up its logger (``logging.getLogger("torchrl")``, ``torchrl/_
 import: level ``RL_LOGGING_LEVEL`` (default ``INFO``), one stream handler on stdout whose
 formatter wraps every line in ANSI colour codes, whether or not stdout is a terminal. So a run
 redirected to a file got lines such as ``\\x1b[92m... [torchrl][INFO]\\x1b[0m Initialized
-LazyTensorStorage ...``. :func:`quiet_torchrl_logger`, called when ``torchrl_impper`` is
-imported, changes two things and nothing else:
+LazyTensorStorage ...``. :func:`quiet_torchrl_logger` changes two things and nothing else; it runs
+once TorchRL is imported (:func:`quiet_torchrl_once_imported`, called when ``torchrl_impper`` is
+imported: at once if TorchRL is, else right after TorchRL's own import, which resets its logger,
+so that importing ``torchrl_impper`` does not import TorchRL, and a command line the config check
+refuses is refused without loading torch):
 
 * without ``RL_LOGGING_LEVEL`` in the environment, the logger's level is ``WARNING`` (TorchRL's
   INFO lines are asked for with ``RL_LOGGING_LEVEL=INFO``, as TorchRL documents);
@@ -26,12 +29,15 @@ label. The label is the process's, as a logging formatter is: a job sets it on s
 
 from __future__ import annotations
 
+import importlib.abc
+import importlib.machinery
+import importlib.util
 import logging
 import os
+import sys
 import warnings
-from collections.abc import Mapping
-
-import torchrl  # noqa: F401  (sets its logger up first)
+from collections.abc import Mapping, Sequence
+from types import ModuleType
 
 TORCHRL_LOGGER = "torchrl"
 _job = {"label": ""}  # the running sweep job's "[job N] ", or "" outside a sweep
@@ -63,6 +69,37 @@ def quiet_torchrl_logger(environ: Mapping[str, str] = os.environ) -> logging.Log
         if isinstance(handler, logging.StreamHandler) and not isinstance(formatter, PlainUnlessTerminal):
             handler.setFormatter(PlainUnlessTerminal(handler, formatter or logging.Formatter()))
     return logger
+
+
+class _AfterTorchRLImport(importlib.abc.MetaPathFinder):
+    """A finder first on ``sys.meta_path`` that finds nothing itself: for ``torchrl`` it takes
+    the spec the other finders give and has its loader quiet the logger after TorchRL's module
+    has run, then leaves ``sys.meta_path``."""
+
+    def find_spec(
+        self, fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
+    ) -> importlib.machinery.ModuleSpec | None:
+        if fullname != TORCHRL_LOGGER:
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(fullname)
+        if spec is not None and spec.loader is not None:
+            run_module = spec.loader.exec_module
+
+            def exec_module(module: ModuleType) -> None:
+                run_module(module)
+                quiet_torchrl_logger()
+
+            spec.loader.exec_module = exec_module  # type: ignore[method-assign]  # this spec's loader only
+        return spec
+
+
+def quiet_torchrl_once_imported() -> None:
+    """:func:`quiet_torchrl_logger` now if TorchRL is imported, else right after its import."""
+    if TORCHRL_LOGGER in sys.modules:
+        quiet_torchrl_logger()
+    elif not any(isinstance(finder, _AfterTorchRLImport) for finder in sys.meta_path):
+        sys.meta_path.insert(0, _AfterTorchRLImport())
 
 
 # (where it comes from, the start of its text, why it is noise)

@@ -35,6 +35,10 @@ def _config_dir() -> str:
 
 
 CONFIG_DIR = _config_dir()
+# a replay scheme's nodes (configs/replay/<name>.yaml); TorchRL's buffer builds the first three
+# itself (they are ``_partial_``)
+REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
+BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
 
 # annotation text (the package uses postponed annotations) -> the type Hydra checks
 _HYDRA_TYPES: dict[str, Any] = {kind.__name__: kind for kind in (int, float, bool, str)}
@@ -58,17 +62,49 @@ def arguments(target: Any, *, skip: int = 0) -> dict[str, inspect.Parameter]:
     return {parameter.name: parameter for parameter in named[skip:]}
 
 
-def _field(parameter: inspect.Parameter) -> tuple[str, Any, Any]:
-    annotation = parameter.annotation
-    text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
-    kind = _HYDRA_TYPES.get(text, Any)
-    default = MISSING if parameter.default is parameter.empty else parameter.default
-    return parameter.name, kind, field(default=default)
+FieldSpec = tuple[str, str, Any]  # (name, the Hydra type's name: a key of _HYDRA_TYPES or "Any", default)
+
+
+def field_specs(target: Any, *, skip: int = 0) -> list[FieldSpec]:
+    """``(name, Hydra type name, default)`` for each parameter of ``target`` after the first
+    ``skip``: plain data, which :data:`torchrl_impper.trainers.component_fields.FIELDS` keeps."""
+    specs = []
+    for parameter in arguments(target, skip=skip).values():
+        annotation = parameter.annotation
+        text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
+        default = MISSING if parameter.default is parameter.empty else parameter.default
+        specs.append((parameter.name, text if text in _HYDRA_TYPES else "Any", default))
+    return specs
+
+
+def as_field(spec: FieldSpec) -> tuple[str, Any, Any]:
+    """A :data:`FieldSpec` as ``make_dataclass`` takes it: ``(name, type, dataclasses.field)``."""
+    name, kind, default = spec
+    return name, _HYDRA_TYPES.get(kind, Any), field(default=default)
 
 
 def builds_fields(target: Any, *, skip: int = 0) -> list[tuple[str, Any, Any]]:
     """``(name, type, dataclasses.field)`` for each parameter of ``target`` after the first ``skip``."""
-    return [_field(parameter) for parameter in arguments(target, skip=skip).values()]
+    return [as_field(spec) for spec in field_specs(target, skip=skip)]
+
+
+def node(
+    target_path: str,
+    fields: list[tuple[str, Any, Any]],
+    *,
+    bases: tuple[type, ...] = (),
+    name: str | None = None,
+    doc: str | None = None,
+) -> type:
+    """A dataclass named ``name`` (by default ``<class>Config``) with ``fields`` and ``_target_``
+    (``target_path``), on ``bases``, with the docstring ``doc``."""
+    made = make_dataclass(
+        name or f"{target_path.rpartition('.')[2]}Config",
+        [*fields, ("_target_", str, field(default=target_path))],
+        bases=bases,
+    )
+    made.__doc__ = doc
+    return made
 
 
 def builds(
@@ -88,10 +124,4 @@ def builds(
     docstring ``doc``."""
     fields = [spec for spec in builds_fields(target, skip=skip) if spec[0] not in exclude]
     path = target_path or f"{target.__module__}.{target.__qualname__}"
-    node = make_dataclass(
-        name or f"{target.__name__}Config",
-        [*fields, *extra, ("_target_", str, field(default=path))],
-        bases=bases,
-    )
-    node.__doc__ = doc
-    return node
+    return node(path, [*fields, *extra], bases=bases, name=name or f"{target.__name__}Config", doc=doc)

@@ -28,10 +28,6 @@ from torchrl.data import Storage, TensorDictReplayBuffer
 from torchrl_impper.config_nodes import CONFIG_DIR
 from torchrl_impper.replay.schedule import ReplaySchedule, TDErrorFn
 
-# a scheme's nodes; TorchRL's buffer builds the first three itself (they are ``_partial_``)
-REPLAY_COMPONENTS = ("storage", "sampler", "writer", "schedule", "loss")
-BUFFER_COMPONENTS = REPLAY_COMPONENTS[:3]
-
 SCHEMES_DIR = Path(CONFIG_DIR) / "replay"
 REPLAY_SCHEMES = tuple(sorted(path.stem for path in SCHEMES_DIR.glob("*.yaml") if path.stem != "base"))
 # the app-level values scheme nodes interpolate (``${device}``, ``${seed}``), outside the app: the

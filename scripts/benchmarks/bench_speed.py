@@ -119,8 +119,8 @@ from torchrl_impper.analysis import environment
 from torchrl_impper.replay import tensor_sampler
 from torchrl_impper.replay.sum_tree import compiled
 from torchrl_impper.train import compose_job
+from torchrl_impper.trainers.config import GUARD_CHOICES
 from torchrl_impper.trainers.run import Run
-from torchrl_impper.trainers.traced_values import GUARD_CHOICES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sampler import buffer_step, interleave  # noqa: E402  (the replay timing)

@@ -203,3 +203,42 @@ def test_the_command_line_validates_before_hydra_starts_and_in_each_job(args, va
     )
     assert "is not a registered gymnasium environment" in proc.stderr, proc.stderr[-2000:]
     assert proc.stderr.count("validate()") == validations
+
+
+# the CLI's main() in a process that then reports which of the heavy packages it loaded
+LOADED_AFTER_MAIN = """
+import sys
+from torchrl_impper.train import main
+try:
+    main()
+except SystemExit as stop:  # the refusal's line, as the interpreter would print it
+    print(stop.code, file=sys.stderr)
+print("loaded:", sorted(m for m in ("torch", "torchrl", "tensordict") if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["+collector.total_frame=3000"], "did you mean collector.total_frames?"),
+        (["collector.total_frame=3000"], "did you mean collector.total_frames?"),
+        (["replay=perr"], "did you mean replay=per?"),
+        (["seed=abc"], "seed: Value 'abc' of type 'str' could not be converted to Integer"),
+        (["algo.gamma=2"], "algo.gamma=2.0 must be in [0, 1]"),
+        (["-m", "seed=0,1", "collector.total_frame=3000"], "did you mean collector.total_frames?"),
+    ],
+    ids=["plus-key", "typo", "option", "type", "value", "sweep"],
+)
+def test_a_command_line_the_config_refuses_is_refused_before_torch_loads(args, message, tmp_path):
+    """The schema's and the values' own errors need neither torch nor TorchRL (issue #46: a config
+    error took 6-18 s to appear, nearly all of it importing them)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", LOADED_AFTER_MAIN, *args],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=tmp_path,
+    )
+    assert message in proc.stderr, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "loaded: []"
+    assert not any(tmp_path.iterdir())

@@ -10,10 +10,11 @@ from hydra.utils import get_object
 from omegaconf import OmegaConf
 
 from tests.integration.helpers import CONFIGS, REPLAY_SCHEMES, cli, compose_config
+from torchrl_impper.config_nodes import REPLAY_COMPONENTS, constructor_signature
 from torchrl_impper.replay.checks import OptionError
 from torchrl_impper.train import check_run, compose_job
 from torchrl_impper.trainers import config
-from torchrl_impper.trainers.config import REPLAY_COMPONENTS, constructor_signature, validate
+from torchrl_impper.trainers.config import validate
 
 GROUPS = {
     group.name: sorted(p.stem for p in group.glob("*.yaml") if p.stem != "base")

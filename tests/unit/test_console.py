@@ -8,27 +8,32 @@ import subprocess
 import sys
 
 import pytest
+import torchrl  # noqa: F401  (sets up the logger the package quiets)
 
 import torchrl_impper  # noqa: F401  (quiets TorchRL's logger)
 from torchrl_impper._console import KNOWN_NOISE, PlainUnlessTerminal, quiet_torchrl_logger
 
 WRITE_AND_WARN = (
-    "import torch, torchrl_impper, logging; from torchrl.data import LazyTensorStorage; "
+    "import torch, logging; from torchrl.data import LazyTensorStorage; "
     "LazyTensorStorage(4).set(torch.arange(2), torch.zeros(2, 3)); "
     "logging.getLogger('torchrl').warning('a warning')"
 )
+# the package quiets TorchRL when TorchRL is imported after it, and at once when before it
+PACKAGE_FIRST, TORCHRL_FIRST = "import torchrl_impper; ", "import torchrl; import torchrl_impper; "
 
 
-def piped(**environ: str) -> str:
+def piped(first: str = PACKAGE_FIRST, **environ: str) -> str:
     env = {k: v for k, v in os.environ.items() if k != "RL_LOGGING_LEVEL"} | environ
-    proc = subprocess.run([sys.executable, "-c", WRITE_AND_WARN], capture_output=True, text=True, env=env)
+    code = first + WRITE_AND_WARN
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return proc.stdout
 
 
 @pytest.mark.slow
-def test_a_redirected_run_gets_no_info_lines_and_no_colour_codes():
-    out = piped()
+@pytest.mark.parametrize("first", [PACKAGE_FIRST, TORCHRL_FIRST], ids=["package-first", "torchrl-first"])
+def test_a_redirected_run_gets_no_info_lines_and_no_colour_codes(first):
+    out = piped(first)
     assert "\x1b[" not in out
     assert "Initialized LazyTensorStorage" not in out
     assert out.strip().endswith("[torchrl][WARNING]    a warning")

@@ -65,6 +65,13 @@ def test_replay_reads_no_config_files():
     assert (PACKAGE / "schemes.py").is_file()
 
 
+def _printed(code: str) -> str:
+    """What ``code`` prints, run in a fresh interpreter (what it imports is its own)."""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
 def test_the_trainers_app_leaves_torchrls_config_groups_out():
     """TorchRL's config package stores its own ``env``, ``collector`` and ``logger`` groups in
     Hydra's global ConfigStore when imported; the trainer's app, whose groups have those names,
@@ -77,6 +84,20 @@ def test_the_trainers_app_leaves_torchrls_config_groups_out():
         "from hydra.core.config_store import ConfigStore\n"
         "print(sorted(g for g in ('env', 'collector', 'logger') if ConfigStore.instance().list(g)))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == ["['collector',", "'env',", "'logger']"]
+    assert _printed(code).split() == ["['collector',", "'env',", "'logger']"]
+
+
+def test_the_package_loads_its_exports_on_use_and_not_torch_with_itself():
+    """``import torchrl_impper`` imports no torch (so ``impper-train`` refuses a bad command line
+    before loading it), and every name the stub exports resolves (docs/api.md)."""
+    code = (
+        "import sys\n"
+        "import torchrl_impper\n"
+        "print(sorted(m for m in ('torch', 'torchrl', 'tensordict') if m in sys.modules))\n"
+        "print([n for n in torchrl_impper.__all__ if not hasattr(torchrl_impper, n)])\n"
+        "print(' '.join(torchrl_impper.__all__))\n"
+        "print('torchrl' in sys.modules)\n"
+    )
+    before, missing, exports, loaded = _printed(code).splitlines()
+    assert before == "[]" and missing == "[]" and loaded == "True"
+    assert {"ImpPERSampler", "ImpPERLoss", "make_replay_buffer"} <= set(exports.split())

@@ -27,6 +27,7 @@ import importlib.util
 import os
 import re
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from typing import Any, cast
@@ -35,20 +36,9 @@ from hydra.core.config_store import ConfigStore
 from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from torchrl_impper.config_nodes import builds, constructor_signature
+from torchrl_impper.config_nodes import BUFFER_COMPONENTS, REPLAY_COMPONENTS, constructor_signature
 from torchrl_impper.distributed.runtime import ray_missing
-from torchrl_impper.envs import ENV_MAKERS
-from torchrl_impper.objectives import ImpPERLoss
-from torchrl_impper.replay import (
-    ImpPERSampler,
-    ImpPERSchedule,
-    LaBERSampler,
-    RankLaBERSampler,
-    RealPrioritySchedule,
-)
-from torchrl_impper.replay.checks import check_alpha, check_beta, check_eps
-from torchrl_impper.schemes import BUFFER_COMPONENTS, REPLAY_COMPONENTS
-from torchrl_impper.trainers.traced_values import GUARD_CHOICES
+from torchrl_impper.trainers.component_nodes import component_nodes
 
 ALGOS = ("dqn", "ddpg", "td3", "sac")
 LOGGERS = ("csv", "tensorboard", "wandb", "mlflow")
@@ -56,6 +46,7 @@ BACKENDS = ("local", "ray")
 REPLAY_TREES = ("auto", "torchrl", "tensor")  # replay.tree (trainers/build.py:tensor_tree_refusal)
 COLLECTOR_KINDS = ("auto", "torchrl", "frames")  # collector.kind (trainers/build.py:local_collection)
 MEMORIES = ("frames", "float")  # replay.memory: how image observations are stored
+GUARD_CHOICES = ("all", "tensors")  # compile.guards (trainers/traced_values.py: guard_filter)
 
 
 @dataclass
@@ -255,23 +246,11 @@ def _path_part(text: str) -> str:
     return str(text).replace("/", "-")
 
 
-_PARTIAL = (("_partial_", bool, field(default=True)),)  # the buffer (or the trainer) calls them
-# Replay components whose options a scheme's YAML exposes with their constructor's defaults: each
-# YAML takes the node in its defaults (``/impper_sampler_node@sampler``) and sets only what it
-# interpolates, so the constructor stays the one owner of every default.
-COMPONENT_NODES = {
-    "impper_sampler_node": builds(ImpPERSampler, exclude=("dtype",), extra=_PARTIAL),
-    "laber_sampler_node": builds(LaBERSampler, exclude=("priority_fn",), extra=_PARTIAL),
-    "rank_laber_sampler_node": builds(RankLaBERSampler, exclude=("priority_fn",), extra=_PARTIAL),
-    "impper_schedule_node": builds(ImpPERSchedule, skip=2, extra=_PARTIAL),
-    # weight_actor is the algorithm's (algo.weight_actor): the trainer passes it
-    "impper_loss_node": builds(ImpPERLoss, skip=1, exclude=("weight_actor",), extra=_PARTIAL),
-}
-
-
 def register_configs() -> None:
-    """The schemas and :data:`COMPONENT_NODES` in Hydra's ConfigStore, and the resolver the run
-    folder's name uses (``${impper.path_part:${env.name}}``: ``ALE/Pong-v5`` -> ``ALE-Pong-v5``)."""
+    """The schemas and the replay components' nodes
+    (:func:`~torchrl_impper.trainers.component_nodes.component_nodes`) in Hydra's ConfigStore, and
+    the resolver the run folder's name uses (``${impper.path_part:${env.name}}``: ``ALE/Pong-v5``
+    -> ``ALE-Pong-v5``)."""
     OmegaConf.register_new_resolver("impper.path_part", _path_part, replace=True)
     store = ConfigStore.instance()
     store.store(name="train_schema", node=TrainConfig)
@@ -279,7 +258,7 @@ def register_configs() -> None:
     # --help lists only the algorithms among the algo choices, and no component group
     for name, schema in ALGO_SCHEMAS.items():
         store.store(name=f"algo_{name}_schema", node=schema)
-    for name, node in COMPONENT_NODES.items():
+    for name, node in component_nodes().items():
         store.store(name=name, node=node)
 
 
@@ -303,7 +282,6 @@ def validate(cfg: Any) -> None:
         raise ValueError(f"{key} is read by no part of the run (a key added with +): {hint}")
     algo, env, replay, col = cfg.algo, cfg.env, cfg.replay, cfg.collector
     _choice("algo.name", algo.name, ALGOS)
-    _choice("env.kind", env.kind, tuple(ENV_MAKERS))
     _choice("logger.backend", cfg.logger.backend, LOGGERS)
     _choice("algo.loss_function", algo.loss_function, ("l2", "smooth_l1", "l1"))
     _choice("collector.backend", col.backend, BACKENDS)
@@ -384,6 +362,11 @@ def validate(cfg: Any) -> None:
         "learning starts after them): raise collector.total_frames or lower collector.init_random_frames",
     )
     _validate_machine(cfg)
+    # the checks above read the values alone; those below import the classes they check against
+    # (torch, TorchRL), so a config that fails above is refused without loading them
+    from torchrl_impper.envs import ENV_MAKERS
+
+    _choice("env.kind", env.kind, tuple(ENV_MAKERS))
     _validate_components(replay)
     _validate_distribution(cfg)
 
@@ -416,20 +399,25 @@ def _validate_machine(cfg: Any) -> None:
         )
 
 
-# The shared replay fields (configs/replay/base.yaml) that only some schemes' components read, each
-# with the check of a class that reads it. A field this scheme's components do not read is checked
-# with it all the same (a preset sets these for every scheme of a sweep): a bad value is refused
-# whatever the scheme, and a valid one that nothing reads stays what base.yaml says it is, unused.
-SHARED_FIELD_CHECKS = {
-    "alpha": lambda name, value: check_alpha(value),  # the prioritized samplers'
-    "beta": lambda name, value: check_beta(value),
-    "eps": lambda name, value: check_eps(value),
-    **{
-        name: ImpPERSchedule.OPTION_CHECKS[name]
-        for name in ("refit_every", "predict_every", "sweep_batch_size")
-    },
-    "refresh_every": RealPrioritySchedule.OPTION_CHECKS["refresh_every"],
-}
+def _shared_field_checks() -> dict[str, Callable[[str, Any], object]]:
+    """The shared replay fields (``configs/replay/base.yaml``) that only some schemes' components
+    read, each with the check of a class that reads it. A field this scheme's components do not
+    read is checked with it all the same (a preset sets these for every scheme of a sweep): a bad
+    value is refused whatever the scheme, and a valid one that nothing reads stays what
+    ``base.yaml`` says it is, unused."""
+    from torchrl_impper.replay import ImpPERSchedule, RealPrioritySchedule
+    from torchrl_impper.replay.checks import check_alpha, check_beta, check_eps
+
+    return {
+        "alpha": lambda name, value: check_alpha(value),  # the prioritized samplers'
+        "beta": lambda name, value: check_beta(value),
+        "eps": lambda name, value: check_eps(value),
+        **{
+            name: ImpPERSchedule.OPTION_CHECKS[name]
+            for name in ("refit_every", "predict_every", "sweep_batch_size")
+        },
+        "refresh_every": RealPrioritySchedule.OPTION_CHECKS["refresh_every"],
+    }
 
 
 def _validate_components(replay: DictConfig) -> None:
@@ -472,7 +460,7 @@ def _validate_components(replay: DictConfig) -> None:
         except (TypeError, ValueError) as err:
             raise ValueError(f"{_source(node, path, err)}: {err}") from None
     read = {field for name in REPLAY_COMPONENTS for field in _shared_fields(replay[name]).values()}
-    for field_name, check in SHARED_FIELD_CHECKS.items():
+    for field_name, check in _shared_field_checks().items():
         if field_name not in read:
             try:
                 check(field_name, replay[field_name])
@@ -528,6 +516,8 @@ def _validate_distribution(cfg: Any) -> None:
             f"collector.num_workers={col.num_workers} needs collector.backend=ray "
             "(a local run has one collector)",
         )
+        from torchrl_impper.envs import ENV_MAKERS
+
         blocker = ENV_MAKERS[cfg.env.kind].no_vector_env
         _check(
             col.num_envs == 1 or blocker is None,

@@ -25,7 +25,7 @@ from hydra.errors import HydraException
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from torchrl_impper.trainers.config import REPLAY_COMPONENTS
+from torchrl_impper.config_nodes import REPLAY_COMPONENTS
 
 # keys an override may change on resume: how the run reports and checkpoints, not what it computes
 ALLOWED_ON_RESUME = (

@@ -38,8 +38,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_impper.replay.checks import OptionError
-
-GUARD_CHOICES = ("all", "tensors")
+from torchrl_impper.trainers.config import GUARD_CHOICES
 
 # dynamo's guards kept under compile.guards=tensors: tensors, the global state, shapes, equalities
 KEPT_GUARDS = frozenset(
