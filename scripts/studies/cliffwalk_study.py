@@ -39,12 +39,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import scipy.stats
 import torch
 from tensordict import TensorDict
 
 from torchrl_impper.analysis import environment
-from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
+from torchrl_impper.analysis.stats import gap_split, half_the_gap, iqm_with_ci, probability_of_improvement
+from torchrl_impper.analysis.variants import VARIANTS, replay_overrides
 from torchrl_impper.envs import blind_cliffwalk_memory, blind_cliffwalk_q_star
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.run import Run
@@ -52,17 +52,6 @@ from torchrl_impper.trainers.run import Run
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMES = ("uniform", "per", "oracle", "impper", "impper_sn", "laber")
 RANK_SCHEMES = ("per_rank", "impper_rank", "oracle_rank", "laber_rank")  # issues #36, #49 (results.md 9)
-# A re-sort runs once the priority writes since the last one reach resort_after x N; a step writes
-# B >= 1, so resort_after = 1e-9 re-sorts after every step for N up to 1e9: the exact order of the
-# stored errors at every draw (issue #49, docs/results.md section 9f).
-EXACT_RESORT_AFTER = 1e-9
-VARIANTS = {
-    "per_rank_exact": ("per_rank", [f"+replay.sampler.resort_after={EXACT_RESORT_AFTER}"]),
-    # rank-based LaBER without writing its candidates' fresh errors: the draw's effect alone (9h)
-    "laber_rank_nowrite": ("laber_rank", ["replay.sampler.write_candidates=false"]),
-    # rank-based PER at Schaul et al.'s own alpha and beta (their Table 3, rank-based) (9h)
-    "per_rank_schaul": ("per_rank", ["replay.alpha=0.7", "replay.beta=0.5"]),
-}
 # (a, b): the summary gives P(a needs fewer updates than b) where both ran, besides P(a < per)
 PAIRS = (
     ("impper_rank", "per_rank"),
@@ -81,11 +70,11 @@ PAIRS = (
 
 
 def config(scheme: str, n: int, seed: int, extra: list[str]):
-    replay, variant = VARIANTS.get(scheme, (scheme, []))
+    replay, *variant = replay_overrides(scheme)
     overrides = [
         "env=blind_cliffwalk",
         f"env.n={n}",
-        f"replay={replay}",
+        replay,
         "experiment=blind_cliffwalk",
         f"seed={seed}",
         f"algo.gamma={1 - 1 / n}",  # the paper's discount (appendix B.1)
@@ -189,46 +178,6 @@ def rank_verdict(row: dict) -> dict[str, str]:
         fresh = row["oracle_rank"]["p_fewer_updates_than_per_rank"]["ci"][0] > 0.5
         out["oracle"] = "beats per_rank" if fresh else "does not beat per_rank: nothing was there to correct"
     return out
-
-
-def _iqm(logs: np.ndarray) -> np.ndarray:
-    """The IQM over runs (axis -1), as rliable's ``aggregate_iqm``: the 25%-trimmed mean."""
-    return scipy.stats.trim_mean(logs, 0.25, axis=-1)
-
-
-def gap_split(lazy, exact, oracle, *, reps: int = 2000, seed: int = 0) -> dict:
-    """docs/results.md section 9f's quantities from the three schemes' log2(updates), I the IQM:
-    the gap ``G = I(lazy) - I(oracle)``, what the exact order closes ``E = I(lazy) - I(exact)``,
-    ``f = E / G`` and ``D = E - G / 2`` (> 0 when f > 1/2 and G > 0). 95% percentile CIs from
-    ``reps`` bootstrap resamples, each scheme's runs resampled independently; ``f``'s interval is
-    over the resamples with G > 0, and ``resamples_gap_not_positive`` counts the others."""
-    rng = np.random.default_rng(seed)
-    logs = [np.asarray(x, dtype=float).reshape(-1) for x in (lazy, exact, oracle)]
-
-    def quantities(i_lazy, i_exact, i_oracle):
-        gap, closed = i_lazy - i_oracle, i_lazy - i_exact
-        with np.errstate(divide="ignore", invalid="ignore"):
-            fraction = np.where(gap > 0, closed / gap, np.nan)
-        return {"gap": gap, "closed": closed, "fraction": fraction, "d": closed - gap / 2}
-
-    point = quantities(*(_iqm(x) for x in logs))
-    boot = quantities(*(_iqm(x[rng.integers(0, len(x), size=(reps, len(x)))]) for x in logs))
-    out = {}
-    for name, value in point.items():
-        draws = boot[name][np.isfinite(boot[name])]
-        ci = [float(c) for c in np.percentile(draws, [2.5, 97.5])] if draws.size else [np.nan, np.nan]
-        out[name] = {"value": float(value), "ci": ci}
-    out["resamples_gap_not_positive"] = int(np.sum(~(boot["gap"] > 0)))
-    out["reps"] = reps
-    return out
-
-
-def half_the_gap(split: dict) -> str:
-    """Section 9f's rule 1 on a :func:`gap_split`: by the CI of ``D``."""
-    low, high = split["d"]["ci"]
-    return (
-        "closes at least half" if low > 0 else "closes less than half" if high < 0 else "half: not detected"
-    )
 
 
 def beats(row: dict, a: str, b: str) -> bool:

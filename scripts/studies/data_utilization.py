@@ -2,11 +2,13 @@
 replay scheme on small tasks, many seeds, then IQM / bootstrap CIs / probability of improvement.
 
 Each run is the README's command (``python -m torchrl_impper.train``) with the cell's overrides,
-in ``<runs-dir>/<cell>/<replay>_s<seed>/``; a run that finished (``done.json``) is never redone, an
-interrupted one is restarted from scratch (its wall-clock must be one uninterrupted run). Runs go
-seed by seed so that a partial study stays balanced. ``--jobs`` runs that many at once, and
-runners started later on the same runs directory share the remaining work (a lock per run). Each
-``done.json`` records the run's wall-clock, command, machine, versions, commit and load average.
+in ``<runs-dir>/<cell>/<scheme>_s<seed>/``, a scheme being a replay config or one of
+:data:`~torchrl_impper.analysis.variants.VARIANTS` (a replay config with overrides); a run that
+finished (``done.json``) is never redone, an interrupted one is restarted from scratch (its
+wall-clock must be one uninterrupted run). Runs go seed by seed so that a partial study stays
+balanced. ``--jobs`` runs that many at once, and runners started later on the same runs directory
+share the remaining work (a lock per run). Each ``done.json`` records the run's wall-clock,
+command, machine, versions, commit and load average.
 
     python scripts/studies/data_utilization.py run --jobs 2                  # every cell, 10 seeds
     python scripts/studies/data_utilization.py run --cells cartpole --seeds 0 1
@@ -47,8 +49,9 @@ from scipy.stats import trim_mean
 from torchrl_impper.analysis import environment
 from torchrl_impper.analysis.curves import first_reach, normalized_auc, value_at
 from torchrl_impper.analysis.plotting import plot_iqm_curves
-from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, group_runs, train_in_subprocess
-from torchrl_impper.analysis.stats import iqm_with_ci, probability_of_improvement
+from torchrl_impper.analysis.runs import Run, curves_on_grid, find_runs, train_in_subprocess
+from torchrl_impper.analysis.stats import gap_split, half_the_gap, iqm_with_ci, probability_of_improvement
+from torchrl_impper.analysis.variants import replay_overrides
 
 ROOT = Path(__file__).resolve().parents[2]
 BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
@@ -56,7 +59,19 @@ BUDGET_FRACTIONS = (0.25, 0.5, 1.0)
 DQN_REPLAYS = ("uniform", "per", "oracle", "impper")
 DDPG_REPLAYS = ("uniform", "per", "impper")
 RANK_REPLAYS = ("uniform", "per_rank", "impper_rank", "oracle_rank")  # issue #36
-ALL_REPLAYS = ("uniform", "per", "oracle", "impper", "laber", "impper_sn", *RANK_REPLAYS[1:])
+# issue #49 (docs/results.md section 9j): rank-based LaBER beside the rank schemes and proportional PER
+LABER_REPLAYS = ("per", "per_rank", "per_rank_exact", "impper_rank", "oracle_rank", "laber_rank")
+ALL_REPLAYS = (
+    "uniform",
+    "per",
+    "oracle",
+    "impper",
+    "laber",
+    "impper_sn",
+    *RANK_REPLAYS[1:],
+    "per_rank_exact",
+    "laber_rank",
+)
 COLORS = {
     "uniform": "C0",
     "per": "C1",
@@ -67,6 +82,8 @@ COLORS = {
     "per_rank": "C6",
     "impper_rank": "C7",
     "oracle_rank": "C8",
+    "per_rank_exact": "C9",
+    "laber_rank": "k",
 }
 # (better, worse): the comparisons the report makes where both ran, P(first > second)
 PAIRS = (
@@ -79,6 +96,11 @@ PAIRS = (
     ("per_rank", "uniform"),
     ("impper_rank", "per_rank"),
     ("oracle_rank", "per_rank"),
+    ("per_rank", "per"),
+    ("per_rank_exact", "per_rank"),
+    ("laber_rank", "per_rank"),
+    ("laber_rank", "per_rank_exact"),
+    ("oracle_rank", "laber_rank"),
 )
 # the staleness metrics an Imp-PER or oracle run logs at each sweep (docs/training.md, Metrics)
 STALENESS = (
@@ -274,6 +296,22 @@ CELLS["rank_cartpole"] = Cell(
     verdict_metric="auc",  # section 4's CartPole metric
     compared=("impper_rank", "per_rank", "oracle_rank"),
 )
+# issue #49's CartPole and MinAtar Breakout cells (docs/results.md section 9j, designed before
+# their runs): rank-based LaBER against the rank schemes, on rank_cartpole's and
+# minatar_breakout's learners; the oracle refreshes every 10 steps on CartPole (as rank_cartpole)
+# and every 2,000 on MinAtar (minatar_small's refresh_every: a refresh sweeps 1e5 items)
+for _name, _base, _replays in (
+    ("laber_cartpole", CELLS["rank_cartpole"], LABER_REPLAYS),
+    ("laber_minatar", CELLS["minatar_breakout"], ("per_rank", "laber_rank", "oracle_rank")),
+):
+    CELLS[_name] = Cell(
+        _name,
+        _base.overrides,
+        _replays,
+        _base.threshold,
+        verdict_metric="auc",  # section 4's metric, as rank_cartpole's
+        compared=("laber_rank", "per_rank", "oracle_rank"),
+    )
 _IP = CELLS["table8_inverted_pendulum"]
 CELLS["table8_inverted_pendulum_eps8"] = Cell(
     "table8_inverted_pendulum_eps8",
@@ -316,7 +354,7 @@ def make_run(cell: Cell, replay: str, seed: int, run_dir: Path) -> str:
     run_dir.mkdir(parents=True)
     overrides = [
         *cell.overrides,
-        f"replay={replay}",
+        *replay_overrides(replay),
         f"seed={seed}",
         "eval.stop_return=null",
         "checkpoint.every_frames=0",
@@ -483,6 +521,44 @@ def summarize_cell(cell: Cell, runs: dict[str, list[Run]], reps: int) -> dict:
     out["verdict"] = verdict(out["metrics"], cell.verdict_metric, *rule)
     if cell.paper and cell.verdict_metric != "best_return":  # the paper's own metric beside it (#48)
         out["verdict_best_return"] = verdict(out["metrics"], "best_return", *rule)
+    if cell.compared[0] == "laber_rank" and {"per_rank", "laber_rank"} <= set(per_run):
+        out["laber_verdict"] = laber_verdict(out, cell.verdict_metric, reps)
+    return out
+
+
+def better_word(row: dict, a: str, b: str) -> str:
+    """Section 9j's rule for ``a`` against ``b`` on one metric's ``row`` (higher is better): "beats
+    b" if a's IQM is above b's and the CI of P(a > b) lies above 0.5; "worse than b" if a's IQM is
+    below b's and the CI lies below 0.5; else "not detected"."""
+    lo, hi = row[f"p_{a}_better_than_{b}"]["ci"]
+    if row[a]["iqm"] > row[b]["iqm"] and lo > 0.5:
+        return f"beats {b}"
+    return f"worse than {b}" if row[a]["iqm"] < row[b]["iqm"] and hi < 0.5 else "not detected"
+
+
+def laber_verdict(summary: dict, metric: str, reps: int) -> dict[str, object]:
+    """docs/results.md section 9j's rule (issue #49, written before the runs) on ``metric`` of a
+    cell's :func:`summarize_cell` ``summary``:
+
+    1. ``laber_rank`` against ``per_rank``, and against ``per_rank_exact`` where it ran, by
+       :func:`better_word`;
+    2. where ``oracle_rank`` ran: whether it beats ``per_rank`` (:func:`better_word`: is there a
+       gap to close), section 9f's split of that gap on the IQM of ``metric`` (G = I(oracle_rank)
+       - I(per_rank), E = I(laber_rank) - I(per_rank), D = E - G / 2, with its bootstrap) and
+       its rule 1 on the CI of D, and "the oracle still beats laber_rank" if the CI of
+       P(oracle_rank > laber_rank) lies above 0.5, else "not detected"."""
+    row, runs = summary["metrics"][metric], summary["runs"]
+    out: dict[str, object] = {"metric": metric, "vs_per_rank": better_word(row, "laber_rank", "per_rank")}
+    if "per_rank_exact" in row:
+        out["vs_exact_order"] = better_word(row, "laber_rank", "per_rank_exact")
+    if "oracle_rank" in row:
+        negated = {s: [-r[metric] for r in runs[s]] for s in ("per_rank", "laber_rank", "oracle_rank")}
+        split = gap_split(negated["per_rank"], negated["laber_rank"], negated["oracle_rank"], reps=reps)
+        out["oracle_vs_per_rank"] = better_word(row, "oracle_rank", "per_rank")
+        out["gap_split"] = split
+        out["half_the_gap"] = half_the_gap(split)
+        left = row["p_oracle_rank_better_than_laber_rank"]["ci"][0] > 0.5
+        out["oracle"] = "the oracle still beats laber_rank" if left else "not detected"
     return out
 
 
@@ -674,14 +750,25 @@ def finished_runs(folder: Path) -> list[Run]:
     return [r for r in find_runs(folder) if (r.path / "done.json").exists()]
 
 
+def scheme_of(run: Run) -> str:
+    """A run's scheme: its folder's name without ``_s<seed>`` (``per_rank_exact_s3``), which names
+    a variant where ``replay.name`` names only the replay config it overrides."""
+    scheme, seed = run.path.name.rsplit("_s", 1)
+    if seed != str(run.get("seed")):
+        raise SystemExit(f"{run.path}: the folder's seed is not the run's seed={run.get('seed')}")
+    return scheme
+
+
 def by_scheme(runs: list[Run]) -> dict[str, list[Run]]:
-    """The runs by ``replay.name``, in ``ALL_REPLAYS``' order; a scheme not in it is refused, not
-    left out of the report."""
-    groups = {scheme: group for (scheme,), group in group_runs(runs, "replay.name").items()}
+    """The runs by scheme (:func:`scheme_of`), in ``ALL_REPLAYS``' order; a scheme not in it is
+    refused, not left out of the report."""
+    groups: dict[str, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(scheme_of(run), []).append(run)
     unknown = sorted(set(groups) - set(ALL_REPLAYS))
     if unknown:
         raise SystemExit(
-            f"runs of replay={', '.join(unknown)} ({groups[unknown[0]][0].path}) are not among the "
+            f"runs of {', '.join(unknown)} ({groups[unknown[0]][0].path}) are not among the "
             f"study's schemes {ALL_REPLAYS}: add the scheme to ALL_REPLAYS or move the runs out"
         )
     return {scheme: groups[scheme] for scheme in ALL_REPLAYS if scheme in groups}

@@ -123,8 +123,91 @@ def test_the_study_report_groups_every_scheme_of_a_cell(study):
 
 def test_the_study_report_refuses_runs_of_an_unknown_scheme(study, monkeypatch):
     monkeypatch.setattr(study, "ALL_REPLAYS", ("uniform", "per_rank", "impper_rank"))
-    with pytest.raises(SystemExit, match=r"replay=oracle_rank .*add the scheme to ALL_REPLAYS"):
+    with pytest.raises(SystemExit, match=r"runs of oracle_rank .*add the scheme to ALL_REPLAYS"):
         study.by_scheme(study.finished_runs(RANK_RUNS))
+
+
+def test_a_variant_runs_as_its_replay_with_its_overrides_and_is_reported_by_its_folder(study, tmp_path):
+    """Issue #49's cells run ``per_rank_exact`` (``per_rank`` re-sorted after every update): the
+    run's command selects ``replay=per_rank`` with the override, and the report groups the run
+    under the variant's name, which only its folder holds."""
+    from torchrl_impper.analysis.variants import replay_overrides
+
+    assert replay_overrides("per_rank_exact") == ["replay=per_rank", "+replay.sampler.resort_after=1e-09"]
+    assert replay_overrides("laber_rank") == ["replay=laber_rank"]
+    cell = tmp_path / "laber_cartpole"
+    shutil.copytree(RANK_RUNS / "per_rank_s0", cell / "per_rank_exact_s0")
+    shutil.copytree(RANK_RUNS / "per_rank_s1", cell / "per_rank_s1")
+    groups = study.by_scheme(study.finished_runs(cell))
+    assert {scheme: [r.get("seed") for r in runs] for scheme, runs in groups.items()} == {
+        "per_rank": [1],
+        "per_rank_exact": [0],
+    }
+    shutil.move(cell / "per_rank_s1", cell / "per_rank_s4")  # a folder whose seed is not the run's
+    with pytest.raises(SystemExit, match=r"per_rank_s4: the folder's seed is not the run's seed=1"):
+        study.by_scheme(study.finished_runs(cell))
+
+
+def _laber_summary(study, aucs: dict[str, list[float]]) -> dict:
+    """A cell summary's ``auc`` row and runs as summarize_cell makes them, from each scheme's AUCs."""
+    scores = {scheme: np.array(x) for scheme, x in aucs.items()}
+    row = {scheme: study.iqm_ci(x, 200) for scheme, x in scores.items()}
+    for better, worse in study.PAIRS:
+        if better in scores and worse in scores:
+            row[f"p_{better}_better_than_{worse}"] = study.improvement_ci(scores[better], scores[worse], 200)
+    return {"metrics": {"auc": row}, "runs": {s: [{"auc": v} for v in x] for s, x in aucs.items()}}
+
+
+def test_laber_verdict_follows_section_9js_rule(study):
+    """Every laber_rank run above every per_rank run, and below every oracle_rank run: P = 1 and 0
+    exactly, so "beats per_rank" and "the oracle still beats laber_rank". The gap is
+    I(oracle) - I(per_rank) = 0.8 and laber_rank closes 0.7 of it, more than half, in every
+    resample (the groups do not overlap), so D = 0.7 - 0.4 = 0.3 with a CI above 0."""
+    spread = [0.0, 0.01, 0.02, 0.03, 0.04]
+    summary = _laber_summary(
+        study,
+        {
+            "per_rank": [0.1 + d for d in spread],
+            "laber_rank": [0.8 + d for d in spread],
+            "oracle_rank": [0.9 + d for d in spread],
+            "per_rank_exact": [0.8 + d for d in spread],  # the same as laber_rank: nothing detected
+        },
+    )
+    verdict = study.laber_verdict(summary, "auc", 200)
+    assert verdict["vs_per_rank"] == "beats per_rank"
+    assert verdict["vs_exact_order"] == "not detected"
+    assert verdict["oracle_vs_per_rank"] == "beats per_rank"
+    assert verdict["oracle"] == "the oracle still beats laber_rank"
+    split = verdict["gap_split"]
+    assert split["gap"]["value"] == pytest.approx(0.8) and split["closed"]["value"] == pytest.approx(0.7)
+    assert split["d"]["value"] == pytest.approx(0.3) and split["d"]["ci"][0] > 0
+    assert verdict["half_the_gap"] == "closes at least half"
+
+
+def test_laber_verdict_words_where_laber_rank_is_worse_and_no_oracle_ran(study):
+    """laber_rank below per_rank in every pair: "worse than per_rank"; without oracle_rank runs
+    there is no gap, and the verdict says nothing of it."""
+    summary = _laber_summary(
+        study, {"per_rank": [0.5, 0.51, 0.52, 0.53, 0.54], "laber_rank": [0.1, 0.11, 0.12, 0.13, 0.14]}
+    )
+    verdict = study.laber_verdict(summary, "auc", 200)
+    assert verdict == {"metric": "auc", "vs_per_rank": "worse than per_rank"}
+
+
+def test_issue_49s_cells_are_rank_cartpole_and_minatar_breakout_learners(study):
+    cartpole, minatar = study.CELLS["laber_cartpole"], study.CELLS["laber_minatar"]
+    assert cartpole.overrides == study.CELLS["rank_cartpole"].overrides
+    assert minatar.overrides == study.CELLS["minatar_breakout"].overrides
+    assert set(cartpole.replays) == {
+        "per",
+        "per_rank",
+        "per_rank_exact",
+        "impper_rank",
+        "oracle_rank",
+        "laber_rank",
+    }
+    assert cartpole.compared == minatar.compared == ("laber_rank", "per_rank", "oracle_rank")
+    assert cartpole.verdict_metric == minatar.verdict_metric == "auc"
 
 
 @pytest.mark.slow

@@ -83,3 +83,46 @@ def iqm_curve(values: np.ndarray, *, reps: int = 2000, seed: int = 0) -> tuple[n
             reps=reps,
         )
     return points["curve"], intervals["curve"]
+
+
+def _iqm(logs: np.ndarray) -> np.ndarray:
+    """The IQM over runs (axis -1), as rliable's ``aggregate_iqm``: the 25%-trimmed mean."""
+    from scipy.stats import trim_mean  # rliable's own dependency (the studies extra)
+
+    return trim_mean(logs, 0.25, axis=-1)
+
+
+def gap_split(lazy, exact, oracle, *, reps: int = 2000, seed: int = 0) -> dict:
+    """docs/results.md section 9f's quantities from three schemes' scores where lower is better
+    (log2(updates); pass a score where higher is better negated, as IQM(-x) = -IQM(x)), I the
+    IQM: the gap ``G = I(lazy) - I(oracle)``, what a scheme closes ``E = I(lazy) - I(exact)``,
+    ``f = E / G`` and ``D = E - G / 2`` (> 0 when f > 1/2 and G > 0). 95% percentile CIs from
+    ``reps`` bootstrap resamples, each scheme's runs resampled independently; ``f``'s interval is
+    over the resamples with G > 0, and ``resamples_gap_not_positive`` counts the others."""
+    rng = np.random.default_rng(seed)
+    logs = [np.asarray(x, dtype=float).reshape(-1) for x in (lazy, exact, oracle)]
+
+    def quantities(i_lazy, i_exact, i_oracle):
+        gap, closed = i_lazy - i_oracle, i_lazy - i_exact
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fraction = np.where(gap > 0, closed / gap, np.nan)
+        return {"gap": gap, "closed": closed, "fraction": fraction, "d": closed - gap / 2}
+
+    point = quantities(*(_iqm(x) for x in logs))
+    boot = quantities(*(_iqm(x[rng.integers(0, len(x), size=(reps, len(x)))]) for x in logs))
+    out: dict[str, object] = {}
+    for name, value in point.items():
+        draws = boot[name][np.isfinite(boot[name])]
+        ci = [float(c) for c in np.percentile(draws, [2.5, 97.5])] if draws.size else [np.nan, np.nan]
+        out[name] = {"value": float(value), "ci": ci}
+    out["resamples_gap_not_positive"] = int(np.sum(~(boot["gap"] > 0)))
+    out["reps"] = reps
+    return out
+
+
+def half_the_gap(split: dict) -> str:
+    """Section 9f's rule 1 on a :func:`gap_split`: by the CI of ``D``."""
+    low, high = split["d"]["ci"]
+    return (
+        "closes at least half" if low > 0 else "closes less than half" if high < 0 else "half: not detected"
+    )
