@@ -1,0 +1,14 @@
+- algo=dqn
+- algo.eps_frames=5000
+- eval.every_frames=2000
+- eval.episodes=5
+- compile.compile=false
+- env=cartpole
+- collector.total_frames=20000
+- replay.refresh_every=10
+- replay=per_rank
+- +replay.sampler.resort_after=1e-09
+- seed=4
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
