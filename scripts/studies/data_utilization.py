@@ -536,6 +536,9 @@ def better_word(row: dict, a: str, b: str) -> str:
     return f"worse than {b}" if row[a]["iqm"] < row[b]["iqm"] and hi < 0.5 else "not detected"
 
 
+ORACLE_SEEDS_FOR_GAP = 3  # section 9j: with fewer, rule 2 is reported as not measured
+
+
 def laber_verdict(summary: dict, metric: str, reps: int) -> dict[str, object]:
     """docs/results.md section 9j's rule (issue #49, written before the runs) on ``metric`` of a
     cell's :func:`summarize_cell` ``summary``:
@@ -546,12 +549,15 @@ def laber_verdict(summary: dict, metric: str, reps: int) -> dict[str, object]:
        gap to close), section 9f's split of that gap on the IQM of ``metric`` (G = I(oracle_rank)
        - I(per_rank), E = I(laber_rank) - I(per_rank), D = E - G / 2, with its bootstrap) and
        its rule 1 on the CI of D, and "the oracle still beats laber_rank" if the CI of
-       P(oracle_rank > laber_rank) lies above 0.5, else "not detected"."""
+       P(oracle_rank > laber_rank) lies above 0.5, else "not detected". With fewer than
+       ``ORACLE_SEEDS_FOR_GAP`` oracle_rank runs, rule 2 is "not measured"."""
     row, runs = summary["metrics"][metric], summary["runs"]
     out: dict[str, object] = {"metric": metric, "vs_per_rank": better_word(row, "laber_rank", "per_rank")}
     if "per_rank_exact" in row:
         out["vs_exact_order"] = better_word(row, "laber_rank", "per_rank_exact")
-    if "oracle_rank" in row:
+    if "oracle_rank" in row and len(runs["oracle_rank"]) < ORACLE_SEEDS_FOR_GAP:
+        out["gap"] = f"not measured: fewer than {ORACLE_SEEDS_FOR_GAP} oracle_rank seeds"
+    elif "oracle_rank" in row:
         negated = {s: [-r[metric] for r in runs[s]] for s in ("per_rank", "laber_rank", "oracle_rank")}
         split = gap_split(negated["per_rank"], negated["laber_rank"], negated["oracle_rank"], reps=reps)
         out["oracle_vs_per_rank"] = better_word(row, "oracle_rank", "per_rank")

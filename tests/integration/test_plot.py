@@ -584,3 +584,20 @@ def test_largest_mean_gain_is_imp_per_at_every_ceiling(study):
 )
 def test_summary_verdict_sets_the_gain_against_the_papers_own(study, ci, most, word):
     assert study.summary_verdict(ci, paper=0.5, most=most) == word
+
+
+def test_laber_verdict_leaves_the_gap_unmeasured_with_fewer_than_three_oracle_seeds(study):
+    """Section 9j: with fewer than 3 oracle_rank seeds in a cell, rule 2 is reported as not
+    measured (MinAtar's oracle runs only as the budget allows)."""
+    spread = [0.0, 0.01, 0.02, 0.03, 0.04]
+    aucs = {
+        "per_rank": [0.1 + d for d in spread],
+        "laber_rank": [0.8 + d for d in spread],
+        "oracle_rank": [0.9, 0.91],
+    }
+    verdict = study.laber_verdict(_laber_summary(study, aucs), "auc", 200)
+    assert verdict == {
+        "metric": "auc",
+        "vs_per_rank": "beats per_rank",
+        "gap": "not measured: fewer than 3 oracle_rank seeds",
+    }
