@@ -568,6 +568,19 @@ def laber_verdict(summary: dict, metric: str, reps: int) -> dict[str, object]:
     return out
 
 
+def laber_words(rule: dict) -> str:
+    """:func:`laber_verdict`'s result as one line: its words, and the gap split's G, E and D with
+    their CIs where it ran."""
+    words = [f"{k}: {v}" for k, v in rule.items() if isinstance(v, str)]
+    split = rule.get("gap_split")
+    if isinstance(split, dict):
+        words += [
+            f"{name} {split[key]['value']:.4g} [{split[key]['ci'][0]:.4g}, {split[key]['ci'][1]:.4g}]"
+            for key, name in (("gap", "G"), ("closed", "E"), ("d", "D"))
+        ]
+    return "; ".join(words)
+
+
 def claimed_gain(cell: Cell) -> float | None:
     """Table 8's gain of Imp-PER over Org-PER, (impper - per) / |per|, where the cell has it."""
     if not cell.paper:
@@ -874,6 +887,8 @@ def markdown_tables(results: dict) -> str:
         for key, name in (("verdict", "Verdict"), ("verdict_best_return", "Verdict on the paper's metric")):
             if cell.get(key):
                 lines += ["", f"{name}: " + "; ".join(f"{k}: {v}" for k, v in cell[key].items()) + "."]
+        if cell.get("laber_verdict"):
+            lines += ["", "Section 9j's rule: " + laber_words(cell["laber_verdict"]) + "."]
         reached = ", ".join(f"{k} {100 * v:.0f}%" for k, v in cell["reached"].items())
         runs = ", ".join(f"{k} {metrics['final_return'][k]['runs']}" for k in cell["reached"])
         hours = f" ({cell['run_hours']:.1f} run-hours)" if "run_hours" in cell else ""

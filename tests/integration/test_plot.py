@@ -182,6 +182,10 @@ def test_laber_verdict_follows_section_9js_rule(study):
     assert split["gap"]["value"] == pytest.approx(0.8) and split["closed"]["value"] == pytest.approx(0.7)
     assert split["d"]["value"] == pytest.approx(0.3) and split["d"]["ci"][0] > 0
     assert verdict["half_the_gap"] == "closes at least half"
+    line = study.laber_words(verdict)
+    assert line.startswith("metric: auc; vs_per_rank: beats per_rank;")
+    assert "half_the_gap: closes at least half" in line
+    assert "G 0.8 [" in line and "D 0.3 [" in line
 
 
 def test_laber_verdict_words_where_laber_rank_is_worse_and_no_oracle_ran(study):
