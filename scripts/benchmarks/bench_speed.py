@@ -38,6 +38,15 @@ sweeps (every ``replay.refit_every`` gradient steps) are in the rounds only wher
 one: the results count them (``sweeps_in_rounds``); on Walker2d (K = 1e4) the first, at the first
 learning step, falls in the warm-up.
 
+``--split`` times, after each runner's round, the round's gradient steps again with no env step
+(``Runner.learn``: the project's ``Run.train_step``, SB3's ``model.train(gradient_steps=1)``, the
+plain loop's ``update``), and reports each runner's learner microseconds per update and the rest
+of its loop per env step (the round's time per step less the learner's time per update times the
+updates per step), with the ratios of each part as for the steps/s. The extra gradient steps
+change the learners' weights, not what is timed. SB3's DQN updates its target network in its
+per-env-step callback, which ``train`` leaves out, so its learner time omits that copy (every
+``target_update_every`` steps); its DDPG updates the targets inside ``train``.
+
 The seeds fix each runner's initial weights and environment seeds; the runners interleave in one
 process and SB3 and TorchRL draw from the global RNGs, so trajectories are not reproducible bit
 for bit (the speeds do not depend on it).
@@ -308,6 +317,8 @@ class Runner(Protocol):
 
     def warm_up(self, steps: int) -> None: ...
 
+    def learn(self, updates: int) -> None: ...
+
     def close(self) -> None: ...
 
 
@@ -344,6 +355,12 @@ class ProjectRunner:
         trainer.log_at(trainer.counters.frames + fpb)
         self.advance(fpb)
         trainer.log_at()  # back on the cadence, as train() has it
+
+    def learn(self, updates: int) -> None:
+        """``updates`` gradient steps with no env step: ``Run.train_step``, what ``iteration``
+        calls per update (the fused step, the target update, the replay schedule)."""
+        for _ in range(updates):
+            self.trainer.train_step()
 
     def close(self) -> None:
         self.trainer.close()
@@ -409,6 +426,12 @@ class SB3Runner:
         self.model.learn(total_timesteps=steps, reset_num_timesteps=False)
 
     warm_up = advance
+
+    def learn(self, updates: int) -> None:
+        """``updates`` gradient steps with no env step: ``model.train(gradient_steps=1)``, the call
+        its ``learn`` makes after each env step here."""
+        for _ in range(updates):
+            self.model.train(gradient_steps=1, batch_size=self.model.batch_size)
 
     def close(self) -> None:
         self.model.get_env().close()
@@ -483,11 +506,14 @@ class PlainLoop:
                 self.on_episode_end()
             self.steps += 1
             if self.steps > s.learning_starts and self.steps % s.frames_per_batch == 0:
-                for _ in range(s.updates_per_batch):
-                    self.update()
-                    self.updates += 1
+                self.learn(s.updates_per_batch)
 
     warm_up = advance
+
+    def learn(self, updates: int) -> None:
+        for _ in range(updates):
+            self.update()
+            self.updates += 1
 
     def close(self) -> None:
         self.env.close()
@@ -646,6 +672,7 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
     at_rounds_start = {label: runner.updates for label, runner in runners.items()}
     rates: dict[str, list[float]] = {label: [] for label in runners}
     updates: dict[str, list[float]] = {label: [] for label in runners}
+    learner_us: dict[str, list[float]] = {label: [] for label in runners}  # --split
     loads = []
     labels = list(runners)
     for r in range(args.rounds):
@@ -658,6 +685,11 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
             seconds = time.perf_counter() - start
             rates[label].append((runner.steps - steps_before) / seconds)
             updates[label].append((runner.updates - updates_before) / (runner.steps - steps_before))
+            if args.split:  # the round's gradient steps again, alone
+                made = runner.updates - updates_before
+                start = time.perf_counter()
+                runner.learn(made)
+                learner_us[label].append((time.perf_counter() - start) / made * 1e6)
         loads.append(os.getloadavg())
         print(
             f"{name}: round {r + 1}/{args.rounds}: " + ", ".join(f"{k} {v[-1]:.0f}" for k, v in rates.items())
@@ -682,6 +714,16 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
         summary["project_impper"].update(
             refit_every=k, sweeps_in_rounds=done // k - at_rounds_start["project_impper"] // k
         )
+    if args.split:
+        for label, row in summary.items():
+            loop_us = [1e6 / rate for rate in rates[label]]
+            rest = [a - b * u for a, b, u in zip(loop_us, learner_us[label], updates[label], strict=True)]
+            row.update(learner_us_per_update=spread(learner_us[label]), rest_us_per_step=spread(rest))
+        for label, base in [*pairs, ("sb3", "plain")]:  # times as fast as the baseline, as steps/s
+            for part, values in (("learner", learner_us), ("rest", None)):
+                ours = values[label] if values else summary[label]["rest_us_per_step"]["rounds"]
+                theirs = values[base] if values else summary[base]["rest_us_per_step"]["rounds"]
+                ratios[f"{label}/{base} {part}"] = spread([b / a for a, b in zip(ours, theirs, strict=True)])
     for runner in runners.values():
         runner.close()
     return {
@@ -709,6 +751,21 @@ def training_markdown(results: dict[str, Any]) -> str:
             lines.append(
                 f"| {case} | {label} | {rate['median']:.0f} | {rate['min']:.0f}-{rate['max']:.0f} "
                 f"| {upd['min']:.3f}-{upd['max']:.3f} |"
+            )
+    split = [
+        (case, label, row) for case, r in results["cases"].items() for label, row in r["runners"].items()
+    ]
+    if any("learner_us_per_update" in row for _, _, row in split):
+        lines += [
+            "",
+            "| task | runner | learner us / update (range) | rest of the loop us / env step (range) |",
+        ]
+        lines += ["|---|---|---:|---:|"]
+        for case, label, row in split:
+            a, b = row["learner_us_per_update"], row["rest_us_per_step"]
+            lines.append(
+                f"| {case} | {label} | {a['median']:.0f} ({a['min']:.0f}-{a['max']:.0f}) "
+                f"| {b['median']:.0f} ({b['min']:.0f}-{b['max']:.0f}) |"
             )
     lines += ["", "| task | ratio | median | range |", "|---|---|---:|---|"]
     for case, result in results["cases"].items():
@@ -1013,6 +1070,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--project-overrides", nargs="*", default=[], help="extra Hydra overrides for the project runners"
+    )
+    parser.add_argument(
+        "--split",
+        action="store_true",
+        help="after each runner's round, time its round's gradient steps again alone (Runner.learn): "
+        "each runner's learner us per update and the rest of its loop per env step",
     )
     parser.add_argument("--replay", action="store_true", help="run the replay micro-benchmark instead")
     parser.add_argument(
