@@ -44,7 +44,12 @@ PARTS = (
     ("policy forward (collector)", ("TensorDictSequential.forward sequence.py",), COLLECTOR),
     ("collector plumbing", (COLLECTOR, "Collector.iterator _single.py"), None),
     ("gymnasium step (FrameCollector)", ("TimeLimit.step common.py",), FRAMES),
-    ("policy (FrameCollector's act)", ("epsilon_greedy.<locals>.act dqn.py",), FRAMES),
+    (
+        "policy (FrameCollector's act)",
+        ("EpsilonGreedyAct.__call__ dqn.py", "OrnsteinUhlenbeckAct.__call__ ddpg.py"),
+        FRAMES,
+    ),
+    ("policy (FrameCollector's TensorDict policy)", ("TensorDictSequential.forward sequence.py",), FRAMES),
     ("FrameCollector's own work (the carried step, the batch)", (FRAMES, "FrameCollector.__iter__"), None),
     ("replay extend (writer, storage)", ("ReplayBuffer.extend", "TensorDictReplayBuffer.extend"), None),
     ("schedule (sweeps, predictions)", ("ImpPERSchedule.step", "RealPrioritySchedule.step"), None),

@@ -3,8 +3,8 @@
 The reference is TorchRL's own ``Collector`` run beside it: the same env kind built with the same
 seed, the same exploration policy, torch's RNG seeded alike before each is built. Every key must
 then agree value for value, over the uniform warm-up, the exploring frames (DQN's annealed
-epsilon-greedy, through the plain-tensor ``act`` and through the TensorDict policy; DDPG's OU
-process, whose state the carried step keeps) and many episode ends. Then: the carried step and
+epsilon-greedy and DDPG's OU process, whose state the carried step keeps, each through the
+plain-tensor ``act`` and through the TensorDict policy) and many episode ends. Then: the carried step and
 counters, checkpointed through ``EnvState``, resume the same frames; the envs and runs it cannot
 step are refused with the reason, nothing changed.
 """
@@ -15,6 +15,7 @@ import copy
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, GymEnv, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -31,13 +32,24 @@ from torchrl_impper.trainers.run import Run
 FRAMES, PER_BATCH, RANDOM = 1200, 10, 100
 
 
-RUNS = {  # the overrides, and whether FrameCollector is given DQN's act
+RUNS = {  # the overrides, and whether FrameCollector is given the agent's act
     "cartpole": (["env=cartpole", "algo.eps_frames=600"], True),
     "acrobot": (["env=acrobot", "algo.eps_frames=600"], True),
     "mountaincar": (["env=mountaincar", "algo.eps_frames=600"], True),
     "cartpole, the TensorDict policy": (["env=cartpole", "algo.eps_frames=600"], False),
-    "inverted pendulum, DDPG": (["experiment=small_ddpg", "algo.noise_frames=600"], False),
+    "inverted pendulum, DDPG": (["experiment=small_ddpg", "algo.noise_frames=600"], True),
+    "inverted pendulum, DDPG, the TensorDict policy": (
+        ["experiment=small_ddpg", "algo.noise_frames=600"],
+        False,
+    ),
+    # the paper's unannealed OU process at a sigma that takes noised 6-D actions past the bounds
+    "walker2d, DDPG": (
+        ["experiment=paper_mujoco", "env=walker2d", "algo.hidden=[32,32]", "algo.ou_sigma=30"],
+        True,
+    ),
 }
+# the policy's outputs an act does not return (DQN's; DDPG's act returns its "param")
+NOT_RETURNED = {"dqn": {"action_value", "chosen_action_value"}, "ddpg": set()}
 
 
 def agent_and_env(overrides: list[str]):
@@ -88,8 +100,8 @@ def frame_collector(agent, env) -> FrameCollector:
 def test_the_batches_are_torchrls(run):
     ours, theirs = collect(frame_collector, run), collect(torchrl_collector, run)
     assert ours.batch_size == theirs.batch_size == torch.Size([FRAMES])
-    # with act, the policy's extra outputs (no loss reads them, the trainers' storage drops them) aside
-    extra = {"action_value", "chosen_action_value"} if RUNS[run][1] else set()
+    # with act, the policy's outputs it does not return (no loss reads them, the storage drops them) aside
+    extra = NOT_RETURNED["ddpg" if "DDPG" in run else "dqn"] if RUNS[run][1] else set()
     assert set(theirs.keys(True, True)) - set(ours.keys(True, True)) == extra
     assert set(ours.keys(True, True)) <= set(theirs.keys(True, True))
     for key in ours.keys(True, True):
@@ -97,6 +109,8 @@ def test_the_batches_are_torchrls(run):
         assert torch.equal(ours[key], theirs[key]), key
     assert ours["next", "done"].sum() >= (5 if "cartpole" in run else 1)  # episodes did end
     assert len(ours["action"][RANDOM:].unique(dim=0)) > 1  # the policy's frames are not one action
+    if "walker2d" in run:  # the clamp into the bounds ran: some noised action reached them
+        assert (ours["action"][RANDOM:].abs() == 1).any()
 
 
 def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
@@ -105,11 +119,11 @@ def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
     observations = torch.randn(200, 4)
     explore.eps.fill_(0.0)
     with torch.no_grad():
-        chosen = torch.stack([agent.act(o) for o in observations])
+        chosen = torch.stack([agent.act(o, TensorDict(), False)[0] for o in observations])
         assert torch.equal(chosen, network(observations).argmax(-1))
         explore.eps.fill_(1.0)
         torch.manual_seed(0)
-        uniform = torch.stack([agent.act(observations[0]) for _ in range(2000)])
+        uniform = torch.stack([agent.act(observations[0], TensorDict(), False)[0] for _ in range(2000)])
     # both actions of CartPole about equally often: binomial(2000, 1/2) within 5 standard deviations
     assert abs(int((uniform == 1).sum()) - 1000) < 5 * (2000 * 0.25) ** 0.5
 
@@ -117,7 +131,9 @@ def test_the_policy_is_argmax_q_at_eps_zero_and_uniform_at_one():
 @pytest.mark.parametrize(
     "saved_by", [frame_collector, torchrl_collector], ids=["FrameCollector", "Collector"]
 )
-@pytest.mark.parametrize("run", ["cartpole", "inverted pendulum, DDPG"])
+@pytest.mark.parametrize(
+    "run", ["cartpole", "inverted pendulum, DDPG", "inverted pendulum, DDPG, the TensorDict policy"]
+)
 def test_a_checkpointed_collector_resumes_the_same_frames(run, saved_by):
     """A FrameCollector resumed from a checkpoint goes on with the frames the saved collector
     would have given next: its own checkpoint, and TorchRL's Collector's (a run checkpointed
@@ -155,19 +171,21 @@ def test_a_checkpointed_collector_resumes_the_same_frames(run, saved_by):
     assert resumed.state_dict()["frames"] == collector.state_dict()["frames"]
 
 
-def test_a_default_run_is_the_run_torchrls_collector_gives(tmp_path):
+@pytest.mark.parametrize("algo", [[], ["experiment=small_ddpg"]], ids=["DQN", "DDPG"])
+def test_a_default_run_is_the_run_torchrls_collector_gives(tmp_path, algo):
     """The trainer, end to end: every logged metric of a short run (warm-up, learning, episode
-    returns, evaluation) is the same with ``collector.kind=auto`` and ``collector.kind=torchrl``."""
+    returns, evaluation) is the same with ``collector.kind=auto`` (the agent's act) and
+    ``collector.kind=torchrl``."""
     logs = {}
     for kind in ("auto", "torchrl"):
-        cfg = compose_job(["debug=smoke", f"collector.kind={kind}"])
+        cfg = compose_job(["debug=smoke", *algo, f"collector.kind={kind}"])
         trainer = Run(cfg, tmp_path / kind)
         trainer.train()
         trainer.close()
         logs[kind] = {
             k: v for k, v in scalars(tmp_path / kind).items() if not k.startswith(("time/", "memory/"))
         }
-    assert "train/loss" in logs["auto"] and "train/episode_return" in logs["auto"]
+    assert any(k.startswith("train/loss") for k in logs["auto"]) and "train/episode_return" in logs["auto"]
     assert logs["auto"] == logs["torchrl"]
 
 
@@ -194,8 +212,17 @@ def test_envs_it_cannot_step_are_refused_with_the_reason():
     with pytest.raises(ValueError, match="frames_per_batch must be a positive int, got 0"):
         FrameCollector(env, agent.policy, frames_per_batch=0, total_frames=10)
     ddpg, pendulum = agent_and_env(RUNS["inverted pendulum, DDPG"][0])
-    with pytest.raises(ValueError, match="act returns an action's index"):
+    with pytest.raises(
+        ValueError, match=r"act \(EpsilonGreedyAct\) returns an action's index, and .* continuous"
+    ):
         FrameCollector(pendulum, ddpg.policy, act=agent.act, frames_per_batch=1, total_frames=10)
+    with pytest.raises(
+        ValueError, match=r"act \(OrnsteinUhlenbeckAct\) returns a continuous action, and .* discrete"
+    ):
+        FrameCollector(env, agent.policy, act=ddpg.act, frames_per_batch=1, total_frames=10)
+    FrameCollector(
+        env, agent.policy, act=agent.act, frames_per_batch=1, total_frames=10
+    )  # the next valid call
 
 
 def test_the_trainer_picks_it_where_the_run_allows_and_refuses_kind_frames_elsewhere():

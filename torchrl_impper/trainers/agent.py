@@ -11,6 +11,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.objectives.utils import TargetNetUpdater
 
 from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.trainers.frame_collector import Act
 
 LossWrapper = Callable[..., ImpPERLoss]  # the replay scheme's correction: wraps a TorchRL loss
 
@@ -52,9 +53,9 @@ class Agent:
         optimizer: one optimiser over every trained parameter.
         loss_keys: the output keys summed for ``backward``.
         grad_clip: max gradient norm.
-        act: ``policy`` as a plain-tensor function of one observation returning the action's
-            index, the faster path of :class:`~.frame_collector.FrameCollector`; ``None`` where
-            the algorithm has none (the collector calls ``policy``).
+        act: ``policy`` as plain tensor code on one frame (:class:`~.frame_collector.Act`), the
+            faster path of :class:`~.frame_collector.FrameCollector`: DQN's and DDPG's; ``None``
+            where the algorithm has none (TD3, SAC: the collector calls ``policy``).
     """
 
     loss: ImpPERLoss
@@ -65,4 +66,4 @@ class Agent:
     optimizer: OptimizerLike
     loss_keys: tuple[str, ...]
     grad_clip: float
-    act: Callable[[torch.Tensor], torch.Tensor] | None = None
+    act: Act | None = None

@@ -3,9 +3,14 @@ exploration, TorchRL's DDPGLoss and SoftUpdate."""
 
 from __future__ import annotations
 
-from tensordict.nn import TensorDictSequential
+import math
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.utils import expand_as_right
 from torchrl.envs import EnvBase
-from torchrl.modules import OrnsteinUhlenbeckProcessModule
+from torchrl.modules import OrnsteinUhlenbeckProcessModule, TanhModule
 from torchrl.objectives import DDPGLoss, group_optimizers
 
 from torchrl_impper.envs import env_kind
@@ -47,4 +52,71 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         optimizer=optimizer,
         loss_keys=("loss_actor", "loss_value"),
         grad_clip=algo.grad_clip,
+        act=OrnsteinUhlenbeckAct(actor, noise),
     )
+
+
+class OrnsteinUhlenbeckAct:
+    """DDPG's exploration policy ``TensorDictSequential(actor, noise)`` as an
+    :class:`~.frame_collector.Act` (the actor of
+    :func:`~torchrl_impper.trainers.continuous.deterministic_actor`, TorchRL's
+    ``OrnsteinUhlenbeckProcessModule``), in the modules' own arithmetic and order:
+
+    .. math::
+
+        u = \\mathrm{MLP}(s), \\quad \\mu(s) = l + (h - l)\\,\\frac{\\tanh u + 1}{2}, \\quad
+        x_t = x_{t-1} + \\theta (m - x_{t-1})\\,\\Delta t + \\sigma_n \\sqrt{\\Delta t}\\,\\xi_t, \\quad
+        a = \\mathrm{clamp}(\\mu(s) + \\epsilon\\, x_t,\\ l, h),
+
+    with ``TanhModule``'s bounds ``l, h``, the process's ``theta``, mean ``m``, ``dt`` and
+    ``x0`` (``x`` is kept less ``x0``), its ``sigma_n = current_sigma(n)`` after ``n`` steps,
+    ``\\xi_t`` one ``torch.randn_like`` draw (the module's one draw a frame), ``epsilon`` the
+    module's ``eps`` (annealed by its ``step``), ``x`` and ``n`` reset to 0 on an episode's first
+    frame, and the safe module's projection into the spec (a clamp, which leaves an action inside
+    the bounds as it is). ``x`` and ``n`` live in the carried ``state`` under the module's keys
+    (``_ou_prev_noise``, ``_ou_steps``), as the TensorDict policy keeps them, so a checkpoint of
+    either resumes the other. It returns ``u`` as ``"param"``, which the policy's batch holds.
+    """
+
+    discrete = False
+    outputs: tuple[str, ...] = ("param",)
+
+    def __init__(self, actor: TensorDictSequential, noise: OrnsteinUhlenbeckProcessModule) -> None:
+        parts = list(actor.module)
+        if (
+            len(parts) != 2
+            or not isinstance(parts[0], TensorDictModule)
+            or not isinstance(parts[1], TanhModule)
+            or list(parts[1].out_keys) != ["action"]
+            or list(noise.ou.key if isinstance(noise.ou.key, tuple) else [noise.ou.key]) != ["action"]
+        ):
+            raise ValueError(
+                "OrnsteinUhlenbeckAct takes deterministic_actor's TensorDictSequential(TensorDictModule, "
+                "TanhModule(out_keys=['action'])) and an OU module on 'action', got "
+                f"{[type(part).__name__ for part in parts]} and an OU module on {noise.ou.key!r}."
+            )
+        self.network, self.noise, self.ou = parts[0].module, noise, noise.ou
+        self.low, self.high = parts[1].action_low, parts[1].action_high
+        bounds = noise.spec["action"].space
+        self.spec_low, self.spec_high = bounds.low, bounds.high
+
+    def __call__(
+        self, observation: torch.Tensor, state: TensorDictBase, first: bool
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        ou = self.ou
+        param = self.network(observation)
+        action = self.low + (self.high - self.low) * (param.tanh() + 1) / 2
+        if first or ou.steps_key not in state.keys():
+            prev, steps = torch.zeros(action.shape), torch.zeros((), dtype=torch.long)
+        else:
+            prev, steps = state.get(ou.noise_key), state.get(ou.steps_key)
+        prev = prev + ou.x0
+        x = (
+            prev
+            + ou.theta * (ou.mu - prev) * ou.dt
+            + ou.current_sigma(expand_as_right(steps, prev)) * math.sqrt(ou.dt) * torch.randn_like(prev)
+        )
+        state.set(ou.noise_key, x - ou.x0)
+        state.set(ou.steps_key, steps + 1)
+        action = torch.clamp(action + self.noise.eps * x, self.spec_low, self.spec_high)
+        return action, {"param": param}

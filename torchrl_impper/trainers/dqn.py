@@ -7,9 +7,8 @@ linear Q), the key it reads and, for Atari, the key that ends the bootstrap (``e
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.data import Categorical, OneHot
@@ -64,22 +63,28 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         optimizer=adam(inner.value_network_params.values(True, True), algo),
         loss_keys=("loss",),
         grad_clip=algo.grad_clip,
-        act=epsilon_greedy(network, greedy),
+        act=EpsilonGreedyAct(network, greedy),
     )
 
 
-def epsilon_greedy(network: nn.Module, explore: EGreedyModule) -> Callable[[torch.Tensor], torch.Tensor]:
-    """The exploration policy ``TensorDictSequential(QValueActor(network), explore)`` as a function
-    of one observation returning the action's index (:class:`~.frame_collector.FrameCollector`'s
-    ``act``): :math:`a = \\arg\\max_a Q(s, a)`, replaced by a uniform action with probability
-    :math:`\\epsilon` (``explore.eps``, annealed by ``explore.step``). It draws from torch's RNG
-    as ``EGreedyModule`` does, ``torch.rand(())`` then the spec's ``torch.randint(n, ())``, so
-    both give the same actions from the same RNG state."""
-    actions = int(explore.spec["action"].space.n)
+class EpsilonGreedyAct:
+    """The exploration policy ``TensorDictSequential(QValueActor(network), explore)`` as an
+    :class:`~.frame_collector.Act` returning the action's index: :math:`a = \\arg\\max_a Q(s, a)`,
+    replaced by a uniform action with probability :math:`\\epsilon` (``explore.eps``, annealed by
+    ``explore.step``). It draws from torch's RNG as ``EGreedyModule`` does, ``torch.rand(())`` then
+    the spec's ``torch.randint(n, ())``, so both give the same actions from the same RNG state. It
+    carries no state and returns none of ``QValueActor``'s other outputs."""
 
-    def act(observation: torch.Tensor) -> torch.Tensor:
-        greedy = network(observation).argmax(-1)
-        uniform = torch.rand(()) < explore.eps
-        return torch.where(uniform, torch.randint(actions, ()), greedy)
+    discrete = True
+    outputs: tuple[str, ...] = ()
 
-    return act
+    def __init__(self, network: nn.Module, explore: EGreedyModule) -> None:
+        self.network, self.explore = network, explore
+        self.actions = int(explore.spec["action"].space.n)
+
+    def __call__(
+        self, observation: torch.Tensor, state: TensorDictBase, first: bool
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        greedy = self.network(observation).argmax(-1)
+        uniform = torch.rand(()) < self.explore.eps
+        return torch.where(uniform, torch.randint(self.actions, ()), greedy), {}

@@ -14,14 +14,14 @@ path with the TorchRL layers' arithmetic done once, in place:
   ``StepCounter`` (``step_count``);
 * the policy is TorchRL's exploration policy, called on a carried TensorDict of the observation,
   ``is_init`` and the policy's own state (the OU process's ``_ou_prev_noise`` and ``_ou_steps``),
-  as the ``Collector`` calls it; or, faster, ``act``, the same policy as a plain-tensor function
-  of one observation returning the action's index (DQN's
-  :func:`~torchrl_impper.trainers.dqn.epsilon_greedy`, with the same draws from torch's RNG in the
-  same order);
+  as the ``Collector`` calls it; or, faster, an :class:`Act`: the same policy as plain tensor code
+  on one observation, with the same draws from torch's RNG in the same order (DQN's
+  :class:`~torchrl_impper.trainers.dqn.EpsilonGreedyAct`, DDPG's
+  :class:`~torchrl_impper.trainers.ddpg.OrnsteinUhlenbeckAct`);
 * the frames are written into NumPy arrays and become one TensorDict per batch, with the keys,
-  shapes and dtypes of TorchRL's batch (with ``act``, less the policy's extra outputs: DQN's
-  ``action_value`` and ``chosen_action_value``, which no loss reads and the trainers' storage
-  drops).
+  shapes and dtypes of TorchRL's batch (with an ``Act``, less the policy outputs it does not
+  return: DQN's ``action_value`` and ``chosen_action_value``, which no loss reads and the
+  trainers' storage drops).
 
 With the same seed it gives TorchRL's batches value for value (``tests/unit/test_frame_collector.py``
 runs both side by side), so a run is the same run either way: the first ``init_random_frames``
@@ -40,8 +40,8 @@ transform outside the four above (Atari's and MinAtar's stacks).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Iterator
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -54,7 +54,23 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_impper._torchrl_compat import gymnasium_env, unchecked_tensordict
 
-Act = Callable[[torch.Tensor], torch.Tensor]  # one observation -> the action's index (a 0-d tensor)
+
+class Act(Protocol):
+    """An exploration policy as plain tensor code on one frame: :class:`FrameCollector`'s faster
+    path, called under ``torch.no_grad()`` in place of the TensorDict policy it equals."""
+
+    discrete: bool  # True: it returns the action's index (a one-hot spec); False: the action (bounded)
+    outputs: tuple[str, ...]  # the policy's outputs it returns beside the action (the batch keeps them)
+
+    def __call__(
+        self, observation: torch.Tensor, state: TensorDictBase, first: bool
+    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """The action for ``observation`` and the ``outputs``; ``state`` holds the policy's own
+        carried entries (private keys, such as the OU process's), read and updated in place as the
+        policy would; ``first``: the frame starts an episode (``is_init``)."""
+        ...
+
+
 CARRIED = (InitTracker, RewardSum, StepCounter)  # the transforms the carried step does
 TRANSFORMS = (DoubleToFloat, *CARRIED)  # DoubleToFloat: the observation cast to the spec's dtype
 
@@ -106,10 +122,9 @@ class FrameCollector:
         frames_per_batch, total_frames, init_random_frames: as TorchRL's ``Collector`` takes them.
 
     Keyword Args:
-        act: ``policy`` as a plain-tensor function of one observation returning the action's
-            index (discrete actions; the same law and RNG draws), called instead of ``policy``:
-            the faster path (:func:`~torchrl_impper.trainers.dqn.epsilon_greedy`). The batch then
-            holds none of the policy's extra outputs.
+        act: ``policy`` as an :class:`Act` (the same law and RNG draws), called instead of
+            ``policy``: the faster path. The batch then holds the policy outputs it returns
+            (``act.outputs``), not the others.
     """
 
     def __init__(
@@ -129,9 +144,12 @@ class FrameCollector:
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"FrameCollector: {name} must be a positive int, got {value!r}.")
         self._discrete = isinstance(env.action_spec, OneHot)
-        if act is not None and not self._discrete:
+        if act is not None and act.discrete != self._discrete:
+            gives = "an action's index" if act.discrete else "a continuous action"
             raise ValueError(
-                f"FrameCollector: act returns an action's index, and {env.action_spec} is not discrete."
+                f"FrameCollector: act ({type(act).__name__}) returns {gives}, and the env's actions are "
+                f"{'discrete' if self._discrete else 'continuous'} ({type(env.action_spec).__name__}): "
+                "give the act of the env's action kind, or act=None to call the policy."
             )
         self.env, self.policy, self.act = env, policy, act
         self.frames_per_batch, self.total_frames = frames_per_batch, total_frames
@@ -142,7 +160,9 @@ class FrameCollector:
         self._action_spec = env.action_spec
         # the policy's outputs TorchRL's batch keeps (not its private state, not the action)
         self._outputs = (
-            [] if act is not None else [k for k in policy.out_keys if k != "action" and not _private(k)]
+            list(act.outputs)
+            if act is not None
+            else [k for k in policy.out_keys if k != "action" and not _private(k)]
         )
         self._carrier = TensorDict({}, batch_size=[])  # what the policy reads and keeps between frames
         self._frames = self._iter = 0
@@ -216,9 +236,9 @@ class FrameCollector:
         if random:
             action = self._action_spec.rand()  # env.rand_action's draw
             return (action.argmax(-1) if self._discrete else action), self._no_outputs
-        if self.act is not None:
-            return self.act(self._obs), {}
         carrier = self._carrier
+        if self.act is not None:
+            return self.act(self._obs, carrier, self._steps == 0)
         carrier.set("observation", self._obs)
         carrier.set("is_init", _FIRST if self._steps == 0 else _LATER)
         self.policy(carrier)
