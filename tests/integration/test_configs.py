@@ -177,10 +177,6 @@ def test_replay_base_is_not_a_scheme():
             "compile.compile=false compile.guards=tensors",
             r"compile.guards=tensors .* add compile.compile=true",
         ),
-        (
-            "experiment=mujoco_td3 compile.guards=tensors",
-            r"compile.guards=tensors is for the fused step .* algo=td3",
-        ),
     ],
 )
 def test_bad_values_fail_validation(override, match):

@@ -244,6 +244,11 @@ def test_the_tensor_tree_loads_torchrls_dump(tmp_path):
         (["replay=impper", "compile.compile=true"], "FusedReplayStep", "TensorImpPERSampler"),
         (["replay=impper", "compile.compile=true", "replay.tree=torchrl"], "FusedStep", "ImpPERSampler"),
         (["replay=laber", "compile.compile=true"], "FusedStep", "LaBERSampler"),
+        (  # TD3's delayed actor step is in the graph (its Adam masked by the schedule)
+            ["replay=impper", "compile.compile=true", "algo=td3", "env=inverted_pendulum"],
+            "FusedReplayStep",
+            "TensorImpPERSampler",
+        ),
         (
             ["replay=per", "compile.compile=true", "replay.n_steps=3"],
             "FusedStep",

@@ -4,6 +4,7 @@ eager loss -> backward -> clip -> torch.optim.Adam, its refusals, and its optimi
 from __future__ import annotations
 
 import copy
+import functools
 import math
 
 import pytest
@@ -15,7 +16,11 @@ from torchrl.objectives import DQNLoss
 
 from torchrl_impper import FusedStep, ImpPERLoss
 from torchrl_impper._torchrl_compat import compiled_graph_count
+from torchrl_impper.envs import make_env
+from torchrl_impper.train import compose_job
+from torchrl_impper.trainers.build import AGENTS
 from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm
+from torchrl_impper.trainers.update import GradientStep
 
 B, OBS, ACTIONS = 8, 3, 2
 
@@ -255,3 +260,83 @@ def test_a_first_batch_the_loss_refuses_leaves_the_next_valid_one_working():
     assert all(torch.equal(p, q) for p, q in zip(loss.parameters(), before, strict=True))
     step(batch(1))
     assert float(optimizer.state_dict()["state"][0]["step"]) == 1
+
+
+def td3(policy_delay: int = 2, reference: bool = False):
+    """The trainers' TD3 agent on InvertedPendulum (two critics, target policy smoothing, the
+    actor's Adam on the delayed schedule) and a batch of the env's own random-action frames. As
+    ``reference``, its two Adams are torch.optim.Adam's default loop (``algo.fused_adam=false``;
+    the trainers' fused kernel rounds differently), as this module's DQN reference is."""
+    overrides = ["algo=td3", "env=inverted_pendulum", "algo.hidden=[16,16]", "algo.adam_eps=1e-4"]
+    cfg = compose_job([*overrides, f"algo.policy_delay={policy_delay}", f"algo.fused_adam={not reference}"])
+    torch.manual_seed(0)
+    env = make_env(cfg.env, seed=0)
+    agent = AGENTS["td3"](cfg, env, functools.partial(ImpPERLoss, correction="none"))
+    torch.manual_seed(1)
+    frames = env.rollout(B * 6, break_when_any_done=False)
+    return agent, frames
+
+
+def td3_step(agent, compile: bool = False) -> FusedStep:
+    return FusedStep(agent.loss, agent.optimizer, agent.loss_keys, grad_clip=agent.grad_clip, compile=compile)
+
+
+def test_td3s_delayed_actor_update_is_the_eager_schedule():
+    """Five steps at policy_delay 2 against the eager loss -> backward -> clip -> DelayedPolicyUpdates
+    (the critics' torch.optim.Adam every step, the actor's at steps 2 and 4): the parameters and
+    Adam's state agree; between its updates the actor does not move at all; the schedule's count
+    and each Adam's step count are the eager path's."""
+    agent, frames = td3()
+    ref, _ = td3(reference=True)
+    step, ref_step = td3_step(agent), GradientStep(ref)
+    actor = list(agent.loss.loss_module.actor_network_params.values(True, True))
+    for k in range(5):
+        before = [p.clone() for p in actor]
+        torch.manual_seed(100 + k)  # TD3's target policy smoothing draws noise in the loss
+        step(frames[k * B : (k + 1) * B].clone())
+        torch.manual_seed(100 + k)
+        ref_step(frames[k * B : (k + 1) * B].clone())
+        moved = any(not torch.equal(p, q) for p, q in zip(actor, before, strict=True))
+        assert moved == ((k + 1) % 2 == 0), k  # the actor's Adam ran at steps 2 and 4 only
+    for p, q in zip(agent.loss.parameters(), ref.loss.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-6)
+    assert agent.optimizer.steps == ref.optimizer.steps == 5
+    for name, count in (("critic", 5), ("actor", 2)):
+        state = getattr(agent.optimizer, name).state_dict()["state"]
+        ref_state = getattr(ref.optimizer, name).state_dict()["state"]
+        assert state.keys() == ref_state.keys()
+        for key in state:
+            assert float(state[key]["step"]) == float(ref_state[key]["step"]) == count
+            torch.testing.assert_close(state[key]["exp_avg"], ref_state[key]["exp_avg"], rtol=1e-5, atol=1e-7)
+
+
+def test_td3s_compiled_step_is_one_graph_on_every_step_of_the_schedule():
+    """The schedule's flag is a tensor the graph reads: the due and the skipped steps run one
+    compiled graph, and agree with the eager fused step."""
+    agent, frames = td3()
+    ref, _ = td3()
+    compiled, eager = td3_step(agent, compile=True), td3_step(ref)
+    graphs = compiled_graph_count()
+    for k in range(4):
+        a, b = frames[k * B : (k + 1) * B].clone(), frames[k * B : (k + 1) * B].clone()
+        torch.manual_seed(k)
+        compiled(a)
+        torch.manual_seed(k)
+        eager(b)
+    assert compiled_graph_count() == graphs + 1
+    assert agent.optimizer.steps == 4 and float(agent.optimizer.actor.state_dict()["state"][0]["step"]) == 2
+
+
+def test_a_td3_batch_the_loss_refuses_leaves_the_schedule_where_it_was():
+    agent, frames = td3()
+    step = td3_step(agent)
+    step(frames[:B].clone())
+    with pytest.raises(KeyError, match="observation"):
+        step(frames[B : 2 * B].exclude("observation"))
+    assert agent.optimizer.steps == 1  # the refused step is not counted: the next is still step 2
+    actor = list(agent.loss.loss_module.actor_network_params.values(True, True))
+    before = [p.clone() for p in actor]
+    step(frames[B : 2 * B].clone())
+    assert agent.optimizer.steps == 2 and any(
+        not torch.equal(p, q) for p, q in zip(actor, before, strict=True)
+    )

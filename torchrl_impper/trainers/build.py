@@ -52,7 +52,7 @@ from torchrl_impper.trainers.ddpg import make_ddpg_agent
 from torchrl_impper.trainers.dqn import make_dqn_agent
 from torchrl_impper.trainers.frame_collector import FrameCollector, unsupported
 from torchrl_impper.trainers.fused_replay import FusedReplayStep
-from torchrl_impper.trainers.fused_step import FusedStep
+from torchrl_impper.trainers.fused_step import FusedStep, fusable
 from torchrl_impper.trainers.parts import Collection, Parts
 from torchrl_impper.trainers.sac import make_sac_agent
 from torchrl_impper.trainers.td3 import make_td3_agent
@@ -195,7 +195,7 @@ def tensor_tree_refusal(cfg: DictConfig, agent: Agent) -> str | None:
         return f"replay.sampler sets {', '.join(extra)}, which {TENSOR_TREE_SAMPLERS[target]} does not take"
     if not cfg.compile.compile:
         return "the tree is drawn and written inside the compiled step, and compile.compile=false"
-    if type(agent.optimizer) is not torch.optim.Adam:
+    if not fusable(agent.optimizer):
         return f"algo={cfg.algo.name}'s step is not one graph (its optimiser runs eager: trainers/update.py)"
     if torch.device(cfg.device).type != "cpu":
         return f"the memory is on the CPU and the learner on device={cfg.device}"

@@ -302,11 +302,6 @@ def validate(cfg: Any) -> None:
             f"compile.guards={cfg.compile.guards} filters the compiled step's guards: add "
             "compile.compile=true, or drop compile.guards",
         )
-        _check(
-            algo.name != "td3",
-            f"compile.guards={cfg.compile.guards} is for the fused step (one Adam: DQN, DDPG, SAC); algo=td3 "
-            "steps its optimisers eagerly beside a compiled loss: drop compile.guards",
-        )
     _check(0 <= algo.gamma <= 1, f"algo.gamma={algo.gamma} must be in [0, 1]")
     if "target_tau" in algo:
         _check(0 < algo.target_tau <= 1, f"algo.target_tau={algo.target_tau} must be in (0, 1]")

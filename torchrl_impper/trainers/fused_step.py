@@ -32,9 +32,15 @@ and Adam (Kingma and Ba, 2015, in PyTorch's form: no weight decay, no AMSGrad) i
 What it does not do, and who does: sampling and the priority write stay with the caller, or with
 :class:`~torchrl_impper.trainers.fused_replay.FusedReplayStep`, whose one graph draws from a tensor
 sum tree, calls :meth:`FusedStep.learn` inline and writes the priorities back; the replay schedule
-and the target-network update stay with the trainers' loop, at their own cadence. TD3's
-delayed actor step (two optimisers on a counter) is not an Adam over one set of groups, so
-``algo=td3`` keeps :class:`~torchrl_impper.trainers.update.GradientStep`.
+and the target-network update stay with the trainers' loop, at their own cadence.
+
+TD3's delayed actor step (:class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates`: the
+critics' Adam every step, the actor's every ``delay``-th) is in the graph too: the schedule's
+flag for the coming step is a 0-d tensor the graph reads (:attr:`FusedStep.policy_due`, set before
+each call, so its value does not recompile), and the actor's Adam is the same update masked by it
+(:func:`adam_update`'s ``mask``: the moments, the step count and the parameters keep their values
+where it is false, as when ``torch.optim.Adam.step`` is not called). The schedule's count moves
+after the graph has run.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ import contextlib
 import time
 import types
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, cast
+from typing import Any, TypeGuard, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -51,6 +57,7 @@ from tensordict.utils import NestedKey
 
 from torchrl_impper._torchrl_compat import compiled_graph_count, set_trace_autograd_ops
 from torchrl_impper.objectives import ImpPERLoss
+from torchrl_impper.trainers.td3 import DelayedPolicyUpdates
 from torchrl_impper.trainers.traced_values import TracedValues, compile_graph
 
 CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_'s offset of the total norm
@@ -81,11 +88,14 @@ def adam_update(
     beta1: float,
     beta2: float,
     eps: float,
+    mask: torch.Tensor | None = None,
 ) -> None:
     """One Adam step of one parameter group, in place (the formula of the module docstring).
 
     ``steps`` are the 0-d step counters ``torch.optim.Adam`` keeps per parameter; they advance
-    together, so the bias corrections are read from the first.
+    together, so the bias corrections are read from the first. ``mask``, a 0-d bool tensor, makes
+    the step conditional without Python control flow: where it is false every tensor keeps its
+    value (the update is computed and dropped); where true the values are the unmasked step's.
 
     >>> p, g = [torch.tensor([1.0])], [torch.tensor([0.5])]
     >>> m, v, t = [torch.zeros(1)], [torch.zeros(1)], [torch.tensor(0.0)]
@@ -94,36 +104,61 @@ def adam_update(
     (0.9, 1.0)
     """
     for t in steps:
-        t.add_(1.0)
+        t.add_(1.0 if mask is None else mask.to(t.dtype))
     step = steps[0].double()  # the bias corrections in float64, as torch.optim.Adam computes them
     step_size, root_correction = lr / (1.0 - beta1**step), torch.sqrt(1.0 - beta2**step)
     for p, g, m, v in zip(params, grads, exp_avg, exp_avg_sq, strict=True):  # one kernel compiled
-        m.lerp_(g, 1.0 - beta1)
-        v.mul_(beta2).addcmul_(g, g, value=1.0 - beta2)
-        p.sub_(step_size * m / (v.sqrt() / root_correction + eps))
+        if mask is None:
+            m.lerp_(g, 1.0 - beta1)
+            v.mul_(beta2).addcmul_(g, g, value=1.0 - beta2)
+            p.sub_(step_size * m / (v.sqrt() / root_correction + eps))
+        else:  # the same arithmetic out of place; a never-stepped counter's 0 makes inf, dropped
+            m_new = m.lerp(g, 1.0 - beta1)
+            v_new = v.mul(beta2).addcmul(g, g, value=1.0 - beta2)
+            p_new = p - step_size * m_new / (v_new.sqrt() / root_correction + eps)
+            for old, new in ((m, m_new), (v, v_new), (p, p_new)):
+                old.copy_(torch.where(mask, new, old))
 
 
 # torch.optim.Adam's options this step implements, at the values it implements them for
 ADAM_OPTIONS = {"weight_decay": 0, "amsgrad": False, "maximize": False, "differentiable": False}
 
 
-def _adam_groups(optimizer: torch.optim.Optimizer) -> list[dict[str, Any]]:
-    """The optimiser's groups, checked."""
-    if type(optimizer) is not torch.optim.Adam:
+def fusable(optimizer: object) -> TypeGuard[torch.optim.Optimizer | DelayedPolicyUpdates]:
+    """Whether :class:`FusedStep` runs ``optimizer``'s kind: one ``torch.optim.Adam`` (DQN, DDPG,
+    SAC; TorchRL's ``group_optimizers`` of Adams is one), or TD3's
+    :class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates` of two. Its options are checked
+    when the step is built."""
+    return type(optimizer) is torch.optim.Adam or isinstance(optimizer, DelayedPolicyUpdates)
+
+
+def _adam_parts(optimizer: Any) -> list[tuple[torch.optim.Adam, bool]]:
+    """The Adams the step runs, each with whether it steps on the policy's delayed schedule only
+    (TD3's actor), checked."""
+    if not fusable(optimizer):
         raise TypeError(
-            f"FusedStep runs torch.optim.Adam's update, got {type(optimizer).__name__}: use "
-            "GradientStep for another optimiser (TD3's delayed actor updates included)."
+            f"FusedStep runs torch.optim.Adam's update (or TD3's DelayedPolicyUpdates of two), got "
+            f"{type(optimizer).__name__}: use GradientStep for another optimiser."
         )
-    for index, group in enumerate(optimizer.param_groups):
-        for name, value in ADAM_OPTIONS.items():
-            if group[name] != value:
-                raise ValueError(
-                    f"FusedStep's Adam has no {name}: param group {index} sets {name}={group[name]!r}; "
-                    f"use {name}={value!r} or GradientStep."
-                )
-        if isinstance(group["lr"], torch.Tensor):
-            raise ValueError(f"param group {index} has a tensor lr: FusedStep needs a float lr.")
-    return optimizer.param_groups
+    given: list[tuple[object, bool]] = [(optimizer, False)]
+    if isinstance(optimizer, DelayedPolicyUpdates):
+        given = [(optimizer.critic, False), (optimizer.actor, True)]
+    parts: list[tuple[torch.optim.Adam, bool]] = []
+    for adam, on_schedule in given:
+        if not isinstance(adam, torch.optim.Adam) or type(adam) is not torch.optim.Adam:
+            raise TypeError(f"FusedStep runs torch.optim.Adam's update, got {type(adam).__name__} in it.")
+        parts.append((adam, on_schedule))
+    for adam, _ in parts:
+        for index, group in enumerate(adam.param_groups):
+            for name, value in ADAM_OPTIONS.items():
+                if group[name] != value:
+                    raise ValueError(
+                        f"FusedStep's Adam has no {name}: param group {index} sets {name}={group[name]!r}; "
+                        f"use {name}={value!r} or GradientStep."
+                    )
+            if isinstance(group["lr"], torch.Tensor):
+                raise ValueError(f"param group {index} has a tensor lr: FusedStep needs a float lr.")
+    return parts
 
 
 def _make_adam_state(optimizer: torch.optim.Optimizer) -> None:
@@ -182,8 +217,10 @@ class FusedStep:
     Args:
         loss: the wrapped loss; its output keys ``loss_keys`` are summed for the gradient.
         optimizer: a ``torch.optim.Adam`` (or TorchRL's ``group_optimizers`` of several) over the
-            parameters to train, without weight decay, AMSGrad or ``maximize``; its state is the
-            one updated, so its ``state_dict`` checkpoints this step.
+            parameters to train, without weight decay, AMSGrad or ``maximize``, or TD3's
+            :class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates` of two such; their state
+            is the one updated (and the schedule's count), so its ``state_dict`` checkpoints
+            this step.
         loss_keys: the output keys summed for the gradient (``("loss",)`` for DQN).
         grad_clip: the max total gradient norm.
 
@@ -228,7 +265,7 @@ class FusedStep:
     def __init__(
         self,
         loss: ImpPERLoss,
-        optimizer: torch.optim.Optimizer,
+        optimizer: torch.optim.Optimizer | DelayedPolicyUpdates,
         loss_keys: Sequence[str],
         grad_clip: float,
         *,
@@ -242,7 +279,11 @@ class FusedStep:
             raise ValueError(f"guards={guards!r} filters the compiled graph's guards: pass compile=True.")
         self.loss = loss
         self.optimizer = optimizer
-        self.groups = _adam_groups(optimizer)
+        self.parts = _adam_parts(optimizer)
+        # the Adams' groups, the dicts learn() reads lr, betas and eps from, where TracedValues sees them
+        self.groups = [group for adam, _ in self.parts for group in adam.param_groups]
+        self.schedule = optimizer if isinstance(optimizer, DelayedPolicyUpdates) else None
+        self.policy_due = torch.ones((), dtype=torch.bool)  # the graph's mask of the delayed Adam
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
         self.compiled, self.mode, self.guards = compile, mode, guards
@@ -280,21 +321,23 @@ class FusedStep:
             used = [(p, g) for p, g in zip(self.params, grads, strict=True) if g is not None]
             clipped, _ = clip_to_total_norm([g for _, g in used], self.grad_clip)
             grad_of = {id(p): g for (p, _), g in zip(used, clipped, strict=True)}
-            for group in self.groups:
-                params = [p for p in group["params"] if id(p) in grad_of]
-                states = [self.optimizer.state[p] for p in params]
-                beta1, beta2 = group["betas"]
-                adam_update(
-                    params,
-                    [grad_of[id(p)] for p in params],
-                    [s["exp_avg"] for s in states],
-                    [s["exp_avg_sq"] for s in states],
-                    [s["step"] for s in states],
-                    lr=group["lr"],
-                    beta1=beta1,
-                    beta2=beta2,
-                    eps=group["eps"],
-                )
+            for adam, delayed in self.parts:
+                for group in adam.param_groups:
+                    params = [p for p in group["params"] if id(p) in grad_of]
+                    states = [adam.state[p] for p in params]
+                    beta1, beta2 = group["betas"]
+                    adam_update(
+                        params,
+                        [grad_of[id(p)] for p in params],
+                        [s["exp_avg"] for s in states],
+                        [s["exp_avg_sq"] for s in states],
+                        [s["step"] for s in states],
+                        lr=group["lr"],
+                        beta1=beta1,
+                        beta2=beta2,
+                        eps=group["eps"],
+                        mask=self.policy_due if delayed else None,
+                    )
         return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
 
     def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:
@@ -331,8 +374,12 @@ class FusedStep:
             with torch.no_grad():
                 self.loss(batch.clone())
         # what torch.optim.Adam would step: a tensor that needs no gradient never gets one
-        self.params = [p for group in self.groups for p in group["params"] if p.requires_grad]
-        _make_adam_state(self.optimizer)
+        adams = [adam for adam, _ in self.parts]
+        self.params = [
+            p for adam in adams for group in adam.param_groups for p in group["params"] if p.requires_grad
+        ]
+        for adam in adams:
+            _make_adam_state(adam)
         self.entry_keys = keys
 
     @contextlib.contextmanager
@@ -340,14 +387,20 @@ class FusedStep:
         """The settings the graph is traced and run under: dynamo traces ``autograd.grad`` into it,
         and the loss computes its diagnostics whatever its ``report_diagnostics`` says, so that the
         step is one graph (a flag dynamo guards on would make two, each compiled; the diagnostics
-        are a few reductions over the batch inside it). Both are put back after the call."""
+        are a few reductions over the batch inside it). Both are put back after the call. With
+        TD3's schedule, :attr:`policy_due` is set for the coming step before the call, and the
+        schedule counts the step after a call that returned (a refused one leaves it)."""
         before, reported = set_trace_autograd_ops(True), self.loss.report_diagnostics
+        if self.schedule is not None:
+            self.policy_due.fill_(self.schedule.policy_due_next)
         self.loss.report_diagnostics = True
         try:
             yield
         finally:
             self.loss.report_diagnostics = reported
             set_trace_autograd_ops(before)
+        if self.schedule is not None:
+            self.schedule.count_step()
 
     def reset_entry(self) -> None:
         """Forgets the entry's keys: a first batch the loss refused does not fix the next one's."""

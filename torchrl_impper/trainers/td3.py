@@ -2,9 +2,12 @@
 delayed policy updates; Gaussian exploration noise; TorchRL's TD3Loss and SoftUpdate.
 
 Delayed updates (Algorithm 1): the critics step at every gradient step, the actor and the target
-networks at every ``policy_delay``-th. The loop sums both losses and calls one ``backward``: the
+networks at every ``policy_delay``-th. The loop sums both losses and takes one gradient: the
 actor loss reads detached critic parameters, so the critics' gradients are those of their own
-loss; on the steps between policy updates the actor's gradient is computed and dropped.
+loss; on the steps between policy updates the actor's gradient is computed and dropped. Compiled,
+the step is :class:`~torchrl_impper.trainers.fused_step.FusedStep`'s one graph, the actor's Adam
+masked by the schedule; eager, :class:`~torchrl_impper.trainers.update.GradientStep` calls
+:meth:`DelayedPolicyUpdates.step`.
 """
 
 from __future__ import annotations
@@ -48,11 +51,21 @@ class DelayedPolicyUpdates:
         """Whether the latest :meth:`step` updated the actor."""
         return self.steps % self.delay == 0
 
+    @property
+    def policy_due_next(self) -> bool:
+        """Whether the next :meth:`step` updates the actor."""
+        return (self.steps + 1) % self.delay == 0
+
     def step(self) -> None:
-        self.steps += 1
+        due = self.policy_due_next
         self.critic.step()
-        if self.policy_due:
+        if due:
             self.actor.step()
+        self.count_step()
+
+    def count_step(self) -> None:
+        """Counts a step taken: by :meth:`step`, or by a fused step that ran both Adams itself."""
+        self.steps += 1
 
     def zero_grad(self, set_to_none: bool = True) -> None:
         self.critic.zero_grad(set_to_none=set_to_none)

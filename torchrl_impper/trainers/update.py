@@ -7,13 +7,13 @@
     clip_grad_norm_(params, grad_clip)
     optimizer.step(); optimizer.zero_grad(set_to_none=True)
 
-:func:`learner_step` picks the trainers' step. With ``compile.compile=true`` and one Adam over
-every trained parameter (DQN, DDPG, SAC) it is :class:`~.fused_step.FusedStep`: the four lines
-as one ``torch.compile`` graph, Adam included. Otherwise it is :class:`GradientStep`: with
-``compile.compile=true`` (TD3) the first three lines run through ``torch.compile`` and the
-optimiser stays eager, in PyTorch's fused Adam kernel (:func:`~torchrl_impper.trainers.agent.adam`):
-TD3's delayed actor step is Python control flow on a counter, which a graph would recompile for;
-with ``compile.compile=false`` all of it is eager. TorchRL's ``sota-implementations`` compile
+:func:`learner_step` picks the trainers' step. With ``compile.compile=true`` and Adam over
+every trained parameter (DQN, DDPG, SAC; TD3's two, its actor's on the delayed schedule) it is
+:class:`~.fused_step.FusedStep`: the four lines as one ``torch.compile`` graph, Adam included.
+Otherwise it is :class:`GradientStep`: with ``compile.compile=true`` and another optimiser the
+first three lines run through ``torch.compile`` and the optimiser stays eager; with
+``compile.compile=false`` all of it is eager, in PyTorch's fused Adam kernel
+(:func:`~torchrl_impper.trainers.agent.adam`). TorchRL's ``sota-implementations`` compile
 their update under the same ``compile.compile`` / ``compile.compile_mode`` keys. The schedule
 and the target update stay outside the graph; so do sampling and the priority write, except
 where ``replay.tree`` puts them inside it (:class:`~.fused_replay.FusedReplayStep`, built by
@@ -40,7 +40,7 @@ import torch
 from tensordict import TensorDictBase
 
 from torchrl_impper.trainers.agent import Agent
-from torchrl_impper.trainers.fused_step import CompileClock, FusedStep
+from torchrl_impper.trainers.fused_step import CompileClock, FusedStep, fusable
 
 
 class GradientStep:
@@ -76,17 +76,17 @@ class GradientStep:
 def learner_step(
     agent: Agent, *, compile: bool, mode: str | None = None, guards: str = "all"
 ) -> GradientStep | FusedStep:
-    """The trainers' step: compiled, the whole step as one graph (:class:`FusedStep`) where the
-    agent's optimiser is one ``torch.optim.Adam`` (DQN, DDPG, SAC), else the compiled loss and
-    backward with the optimiser eager (TD3's delayed actor updates); eager, :class:`GradientStep`
+    """The trainers' step: compiled, the whole step as one graph (:class:`FusedStep`) where it
+    runs the agent's optimiser (:func:`~.fused_step.fusable`: DQN's, DDPG's, SAC's and TD3's),
+    else the compiled loss and backward with the optimiser eager; eager, :class:`GradientStep`
     (PyTorch's fused Adam kernel, the arithmetic of the runs made before the fused step).
     ``guards`` is :class:`FusedStep`'s; the other steps refuse any but ``"all"``."""
-    if compile and type(agent.optimizer) is torch.optim.Adam:
+    if compile and fusable(agent.optimizer):
         loss, optimizer = agent.loss, agent.optimizer
         return FusedStep(loss, optimizer, agent.loss_keys, agent.grad_clip, mode=mode, guards=guards)
     if guards != "all":
         raise ValueError(
             f"guards={guards!r} filters the fused step's guards; this agent runs GradientStep (an optimiser "
-            f"other than one Adam, or compile={compile}): use guards='all'."
+            f"FusedStep does not run, or compile={compile}): use guards='all'."
         )
     return GradientStep(agent, compile=compile, mode=mode)
