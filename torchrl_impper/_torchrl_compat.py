@@ -57,6 +57,8 @@ PRIVATE_ATTRIBUTES: dict[type, dict[str, str]] = {
         "_len": "property",
         "_empty": "method",
         "_last_cursor": "cursor or None",
+        "_set_last_cursor": "method",
+        "_get_new_len": "method",
     },
     Transform: {"_call": "method", "_apply_transform": "method", "_reset": "method"},
     MultiStepTransform: {"_buffer": "tensordict or None"},
@@ -199,6 +201,28 @@ def restore_last_cursor(storage: LazyTensorStorage, writer: RoundRobinWriter) ->
     """
     if len(storage):
         storage._last_cursor = (writer._cursor - 1) % storage.max_size
+
+
+def write_leaves(
+    storage: LazyTensorStorage,
+    cursor: torch.Tensor,
+    data: TensorDictBase,
+    leaves: list[tuple[tuple[str, ...], torch.Tensor]],
+    *,
+    set_cursor: bool,
+) -> None:
+    """``storage.set(cursor, data, set_cursor=...)`` for an initialized, unlocked storage whose
+    stored tensors ``leaves`` (``(path, tensor)``) are ``data``'s entries, key for key, dtype for
+    dtype: TorchRL's bookkeeping (the last cursor and the length when ``set_cursor``, the
+    mutation revision) with the write done as one ``store[cursor] = value`` per stored tensor,
+    which is what ``TensorDict.__setitem__`` does for each after its checks of keys, batch size and
+    device (``GatherStorage``, which has checked them)."""
+    if set_cursor:
+        storage._set_last_cursor(cursor)
+        storage._get_new_len(data, cursor)
+    for path, store in leaves:
+        store[cursor] = data.get(path)
+    storage._bump_mutation_revision()
 
 
 def unchecked_tensordict(tree: dict[str, Any], batch_size: torch.Size) -> TensorDict:

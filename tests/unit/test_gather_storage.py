@@ -110,3 +110,58 @@ def test_excluded_entries_are_not_stored(frames: TensorDict) -> None:
 def test_exclude_refuses_what_is_not_a_name() -> None:
     with pytest.raises(ValueError, match="exclude takes entry names"):
         GatherStorage(CAPACITY, exclude=["step_count", 3])
+
+
+def _same_memory(ours: GatherStorage, theirs: LazyTensorStorage) -> None:
+    """Both storages hold the same slots, value for value, with the same length and last cursor."""
+    assert len(ours) == len(theirs)
+    assert torch.equal(torch.as_tensor(ours._last_cursor), torch.as_tensor(theirs._last_cursor))
+    mine, reference = ours[: len(ours)], theirs[: len(theirs)]
+    assert set(mine.keys(True, True)) == set(reference.keys(True, True))
+    for key in reference.keys(True, True):
+        assert mine[key].dtype == reference[key].dtype and torch.equal(mine[key], reference[key]), key
+
+
+def test_per_frame_writes_hold_what_torchrl_s_storage_holds(frames: TensorDict) -> None:
+    """The trainers' one-frame batches (the paper presets' frames_per_batch=1), 80 of them into
+    50 slots: a write made per stored tensor leaves the memory, its length and its last cursor as
+    TorchRL's TensorDict write does, through the wrap-around; so do batches of 7."""
+    for size in (1, 7):
+        ours = TensorDictReplayBuffer(storage=GatherStorage(CAPACITY), writer=RoundRobinWriter())
+        theirs = TensorDictReplayBuffer(storage=LazyTensorStorage(CAPACITY), writer=RoundRobinWriter())
+        for start in range(0, 77, size):
+            ours.extend(frames[start : start + size])
+            theirs.extend(frames[start : start + size])
+            _same_memory(ours.storage, theirs.storage)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda td: td.exclude("observation"),  # an entry fewer
+        lambda td: td.set("extra", torch.zeros(len(td))),  # an entry more
+        lambda td: td.set("observation", td["observation"].double()),  # another dtype
+    ],
+    ids=["missing", "extra", "dtype"],
+)
+def test_a_write_unlike_the_stored_entries_is_torchrl_s(frames: TensorDict, change) -> None:
+    """A batch whose entries differ from the stored ones takes TorchRL's own write: the same
+    result, or the same error (a dtype TorchRL's index_put refuses), as LazyTensorStorage."""
+    ours = TensorDictReplayBuffer(storage=GatherStorage(CAPACITY), writer=RoundRobinWriter())
+    theirs = TensorDictReplayBuffer(storage=LazyTensorStorage(CAPACITY), writer=RoundRobinWriter())
+    ours.extend(frames[:10])
+    theirs.extend(frames[:10])
+    batch, outcomes = change(frames[10:13].clone()), []
+    for rb in (ours, theirs):
+        try:
+            rb.extend(batch.clone())
+            outcomes.append(None)
+        except Exception as error:  # noqa: BLE001  (the two errors are compared)
+            outcomes.append((type(error), str(error)))
+    assert outcomes[0] == outcomes[1]
+    assert len(ours.storage) == len(theirs.storage) == 13  # TorchRL counts the slots either way
+    assert (ours.storage[:10] == theirs.storage[:10]).all()
+    if outcomes[0] is None:  # the entries written compare; a stored entry the batch lacks stays unset
+        mine, reference = ours.storage[10:13], theirs.storage[10:13]
+        for key in set(batch.keys(True, True)) & set(reference.keys(True, True)):
+            assert torch.equal(mine[key], reference[key]), key

@@ -1,5 +1,5 @@
-"""``GatherStorage``: TorchRL's ``LazyTensorStorage`` with one gather per stored tensor on reads,
-keeping only the entries a learner reads.
+"""``GatherStorage``: TorchRL's ``LazyTensorStorage`` with one gather per stored tensor on reads
+and one write per stored tensor on writes, keeping only the entries a learner reads.
 
 A sampled batch is ``storage.get(index)`` for a 1-D tensor of slots. TorchRL's
 ``LazyTensorStorage.get`` first slices the whole TensorDict to its filled length (one view per
@@ -16,6 +16,13 @@ write, checkpoint and the layout to ``LazyTensorStorage``:
 * any other index (a slice, an int, a negative or out-of-range slot, a multi-dimensional storage,
   a storage holding non-tensor data): ``LazyTensorStorage.get``, which raises or wraps exactly as
   it does.
+
+Writes mirror it: ``set(cursor, data)`` at a writer's 1-D slot tensor, of a plain TensorDict
+whose entries are the stored ones (keys, dtypes, item shapes, device), is one
+``store[cursor] = value`` per stored tensor with TorchRL's bookkeeping
+(:func:`~torchrl_impper._torchrl_compat.write_leaves`), where ``LazyTensorStorage.set`` runs
+``TensorDict.__setitem__``'s checks for every entry first (a one-frame batch pays them every
+frame); every other write is ``LazyTensorStorage.set``'s.
 
 ``exclude`` names entries that are not stored: every key whose own name (its last part) or whose
 group (its first part) is listed, at the root and under ``"next"``. The trainers' default
@@ -34,11 +41,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
 from torchrl.data import LazyTensorStorage
 
-from torchrl_impper._torchrl_compat import unchecked_tensordict
+from torchrl_impper._torchrl_compat import storage_data, unchecked_tensordict, write_leaves
 
 
 class GatherStorage(LazyTensorStorage):
@@ -72,6 +79,11 @@ class GatherStorage(LazyTensorStorage):
                 )
             if self._excluded:
                 data = data.exclude(*self._excluded)
+        leaves = self._leaves()
+        if leaves is not None and _writes_as_stored(data, cursor, leaves, self.max_size):
+            if storage_data(self).is_locked:
+                return super().set(cursor, data, set_cursor=set_cursor)
+            return write_leaves(self, cursor, data, leaves, set_cursor=set_cursor)
         return super().set(cursor, data, set_cursor=set_cursor)
 
     def get(self, index: Any) -> Any:
@@ -97,6 +109,35 @@ class GatherStorage(LazyTensorStorage):
 
 
 _SLOT_DTYPES = (torch.int64, torch.int32)
+
+
+def _writes_as_stored(
+    data: Any, cursor: Any, leaves: list[tuple[tuple[str, ...], torch.Tensor]], size: int
+) -> bool:
+    """Whether ``data`` at ``cursor`` is a write the per-tensor path makes as TorchRL's does: a
+    plain TensorDict of ``n`` items with exactly the stored entries, each of the stored dtype and
+    item shape, at a 1-D integer cursor of ``n`` slots in ``[0, size)`` (the writers' own)."""
+    if type(data) is not TensorDict or data.batch_dims != 1:
+        return False
+    if not isinstance(cursor, torch.Tensor) or cursor.ndim != 1 or cursor.dtype not in _SLOT_DTYPES:
+        return False
+    n = cursor.numel()
+    if data.batch_size[0] != n or not n:
+        return False
+    held = list(data.items(include_nested=True, leaves_only=True))
+    if len(held) != len(leaves):
+        return False
+    stored = {path: store for path, store in leaves}
+    for key, value in held:
+        store = stored.get(key if isinstance(key, tuple) else (key,))
+        if store is None or type(value) is not torch.Tensor or value.dtype != store.dtype:
+            return False
+        if value.device != store.device:
+            return False
+        if value.shape[1:] != store.shape[1:]:
+            return False
+    low, high = torch.aminmax(cursor)
+    return 0 <= int(low) and int(high) < size
 
 
 def _slot_tensor(index: Any, size: int) -> bool:
