@@ -1,0 +1,11 @@
+- experiment=paper_mujoco
+- replay.refresh_every=10
+- eval.episodes=20
+- eval.every_frames=10000
+- env=hopper
+- collector.total_frames=300000
+- replay=per
+- seed=4
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
