@@ -13,7 +13,7 @@ from torchrl._torchrl import SumSegmentTreeFp64
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_impper import TensorPrioritizedSampler, TensorSumTree
-from torchrl_impper.replay.sum_tree import compiled, find_leaves, write_leaves
+from torchrl_impper.replay.sum_tree import compiled, find_leaves, write_leaf, write_leaves
 from torchrl_impper.replay.tensor_sampler import draw, write_priorities, write_then_draw
 
 F64 = torch.float64
@@ -102,6 +102,22 @@ def test_writes_keep_every_node_the_sum_and_min_of_its_children():
     np.testing.assert_array_equal(mins[inner], np.minimum(mins[2 * inner], mins[2 * inner + 1]))
     assert tree.minimum() == leaves[leaves > 0].min()
     assert tree.total() == pytest.approx(math.fsum(leaves), rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 300])
+def test_a_one_leaf_write_is_the_kernels_bit_for_bit(n):
+    """write_leaf (a collector's one new item a frame, NumPy steps on the CPU tree) leaves both
+    trees as write_leaves does, node for node, over a sequence of writes into a filled tree."""
+    rng = np.random.default_rng(3)
+    ours, theirs = TensorSumTree(n), TensorSumTree(n)
+    start = rng.gamma(1.0, 1.0, n)
+    for tree in (ours, theirs):
+        tree.write(torch.arange(n), torch.from_numpy(start))
+    for _ in range(60):
+        slot, value = int(rng.integers(0, n)), float(rng.gamma(1.0, 1.0))
+        write_leaf(ours.sums, ours.mins, slot, value, ours.depth)
+        theirs.write(torch.tensor([slot]), torch.tensor([value], dtype=torch.float64))
+        assert torch.equal(ours.sums, theirs.sums) and torch.equal(ours.mins, theirs.mins)
 
 
 def test_a_write_of_a_whole_memory_at_once():

@@ -20,6 +20,10 @@ eager, alone under ``torch.compile`` (:func:`compiled`), or inlined into a large
 * :func:`write_leaves` -- sets ``B`` leaves and recomputes their ``d`` ancestors, level by level
   (a gather and a scatter each). Where a leaf appears twice in one write, the later value wins,
   as with sequential writes.
+
+:func:`write_leaf` is the one-leaf write on a CPU tree in NumPy scalar steps, the same float
+additions and minima node by node: a collector's one-frame batch writes one new leaf a frame, and
+there a compiled call's fixed cost is most of the write.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import torch
 
 Kernel = Callable[..., Any]
@@ -87,6 +92,27 @@ def write_leaves(
         left = 2 * node
         sums.index_put_((node,), sums[left] + sums[left + 1])
         mins.index_put_((node,), torch.minimum(mins[left], mins[left + 1]))
+
+
+def write_leaf(sums: torch.Tensor, mins: torch.Tensor, leaf: int, value: float, depth: int) -> None:
+    """:func:`write_leaves` for one ``leaf`` of a CPU tree, through NumPy views of the two tensors:
+    ``sums[P + i] = mins[P + i] = value``, then each ancestor from its two children, the same
+    arithmetic in the same order (so the same values, bit for bit).
+
+    >>> f64 = torch.float64
+    >>> sums, mins = torch.zeros(8, dtype=f64), torch.full((8,), torch.inf, dtype=f64)
+    >>> write_leaf(sums, mins, 3, 2.0, 2)
+    >>> write_leaf(sums, mins, 0, 1.0, 2)
+    >>> sums.tolist()[1:], mins.tolist()[1:]
+    ([3.0, 1.0, 2.0, 1.0, 0.0, 0.0, 2.0], [1.0, 1.0, 2.0, 1.0, inf, inf, 2.0])
+    """
+    s, m = sums.numpy(), mins.numpy()
+    node = leaf + (1 << depth)
+    s[node] = m[node] = value
+    for _ in range(depth):
+        node >>= 1
+        s[node] = s[2 * node] + s[2 * node + 1]
+        m[node] = np.minimum(m[2 * node], m[2 * node + 1])
 
 
 def build_levels(sums: torch.Tensor, mins: torch.Tensor, depth: int) -> None:

@@ -25,7 +25,7 @@ import torch
 
 from torchrl_impper.replay.sampler import IMPPER_FILE, IMPPER_STATE_FIELDS, ImpPERSampler
 from torchrl_impper.replay.state_file import load_state
-from torchrl_impper.replay.sum_tree import TensorSumTree, compiled, find_leaves, write_leaves
+from torchrl_impper.replay.sum_tree import TensorSumTree, compiled, find_leaves, write_leaf, write_leaves
 from torchrl_impper.replay.tensor_sampler import STATE_FILE, OnTensorTree, tree_file_state
 
 
@@ -114,6 +114,9 @@ class TensorImpPERSampler(OnTensorTree, ImpPERSampler):
 
     def _store(self, slots: np.ndarray, values: np.ndarray) -> None:
         tree = self.tree
+        if slots.size == 1 and tree.sums.device.type == "cpu":  # a one-frame batch's new item
+            write_leaf(tree.sums, tree.mins, int(slots[0]), float(values[0]), tree.depth)
+            return
         self._write_leaves(
             tree.sums, tree.mins, torch.from_numpy(slots), torch.from_numpy(values), tree.depth
         )
