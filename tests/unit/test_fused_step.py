@@ -20,6 +20,7 @@ from torchrl_impper.envs import make_env
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS
 from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm
+from torchrl_impper.trainers.traced_values import TracedValueChanged
 from torchrl_impper.trainers.update import GradientStep
 
 B, OBS, ACTIONS = 8, 3, 2
@@ -340,3 +341,17 @@ def test_a_td3_batch_the_loss_refuses_leaves_the_schedule_where_it_was():
     assert agent.optimizer.steps == 2 and any(
         not torch.equal(p, q) for p, q in zip(actor, before, strict=True)
     )
+
+
+def test_guards_tensors_refuses_a_param_group_added_to_an_adam_it_runs():
+    """compile.guards=tensors holds each Adam's own list of groups: a group added after the first
+    call is refused, naming it, and the step runs again once it is taken out."""
+    loss, optimizer = dqn()
+    step = FusedStep(loss, optimizer, ("loss",), grad_clip=1.0, guards="tensors")
+    step(batch(0))
+    optimizer.add_param_group({"params": [torch.zeros(1, requires_grad=True)]})
+    with pytest.raises(TracedValueChanged, match=r"FusedStep\['groups'\]\[0\] held 1 items .* holds 2 now"):
+        step(batch(1))
+    optimizer.param_groups.pop()
+    step(batch(1))
+    assert float(optimizer.state_dict()["state"][0]["step"]) == 2

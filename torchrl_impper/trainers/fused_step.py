@@ -280,8 +280,9 @@ class FusedStep:
         self.loss = loss
         self.optimizer = optimizer
         self.parts = _adam_parts(optimizer)
-        # the Adams' groups, the dicts learn() reads lr, betas and eps from, where TracedValues sees them
-        self.groups = [group for adam, _ in self.parts for group in adam.param_groups]
+        # each Adam's own list of groups (learn() reads lr, betas and eps from them), where
+        # TracedValues sees their values and their lengths (a group added)
+        self.groups = [adam.param_groups for adam, _ in self.parts]
         self.schedule = optimizer if isinstance(optimizer, DelayedPolicyUpdates) else None
         self.policy_due = torch.ones((), dtype=torch.bool)  # the graph's mask of the delayed Adam
         self.loss_keys = tuple(loss_keys)
