@@ -715,14 +715,20 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
             refit_every=k, sweeps_in_rounds=done // k - at_rounds_start["project_impper"] // k
         )
     if args.split:
+        rest_us = {
+            label: [
+                1e6 / rate - us * u
+                for rate, us, u in zip(rates[label], learner_us[label], updates[label], strict=True)
+            ]
+            for label in runners
+        }
         for label, row in summary.items():
-            loop_us = [1e6 / rate for rate in rates[label]]
-            rest = [a - b * u for a, b, u in zip(loop_us, learner_us[label], updates[label], strict=True)]
-            row.update(learner_us_per_update=spread(learner_us[label]), rest_us_per_step=spread(rest))
+            row.update(
+                learner_us_per_update=spread(learner_us[label]), rest_us_per_step=spread(rest_us[label])
+            )
         for label, base in [*pairs, ("sb3", "plain")]:  # times as fast as the baseline, as steps/s
-            for part, values in (("learner", learner_us), ("rest", None)):
-                ours = values[label] if values else summary[label]["rest_us_per_step"]["rounds"]
-                theirs = values[base] if values else summary[base]["rest_us_per_step"]["rounds"]
+            for part, times in (("learner", learner_us), ("rest", rest_us)):
+                ours, theirs = times[label], times[base]
                 ratios[f"{label}/{base} {part}"] = spread([b / a for a, b in zip(ours, theirs, strict=True)])
     for runner in runners.values():
         runner.close()

@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import CatFrames, Compose, GymEnv, InitTracker, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import OrnsteinUhlenbeckProcessModule, TanhModule
 
 from tests.integration.helpers import scalars
 from torchrl_impper.envs import make_env
@@ -26,6 +27,7 @@ from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS, build
 from torchrl_impper.trainers.checkpoints import EnvState
+from torchrl_impper.trainers.ddpg import OrnsteinUhlenbeckAct
 from torchrl_impper.trainers.frame_collector import FrameCollector
 from torchrl_impper.trainers.run import Run
 
@@ -234,3 +236,20 @@ def test_the_trainer_picks_it_where_the_run_allows_and_refuses_kind_frames_elsew
     assert isinstance(build(compose_job(minatar)).collection.collector, Collector)  # auto: its transforms
     with pytest.raises(ValueError, match="collector.kind=frames: FrameCollector cannot step env=MinAtar"):
         build(compose_job([*minatar, "collector.kind=frames"]))
+
+
+def test_the_ddpg_act_refuses_modules_whose_arithmetic_it_does_not_do():
+    """An OU module built with safe=False does not clamp, and TanhModule(clamp=True) clamps the
+    squash: OrnsteinUhlenbeckAct does neither, so it refuses them, naming the way out."""
+    ddpg, _ = agent_and_env(RUNS["inverted pendulum, DDPG"][0])
+    actor, noise = ddpg.policy[0], ddpg.policy[1]
+    OrnsteinUhlenbeckAct(actor, noise)  # the trainers' own modules
+    unsafe = OrnsteinUhlenbeckProcessModule(noise.spec["action"], safe=False)
+    with pytest.raises(ValueError, match=r"safe=False\): call the TensorDict policy"):
+        OrnsteinUhlenbeckAct(actor, unsafe)
+    clamped = copy.deepcopy(actor)
+    clamped.module[1] = TanhModule(
+        in_keys=["param"], out_keys=["action"], spec=noise.spec["action"], clamp=True
+    )
+    with pytest.raises(ValueError, match=r"clamp=False"):
+        OrnsteinUhlenbeckAct(clamped, noise)

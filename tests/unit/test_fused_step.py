@@ -19,9 +19,9 @@ from torchrl_impper._torchrl_compat import compiled_graph_count
 from torchrl_impper.envs import make_env
 from torchrl_impper.train import compose_job
 from torchrl_impper.trainers.build import AGENTS
-from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm
+from torchrl_impper.trainers.fused_step import CompileClock, adam_update, clip_to_total_norm, fusable
 from torchrl_impper.trainers.traced_values import TracedValueChanged
-from torchrl_impper.trainers.update import GradientStep
+from torchrl_impper.trainers.update import GradientStep, learner_step
 
 B, OBS, ACTIONS = 8, 3, 2
 
@@ -355,3 +355,14 @@ def test_guards_tensors_refuses_a_param_group_added_to_an_adam_it_runs():
     optimizer.param_groups.pop()
     step(batch(1))
     assert float(optimizer.state_dict()["state"][0]["step"]) == 2
+
+
+def test_a_td3_schedule_over_another_optimiser_keeps_gradient_step():
+    """fusable() looks inside TD3's DelayedPolicyUpdates: with an SGD actor the fused step does
+    not run it, so the trainers' learner_step falls back to GradientStep."""
+    agent, _ = td3()
+    assert fusable(agent.optimizer)
+    params = [p for group in agent.optimizer.actor.param_groups for p in group["params"]]
+    agent.optimizer.actor = torch.optim.SGD(params, lr=1e-3)
+    assert not fusable(agent.optimizer)
+    assert type(learner_step(agent, compile=True)).__name__ == "GradientStep"

@@ -88,12 +88,15 @@ class OrnsteinUhlenbeckAct:
             or not isinstance(parts[0], TensorDictModule)
             or not isinstance(parts[1], TanhModule)
             or list(parts[1].out_keys) != ["action"]
-            or list(noise.ou.key if isinstance(noise.ou.key, tuple) else [noise.ou.key]) != ["action"]
+            or parts[1].clamp
+            or noise.ou.key not in ("action", ("action",))
+            or not noise.safe
         ):
             raise ValueError(
                 "OrnsteinUhlenbeckAct takes deterministic_actor's TensorDictSequential(TensorDictModule, "
-                "TanhModule(out_keys=['action'])) and an OU module on 'action', got "
-                f"{[type(part).__name__ for part in parts]} and an OU module on {noise.ou.key!r}."
+                "TanhModule(out_keys=['action'], clamp=False)) and a safe OU module on 'action', got "
+                f"{[type(part).__name__ for part in parts]} and an OU module on {noise.ou.key!r} "
+                f"(safe={noise.safe}): call the TensorDict policy (act=None) for other modules."
             )
         self.network, self.noise, self.ou = parts[0].module, noise, noise.ou
         self.low, self.high = parts[1].action_low, parts[1].action_high

@@ -129,7 +129,9 @@ def fusable(optimizer: object) -> TypeGuard[torch.optim.Optimizer | DelayedPolic
     SAC; TorchRL's ``group_optimizers`` of Adams is one), or TD3's
     :class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates` of two. Its options are checked
     when the step is built."""
-    return type(optimizer) is torch.optim.Adam or isinstance(optimizer, DelayedPolicyUpdates)
+    if isinstance(optimizer, DelayedPolicyUpdates):
+        return all(type(adam) is torch.optim.Adam for adam in (optimizer.critic, optimizer.actor))
+    return type(optimizer) is torch.optim.Adam
 
 
 def _adam_parts(optimizer: Any) -> list[tuple[torch.optim.Adam, bool]]:
@@ -137,17 +139,16 @@ def _adam_parts(optimizer: Any) -> list[tuple[torch.optim.Adam, bool]]:
     (TD3's actor), checked."""
     if not fusable(optimizer):
         raise TypeError(
-            f"FusedStep runs torch.optim.Adam's update (or TD3's DelayedPolicyUpdates of two), got "
+            f"FusedStep runs torch.optim.Adam's update (or TD3's DelayedPolicyUpdates of two Adams), got "
             f"{type(optimizer).__name__}: use GradientStep for another optimiser."
         )
-    given: list[tuple[object, bool]] = [(optimizer, False)]
-    if isinstance(optimizer, DelayedPolicyUpdates):
-        given = [(optimizer.critic, False), (optimizer.actor, True)]
-    parts: list[tuple[torch.optim.Adam, bool]] = []
-    for adam, on_schedule in given:
-        if not isinstance(adam, torch.optim.Adam) or type(adam) is not torch.optim.Adam:
-            raise TypeError(f"FusedStep runs torch.optim.Adam's update, got {type(adam).__name__} in it.")
-        parts.append((adam, on_schedule))
+    # Adams, as fusable() checked; TD3's actor steps on the schedule
+    given = (
+        [(optimizer.critic, False), (optimizer.actor, True)]
+        if isinstance(optimizer, DelayedPolicyUpdates)
+        else [(optimizer, False)]
+    )
+    parts = [(cast(torch.optim.Adam, adam), delayed) for adam, delayed in given]
     for adam, _ in parts:
         for index, group in enumerate(adam.param_groups):
             for name, value in ADAM_OPTIONS.items():
