@@ -11,7 +11,7 @@ declared here. docs/api.md ("Private TorchRL access") lists them with the upstre
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -207,21 +207,24 @@ def write_leaves(
     storage: LazyTensorStorage,
     cursor: torch.Tensor,
     data: TensorDictBase,
-    leaves: list[tuple[tuple[str, ...], torch.Tensor]],
+    pairs: Sequence[tuple[Any, Any]],
     *,
     set_cursor: bool,
+    at: Any = None,
 ) -> None:
-    """``storage.set(cursor, data, set_cursor=...)`` for an initialized, unlocked storage whose
-    stored tensors ``leaves`` (``(path, tensor)``) are ``data``'s entries, key for key, dtype for
-    dtype: TorchRL's bookkeeping (the last cursor and the length when ``set_cursor``, the
-    mutation revision) with the write done as one ``store[cursor] = value`` per stored tensor,
-    which is what ``TensorDict.__setitem__`` does for each after its checks of keys, batch size and
-    device (``GatherStorage``, which has checked them)."""
+    """``storage.set(cursor, data, set_cursor=...)`` for an initialized, unlocked storage, given
+    ``pairs`` (``(stored tensor, data's value)`` for every stored tensor, matched key for key and
+    dtype for dtype; or NumPy views of both, with ``at`` the cursor's array): TorchRL's bookkeeping
+    (the last cursor and the length when ``set_cursor``, the mutation revision) with the write
+    done as one ``store[cursor] = value`` per stored tensor, which is what
+    ``TensorDict.__setitem__`` does for each after its checks of keys, batch size and device
+    (``GatherStorage``, which has checked them)."""
     if set_cursor:
         storage._set_last_cursor(cursor)
         storage._get_new_len(data, cursor)
-    for path, store in leaves:
-        store[cursor] = data.get(path)
+    index = cursor if at is None else at
+    for store, value in pairs:
+        store[index] = value
     storage._bump_mutation_revision()
 
 

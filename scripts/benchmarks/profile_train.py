@@ -51,7 +51,11 @@ PARTS = (
     ),
     ("policy (FrameCollector's TensorDict policy)", ("TensorDictSequential.forward sequence.py",), FRAMES),
     ("FrameCollector's own work (the carried step, the batch)", (FRAMES, "FrameCollector.__iter__"), None),
-    ("replay extend (writer, storage)", ("ReplayBuffer.extend", "TensorDictReplayBuffer.extend"), None),
+    (
+        "replay extend (writer, storage)",
+        ("ReplayBuffer.extend", "TensorDictReplayBuffer.extend", "extend_in_place writer.py"),
+        None,
+    ),
     ("schedule (sweeps, predictions)", ("ImpPERSchedule.step", "RealPrioritySchedule.step"), None),
     ("replay sample", ("TensorDictReplayBuffer.sample tensordict.py",), None),
     ("priority update", ("TensorDictReplayBuffer.update_tensordict_priority",), None),

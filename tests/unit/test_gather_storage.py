@@ -14,14 +14,18 @@ from torchrl_impper import GatherStorage
 CAPACITY = 50
 
 
-@pytest.fixture(scope="module")
-def frames() -> TensorDict:
-    """80 real CartPole transitions (random actions), with nested keys and several dtypes."""
+def cartpole_frames(count: int) -> TensorDict:
+    """``count`` real CartPole transitions (random actions, seeded), with nested keys and several dtypes."""
     env = TransformedEnv(GymEnv("CartPole-v1"), StepCounter())
     env.append_transform(RewardSum())
     env.set_seed(0)
     torch.manual_seed(0)
-    return env.rollout(80, break_when_any_done=False)
+    return env.rollout(count, break_when_any_done=False)
+
+
+@pytest.fixture(scope="module")
+def frames() -> TensorDict:
+    return cartpole_frames(80)
 
 
 def _buffers(data: TensorDict) -> tuple[TensorDictReplayBuffer, TensorDictReplayBuffer]:

@@ -40,6 +40,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey
@@ -66,25 +67,58 @@ class GatherStorage(LazyTensorStorage):
                 raise ValueError(f"exclude takes entry names (strings), got {name!r} in {names}.")
         super().__init__(max_size, *args, **kwargs)
         self.exclude = tuple(names)
-        self._excluded: tuple[NestedKey, ...] | None = None  # the keys dropped, found on the first write
 
     def set(self, cursor: Any, data: Any, *, set_cursor: bool = True) -> None:
+        pairs = self._write_pairs(cursor, data) if self._leaves() is not None else None
+        if pairs is not None and not storage_data(self).is_locked:
+            views = self.__dict__["_gather_views"]
+            if views is not None and cursor.numel() <= self.max_size:  # distinct slots, as NumPy writes them
+                arrays = _as_arrays(pairs, views)
+                if arrays is not None:
+                    return write_leaves(self, cursor, data, arrays, set_cursor=set_cursor, at=cursor.numpy())
+            return write_leaves(self, cursor, data, pairs, set_cursor=set_cursor)
         if self.exclude and is_tensor_collection(data):
-            if self._excluded is None:
-                self._excluded = tuple(
-                    key
-                    for key in data.keys(include_nested=True, leaves_only=True)
-                    if (key[-1] if isinstance(key, tuple) else key) in self.exclude
-                    or (key[0] if isinstance(key, tuple) else key) in self.exclude
-                )
-            if self._excluded:
-                data = data.exclude(*self._excluded)
-        leaves = self._leaves()
-        if leaves is not None and _writes_as_stored(data, cursor, leaves, self.max_size):
-            if storage_data(self).is_locked:
-                return super().set(cursor, data, set_cursor=set_cursor)
-            return write_leaves(self, cursor, data, leaves, set_cursor=set_cursor)
+            dropped = [key for key in data.keys(include_nested=True, leaves_only=True) if self._drops(key)]
+            if dropped:
+                data = data.exclude(*dropped)
         return super().set(cursor, data, set_cursor=set_cursor)
+
+    def _drops(self, key: NestedKey) -> bool:
+        """Whether ``key`` is not stored: its own name (last part) or its group (first part) is
+        in :attr:`exclude`."""
+        path = key if isinstance(key, tuple) else (key,)
+        return path[-1] in self.exclude or path[0] in self.exclude
+
+    def _write_pairs(self, cursor: Any, data: Any) -> list[tuple[torch.Tensor, torch.Tensor]] | None:
+        """``(stored tensor, value)`` for every stored entry where ``data`` at ``cursor`` is a write
+        the per-tensor path makes as TorchRL's does (less the excluded entries): a plain TensorDict
+        of ``n`` items with exactly the stored entries, each of the stored dtype, device and item
+        shape, at a 1-D integer cursor of ``n`` slots in ``[0, max_size)`` (the writers' own);
+        ``None`` otherwise. One pass over ``data``'s entries."""
+        if type(data) is not TensorDict or data.batch_dims != 1:
+            return None
+        if not isinstance(cursor, torch.Tensor) or cursor.ndim != 1 or cursor.dtype not in _SLOT_DTYPES:
+            return None
+        n = cursor.numel()
+        if data.batch_size[0] != n or not n:
+            return None
+        stored = self.__dict__["_gather_by_path"]
+        pairs = []
+        for key, value in data.items(include_nested=True, leaves_only=True):
+            store = stored.get(key if isinstance(key, tuple) else (key,))
+            if store is None:
+                if self.exclude and self._drops(key):
+                    continue
+                return None
+            if type(value) is not torch.Tensor or value.dtype != store.dtype or value.device != store.device:
+                return None
+            if value.shape[1:] != store.shape[1:]:
+                return None
+            pairs.append((store, value))
+        if len(pairs) != len(stored):
+            return None
+        low, high = torch.aminmax(cursor)
+        return pairs if 0 <= int(low) and int(high) < self.max_size else None
 
     def get(self, index: Any) -> Any:
         leaves = self._leaves()
@@ -105,39 +139,37 @@ class GatherStorage(LazyTensorStorage):
             if all(type(value) is torch.Tensor for _, value in items):
                 leaves = [(key if isinstance(key, tuple) else (key,), value) for key, value in items]
         self.__dict__["_gather_leaves"] = (storage, leaves)
+        self.__dict__["_gather_by_path"] = dict(leaves or ())
+        self.__dict__["_gather_views"] = _numpy_views([value for _, value in leaves or ()])
         return leaves
 
 
 _SLOT_DTYPES = (torch.int64, torch.int32)
 
 
-def _writes_as_stored(
-    data: Any, cursor: Any, leaves: list[tuple[tuple[str, ...], torch.Tensor]], size: int
-) -> bool:
-    """Whether ``data`` at ``cursor`` is a write the per-tensor path makes as TorchRL's does: a
-    plain TensorDict of ``n`` items with exactly the stored entries, each of the stored dtype and
-    item shape, at a 1-D integer cursor of ``n`` slots in ``[0, size)`` (the writers' own)."""
-    if type(data) is not TensorDict or data.batch_dims != 1:
-        return False
-    if not isinstance(cursor, torch.Tensor) or cursor.ndim != 1 or cursor.dtype not in _SLOT_DTYPES:
-        return False
-    n = cursor.numel()
-    if data.batch_size[0] != n or not n:
-        return False
-    held = list(data.items(include_nested=True, leaves_only=True))
-    if len(held) != len(leaves):
-        return False
-    stored = {path: store for path, store in leaves}
-    for key, value in held:
-        store = stored.get(key if isinstance(key, tuple) else (key,))
-        if store is None or type(value) is not torch.Tensor or value.dtype != store.dtype:
-            return False
-        if value.device != store.device:
-            return False
-        if value.shape[1:] != store.shape[1:]:
-            return False
-    low, high = torch.aminmax(cursor)
-    return 0 <= int(low) and int(high) < size
+def _numpy_views(stored: list[torch.Tensor]) -> dict[int, np.ndarray] | None:
+    """NumPy views of the stored tensors (by ``id``), where every one has one: a CPU tensor of a
+    dtype NumPy holds (not ``bfloat16``). A write through them is NumPy's indexed assignment, a
+    plain copy of the same bytes, without torch's dispatch per tensor."""
+    if not stored or any(store.device.type != "cpu" or store.requires_grad for store in stored):
+        return None
+    try:
+        return {id(store): store.numpy() for store in stored}
+    except TypeError:  # a dtype NumPy has no type for
+        return None
+
+
+def _as_arrays(
+    pairs: list[tuple[torch.Tensor, torch.Tensor]], views: dict[int, np.ndarray]
+) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """``pairs`` as (stored view, value) NumPy arrays, or ``None`` where a value is not plain
+    (it needs a gradient, or carries a lazy negation or conjugation)."""
+    arrays = []
+    for store, value in pairs:
+        if value.requires_grad or value.is_neg() or value.is_conj():
+            return None
+        arrays.append((views[id(store)], value.numpy()))
+    return arrays
 
 
 def _slot_tensor(index: Any, size: int) -> bool:

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import is_tensor_collection
-from torchrl.data import RoundRobinWriter
+from torchrl.data import RoundRobinWriter, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import ConsumingSampler
 
 from torchrl_impper._torchrl_compat import attached_entities
 
@@ -112,3 +113,31 @@ class TimestampWriter(RoundRobinWriter):
             if record is not None:
                 record(index, stamps)
             entity.mark_update(index)
+
+
+def extend_in_place(replay: TensorDictReplayBuffer, data: Any) -> torch.Tensor:
+    """``replay.extend(data)`` as the writer's and the sampler's own calls, without TorchRL's front.
+
+    For a 1-D buffer (``dim_extend`` 0) of a :class:`TimestampWriter`, a sampler that does not
+    consume and no transform, ``ReplayBuffer.extend`` is ``index = writer.extend(data)`` then
+    ``sampler.extend(index)`` under the buffer's locks; its front copies the batch first (the
+    empty transform's ``inv`` clones it, and ``"index"`` is then set in the copy) and writes
+    priorities when the batch holds the buffer's ``priority_key``. This runs the two calls alone
+    (the trainers' loop, one caller, no lock needed), so the buffer ends in the state ``extend``
+    leaves, bit for bit (tested), and the writer's ``"timestamp"`` entry is set in ``data`` itself.
+    Any other buffer or batch goes through ``replay.extend``. A one-frame batch saves the copy and
+    the front's calls every frame.
+    """
+    if (
+        not replay.initialized
+        or type(replay.writer) is not TimestampWriter
+        or isinstance(replay.sampler, ConsumingSampler)
+        or replay.dim_extend
+        or (replay.transform is not None and len(replay.transform))
+        or not is_tensor_collection(data)
+        or data.get(replay.priority_key, None) is not None
+    ):
+        return replay.extend(data)
+    index = replay.writer.extend(data)
+    replay.sampler.extend(index)
+    return index

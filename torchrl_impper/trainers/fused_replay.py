@@ -8,7 +8,7 @@
                                        # priority_weight (P(j)/min P)^-beta; Imp-PER:
                                        # stored_probability p_j and the impper_state rows
     rows = column[j] for each stored entry the loss reads
-    out, |delta| = FusedStep's step    # loss, autograd.grad, clip, Adam (fused_step.py)
+    out, |delta| = FusedStep's step    # loss, autograd.grad, clip, Adam, a soft target update
     tree[j] <- (|delta_j| + eps)^alpha # only if every |delta_j| is finite and >= 0
     ---------------------------------------------------------------------------------------------
     sampler.record_write(...)          # the running max (PER's priority for new items); Imp-PER:
@@ -150,6 +150,11 @@ class FusedReplayStep:
     @property
     def compiled(self) -> bool:
         return self.step.compiled
+
+    @property
+    def updates_target(self) -> bool:
+        """Whether the step's graph runs the target update (:attr:`FusedStep.updates_target`)."""
+        return self.step.updates_target
 
     @property
     def compiled_graph(self) -> Callable[..., Any]:

@@ -29,10 +29,20 @@ and Adam (Kingma and Ba, 2015, in PyTorch's form: no weight decay, no AMSGrad) i
     \\theta \\leftarrow \\theta - \\frac{\\eta}{1 - \\beta_1^t}
         \\frac{m}{\\sqrt{v} / \\sqrt{1 - \\beta_2^t} + \\epsilon} .
 
+Given the agent's soft target updater (``target=``; :func:`soft_target` says which it takes),
+the step ends with its update in the same graph, after Adam:
+
+.. math::  \\theta' \\leftarrow \\theta' + \\tau (\\theta - \\theta') ,
+
+TorchRL's ``SoftUpdate`` as ``torch._foreach_lerp_`` on the loss's own target tensors (DDPG's and
+SAC's every step, TD3's masked by the delayed schedule's flag, as its actor's Adam is). DQN's hard
+copy stays with the loop: it runs on one step in ``target_update_every``, and a masked copy in
+the graph would move every parameter on every step.
+
 What it does not do, and who does: sampling and the priority write stay with the caller, or with
 :class:`~torchrl_impper.trainers.fused_replay.FusedReplayStep`, whose one graph draws from a tensor
 sum tree, calls :meth:`FusedStep.learn` inline and writes the priorities back; the replay schedule
-and the target-network update stay with the trainers' loop, at their own cadence.
+and any other target updater stay with the trainers' loop, at their own cadence.
 
 TD3's delayed actor step (:class:`~torchrl_impper.trainers.td3.DelayedPolicyUpdates`: the
 critics' Adam every step, the actor's every ``delay``-th) is in the graph too: the schedule's
@@ -57,7 +67,8 @@ from tensordict.utils import NestedKey
 
 from torchrl_impper._torchrl_compat import compiled_graph_count, set_trace_autograd_ops
 from torchrl_impper.objectives import ImpPERLoss
-from torchrl_impper.trainers.td3 import DelayedPolicyUpdates
+from torchrl_impper.trainers.targets import ForeachSoftUpdate
+from torchrl_impper.trainers.td3 import DelayedPolicyUpdates, OnPolicySteps
 from torchrl_impper.trainers.traced_values import TracedValues, compile_graph
 
 CLIP_EPS = 1e-6  # torch.nn.utils.clip_grad_norm_'s offset of the total norm
@@ -132,6 +143,21 @@ def fusable(optimizer: object) -> TypeGuard[torch.optim.Optimizer | DelayedPolic
     if isinstance(optimizer, DelayedPolicyUpdates):
         return all(type(adam) is torch.optim.Adam for adam in (optimizer.critic, optimizer.actor))
     return type(optimizer) is torch.optim.Adam
+
+
+def soft_target(updater: object, optimizer: object) -> tuple[ForeachSoftUpdate, bool] | None:
+    """The soft updater :class:`FusedStep` runs in its graph for ``updater`` over ``optimizer``,
+    with whether it is masked by the delayed schedule (TD3's target, which moves with its actor),
+    or ``None`` for another updater (the loop steps it)."""
+    if type(updater) is ForeachSoftUpdate:
+        return updater, False
+    if (
+        isinstance(updater, OnPolicySteps)
+        and updater.schedule is optimizer
+        and type(updater.updater) is ForeachSoftUpdate
+    ):
+        return updater.updater, True
+    return None
 
 
 def _adam_parts(optimizer: Any) -> list[tuple[torch.optim.Adam, bool]]:
@@ -226,6 +252,9 @@ class FusedStep:
         grad_clip: the max total gradient norm.
 
     Keyword Args:
+        target: the agent's target updater, run at the graph's end where :func:`soft_target`
+            takes it (:attr:`updates_target` then says so, and the caller does not step it);
+            ``None`` (the default) or another updater: the caller steps it.
         compile: trace the step with ``torch.compile(fullgraph=True)``; ``False`` runs the same
             function eagerly (for debugging: same arithmetic, no fusion).
         mode: ``torch.compile``'s ``mode`` (``None``: its default; ``"reduce-overhead"``: CUDA
@@ -270,6 +299,7 @@ class FusedStep:
         loss_keys: Sequence[str],
         grad_clip: float,
         *,
+        target: object = None,
         compile: bool = True,
         mode: str | None = None,
         guards: str = "all",
@@ -286,6 +316,11 @@ class FusedStep:
         self.groups = [adam.param_groups for adam, _ in self.parts]
         self.schedule = optimizer if isinstance(optimizer, DelayedPolicyUpdates) else None
         self.policy_due = torch.ones((), dtype=torch.bool)  # the graph's mask of the delayed Adam
+        soft = None if target is None else soft_target(target, optimizer)
+        self.target: ForeachSoftUpdate | None = None if soft is None else soft[0]
+        self.target_delayed = soft is not None and soft[1]
+        self.target_weight = None if self.target is None else self.target.weight
+        self.target_pairs: tuple[list[torch.Tensor], list[torch.Tensor]] = ([], [])  # fixed at the first call
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
         self.compiled, self.mode, self.guards = compile, mode, guards
@@ -304,6 +339,11 @@ class FusedStep:
         self.traced = TracedValues(
             self.traced_roots, skip=("report_diagnostics",), active=guards == "tensors"
         )
+
+    @property
+    def updates_target(self) -> bool:
+        """Whether the graph runs the target update (the caller then does not step it)."""
+        return self.target is not None
 
     def traced_roots(self) -> list[tuple[Any, ...]]:
         """What :meth:`learn` reads from Python (:class:`~.traced_values.TracedValues`): the
@@ -340,7 +380,20 @@ class FusedStep:
                         eps=group["eps"],
                         mask=self.policy_due if delayed else None,
                     )
+            if self.target is not None:
+                self._update_target()
         return {key: value.detach() for key, value in out.items()}, batch.get(self.loss.priority_key)
+
+    def _update_target(self) -> None:
+        """The soft target update (module docstring), masked by :attr:`policy_due` for TD3's:
+        where the flag is false the targets keep their values, as when the updater is not stepped."""
+        sources, targets = self.target_pairs
+        if not self.target_delayed:
+            torch._foreach_lerp_(targets, sources, cast(float, self.target_weight))
+            return
+        moved = torch._foreach_lerp(targets, sources, cast(float, self.target_weight))
+        for target, new in zip(targets, moved, strict=True):
+            target.copy_(torch.where(self.policy_due, new, target))
 
     def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:
         """The loss's fresh ``|td|`` on :attr:`fresh_keys`' leaves, without gradient, as its graph
@@ -382,6 +435,8 @@ class FusedStep:
         ]
         for adam in adams:
             _make_adam_state(adam)
+        if self.target is not None:
+            self.target_pairs = self.target.tensor_pairs()
         self.entry_keys = keys
 
     @contextlib.contextmanager

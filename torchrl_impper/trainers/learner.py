@@ -4,7 +4,7 @@
     schedule.step()                            # Imp-PER: sweep/refit every K, predict every D
     batch = replay.sample()                    # PER sampling; p_j, Z~, min_q ride along
     loss(batch) -> backward -> clip -> optimizer.step
-    target update
+    target update                              # in the fused step's graph where it is soft
     replay.update_tensordict_priority(batch)   # |td| written back, slots re-stamped
     beta annealing (TorchRL's LinearScheduler on the sampler's beta, when it has one)
 
@@ -44,7 +44,7 @@ class Learner:
         if isinstance(self.update, FusedReplayStep):
             with timeit("learner"):  # the draw and the priority write run inside the step's graph
                 out = self.update()
-                self.agent.target_updater.step()
+                self._step_target()
         else:
             out = self._unfused()
         if self.beta_scheduler is not None:
@@ -53,6 +53,11 @@ class Learner:
             logs.update({f"sweep/{key}": value for key, value in sweep.items()})
         self.last_output = out
         return logs
+
+    def _step_target(self) -> None:
+        """The target update, unless the step's graph ran it (:attr:`FusedStep.updates_target`)."""
+        if not self.update.updates_target:
+            self.agent.target_updater.step()
 
     def _unfused(self) -> Any:
         """Sample, learn, write the priorities: three calls (the buffer's, the step's, the buffer's)."""
@@ -63,7 +68,7 @@ class Learner:
                 batch = batch.to(self.device)
         with timeit("learner"):
             out = update(batch)  # loss -> backward -> clip -> optimizer step (update.py)
-            self.agent.target_updater.step()
+            self._step_target()
         with timeit("priority_update"):
             self.replay.update_tensordict_priority(batch)
         return out

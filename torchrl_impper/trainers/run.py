@@ -2,7 +2,8 @@
 
 One iteration, in the data path's order::
 
-    collector batch -> replay.extend (TimestampWriter stamps it)
+    collector batch -> extend_in_place(replay, batch)   # rb.extend's writer and sampler calls;
+                                                        # TimestampWriter stamps the batch
     for each gradient step: learner.step()    # schedule, draw, loss, optimiser, target, priorities
                                               # (:mod:`.learner`)
 
@@ -41,6 +42,7 @@ from torchrl_impper._console import labelled
 from torchrl_impper.analysis.machine import rss_bytes
 from torchrl_impper.distributed.runtime import CollectorWorkerError
 from torchrl_impper.replay.schedule import SweepStopped
+from torchrl_impper.replay.writer import extend_in_place
 from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
 from torchrl_impper.trainers.compile_stop import CompileStop, CompileStopped
@@ -480,7 +482,7 @@ class Run:
         cadence, logs = self.cadence, {}
         frames = cadence.frames_per_batch if data is None else data.numel()
         if data is not None:
-            self.replay.extend(data)  # [T] or [num_envs, T]: the writer stores it time-major
+            extend_in_place(self.replay, data)  # [T] or [num_envs, T]: the writer stores it time-major
         self.counters.frames += frames
         self.agent.exploration_step(frames)
         finished = None if data is None else data["next", "done"].squeeze(-1)

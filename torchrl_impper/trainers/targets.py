@@ -35,16 +35,24 @@ class _CachedPairs:
         first = next(iter(self._sources.values(True, True)))
         cached = getattr(self, "_cached_pairs", None)
         if cached is None or cached[2] is not first:
-            sources, targets = [], []
-            for key, source in self._sources.items(True, True):
-                key = (f"target_{key[0]}", *key[1:]) if isinstance(key, tuple) else f"target_{key}"
-                target = self._targets.get(key)
-                if target.requires_grad:
-                    raise RuntimeError(f"the target parameter {key} is part of a graph.")
-                sources.append(source.data)
-                targets.append(target.data)
-            cached = self._cached_pairs = (sources, targets, first)
+            sources, targets = self.tensor_pairs()
+            cached = self._cached_pairs = ([s.data for s in sources], [t.data for t in targets], first)
         return cached[0], cached[1]
+
+    def tensor_pairs(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The source parameters and their target tensors themselves, the objects the loss reads
+        (a compiled step updates them in its graph, which must see those objects, not ``.data``
+        aliases of them)."""
+        self._check_initialised()
+        sources, targets = [], []
+        for key, source in self._sources.items(True, True):
+            key = (f"target_{key[0]}", *key[1:]) if isinstance(key, tuple) else f"target_{key}"
+            target = self._targets.get(key)
+            if target.requires_grad:
+                raise RuntimeError(f"the target parameter {key} is part of a graph.")
+            sources.append(source)
+            targets.append(target)
+        return sources, targets
 
     def _check_initialised(self) -> None:
         if not self.initialized:
@@ -55,10 +63,15 @@ class _CachedPairs:
 class ForeachSoftUpdate(_CachedPairs, SoftUpdate):
     """TorchRL's :class:`~torchrl.objectives.SoftUpdate` in one ``torch._foreach_lerp_`` call."""
 
+    @property
+    def weight(self) -> float:
+        """:math:`\\tau`, as the lerp's weight: ``1 - eps`` (TorchRL's ``eps`` is ``1 - tau``)."""
+        return 1 - self.eps
+
     def step(self) -> None:
         self._check_initialised()
         sources, targets = self._pairs()
-        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+        torch._foreach_lerp_(targets, sources, self.weight)
 
 
 class ForeachHardUpdate(_CachedPairs, HardUpdate):

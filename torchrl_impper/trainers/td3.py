@@ -44,7 +44,7 @@ class DelayedPolicyUpdates:
             raise ValueError(f"policy_delay must be >= 1, got {delay}.")
         self.critic, self.actor, self.delay = critic, actor, int(delay)
         self.steps = 0
-        self.target_updater = _OnPolicySteps(self, target_updater)
+        self.target_updater = OnPolicySteps(self, target_updater)
 
     @property
     def policy_due(self) -> bool:
@@ -80,7 +80,7 @@ class DelayedPolicyUpdates:
         self.steps = int(state["steps"])
 
 
-class _OnPolicySteps:
+class OnPolicySteps:
     """A target updater that steps only after an actor update of its :class:`DelayedPolicyUpdates`."""
 
     def __init__(self, schedule: DelayedPolicyUpdates, updater: SoftUpdate) -> None:

@@ -52,6 +52,8 @@ class GradientStep:
         mode: ``torch.compile``'s ``mode`` (``None``: its default).
     """
 
+    updates_target = False  # the loop steps the agent's target updater after it
+
     def __init__(self, agent: Agent, *, compile: bool = False, mode: str | None = None) -> None:
         self.agent = agent
         self.params = list(agent.loss.parameters())
@@ -83,7 +85,15 @@ def learner_step(
     ``guards`` is :class:`FusedStep`'s; the other steps refuse any but ``"all"``."""
     if compile and fusable(agent.optimizer):
         loss, optimizer = agent.loss, agent.optimizer
-        return FusedStep(loss, optimizer, agent.loss_keys, agent.grad_clip, mode=mode, guards=guards)
+        return FusedStep(
+            loss,
+            optimizer,
+            agent.loss_keys,
+            agent.grad_clip,
+            target=agent.target_updater,
+            mode=mode,
+            guards=guards,
+        )
     if guards != "all":
         raise ValueError(
             f"guards={guards!r} filters the fused step's guards; this agent runs GradientStep (an optimiser "
