@@ -40,6 +40,26 @@ def adam(params: Iterable[torch.Tensor], algo: Any, *, lr: float | None = None) 
     )
 
 
+def annealing_step(module: Any) -> Callable[[int], None]:
+    """``module.step(frames)`` for TorchRL's ``EGreedyModule`` and ``OrnsteinUhlenbeckProcessModule``,
+    whose step runs, once per frame,
+
+    .. math::  \\epsilon \\leftarrow \\max\\left(\\epsilon_{end},\\ \\epsilon - \\frac{\\epsilon_{init} - \\epsilon_{end}}{N}\\right),
+
+    five tensor ops a frame for as long as the run lasts. Both modules refuse a rising schedule
+    (:math:`\\epsilon_{end} > \\epsilon_{init}`), so once :math:`\\epsilon` sits at
+    :math:`\\epsilon_{end}` each further frame's maximum is :math:`\\epsilon_{end}` again: this
+    skips those frames and leaves :math:`\\epsilon` as they would, bit for bit. DDPG's unannealed
+    OU process (:math:`\\epsilon_{init} = \\epsilon_{end} = 1`) is there from its first frame;
+    DQN's epsilon after ``algo.eps_frames``."""
+
+    def step(frames: int) -> None:
+        if float(module.eps) != float(module.eps_end):
+            module.step(frames)
+
+    return step
+
+
 @dataclass
 class Agent:
     """The algorithm-specific parts; everything else is built by :mod:`.build` and run by :mod:`.run`.

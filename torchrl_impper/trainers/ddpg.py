@@ -14,7 +14,7 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule, TanhModule
 from torchrl.objectives import DDPGLoss, group_optimizers
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam, annealing_step
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
 from torchrl_impper.trainers.targets import ForeachSoftUpdate
 
@@ -47,7 +47,7 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         loss=loss,
         policy=TensorDictSequential(actor, noise),
         greedy_policy=actor,
-        exploration_step=noise.step,
+        exploration_step=annealing_step(noise),
         target_updater=ForeachSoftUpdate(inner, tau=algo.target_tau),
         optimizer=optimizer,
         loss_keys=("loss_actor", "loss_value"),

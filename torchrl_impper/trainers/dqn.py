@@ -17,7 +17,7 @@ from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_impper.envs import env_kind
-from torchrl_impper.trainers.agent import Agent, LossWrapper, adam
+from torchrl_impper.trainers.agent import Agent, LossWrapper, adam, annealing_step
 from torchrl_impper.trainers.targets import ForeachHardUpdate
 
 
@@ -57,7 +57,7 @@ def make_dqn_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         loss=loss,
         policy=TensorDictSequential(actor, greedy),
         greedy_policy=actor,
-        exploration_step=greedy.step,
+        exploration_step=annealing_step(greedy),
         # TorchRL's HardUpdate copies when its counter reaches the interval, i.e. every interval+1 steps
         target_updater=ForeachHardUpdate(inner, value_network_update_interval=algo.target_update_every - 1),
         optimizer=adam(inner.value_network_params.values(True, True), algo),
