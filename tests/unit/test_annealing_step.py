@@ -17,7 +17,8 @@ def egreedy(eps_init: float = 1.0, eps_end: float = 0.05, frames: int = 25) -> E
 
 
 def ou(eps_end: float, frames: int) -> OrnsteinUhlenbeckProcessModule:
-    return OrnsteinUhlenbeckProcessModule(Bounded(-1.0, 1.0, (2,)), eps_end=eps_end, annealing_num_steps=frames)
+    spec = Bounded(-1.0, 1.0, (2,))
+    return OrnsteinUhlenbeckProcessModule(spec, eps_end=eps_end, annealing_num_steps=frames)
 
 
 SCHEDULES = {

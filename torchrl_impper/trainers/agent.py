@@ -44,7 +44,10 @@ def annealing_step(module: Any) -> Callable[[int], None]:
     """``module.step(frames)`` for TorchRL's ``EGreedyModule`` and ``OrnsteinUhlenbeckProcessModule``,
     whose step runs, once per frame,
 
-    .. math::  \\epsilon \\leftarrow \\max\\left(\\epsilon_{end},\\ \\epsilon - \\frac{\\epsilon_{init} - \\epsilon_{end}}{N}\\right),
+    .. math::
+
+        \\epsilon \\leftarrow \\max\\left(\\epsilon_{end},\\
+            \\epsilon - \\frac{\\epsilon_{init} - \\epsilon_{end}}{N}\\right),
 
     five tensor ops a frame for as long as the run lasts. Both modules refuse a rising schedule
     (:math:`\\epsilon_{end} > \\epsilon_{init}`), so once :math:`\\epsilon` sits at
