@@ -9,7 +9,9 @@ DDPG, 256x256 networks, batch 32):
 * ``extend``: one frame into the preset's Imp-PER buffer by ``extend_in_place`` against
   ``rb.extend`` (two buffers of the same build, the same frames);
 * ``annealing``: DDPG's OU module and DQN's epsilon-greedy module, ``annealing_step`` past the
-  schedule's end against the module's own ``step``.
+  schedule's end against the module's own ``step``;
+* ``act``: DDPG's ``OrnsteinUhlenbeckAct`` compiled (the trainers' default) against eager, one
+  Walker2d observation a call, the OU state carried.
 
 A benchmark, not a test; writes ``--out`` (JSON) with the machine and versions::
 
@@ -27,6 +29,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
+from tensordict import TensorDict
 from torchrl.data import Bounded, OneHot
 from torchrl.modules import EGreedyModule, OrnsteinUhlenbeckProcessModule
 
@@ -131,13 +134,32 @@ def annealing_case(rounds: int) -> dict:
     return results
 
 
+def act_case(rounds: int) -> dict:
+    overrides = [*PRESET, "collector.init_random_frames=100000000"]
+    compiled, eager = build(compose_job(overrides)), build(compose_job([*overrides, "compile.compile=false"]))
+    observation = compiled.env.reset()["observation"]
+    states = {id(compiled): TensorDict(), id(eager): TensorDict()}
+
+    def call(parts) -> Callable[[], object]:
+        act, state = parts.agent.act, states[id(parts)]
+        return lambda: act(observation, state, False)
+
+    with torch.no_grad():
+        for parts in (compiled, eager):
+            parts.agent.act(observation, states[id(parts)], True)  # compiles the one
+        result = compare(call(compiled), call(eager), rounds, calls=200)
+    for parts in (compiled, eager):
+        parts.close()
+    return result
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=20)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    cases = {"target": target_case, "extend": extend_case, "annealing": annealing_case}
+    cases = {"target": target_case, "extend": extend_case, "annealing": annealing_case, "act": act_case}
     results = {name: case(args.rounds) for name, case in cases.items()}
     out = {"command": f"python scripts/benchmarks/loop_parts_cost.py --rounds {args.rounds} --out {args.out}",
            "environment": environment(), "torch_threads": 1, "results": results}  # fmt: skip
@@ -155,6 +177,7 @@ def main() -> None:
     line("extend", results["extend"])
     for name, r in results["annealing"].items():
         line(f"annealing {name}", r)
+    line("act", results["act"])
     print(f"wrote {args.out}")
 
 

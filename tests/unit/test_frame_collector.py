@@ -22,6 +22,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import OrnsteinUhlenbeckProcessModule, TanhModule
 
 from tests.integration.helpers import scalars
+from torchrl_impper._torchrl_compat import compiled_graph_count
 from torchrl_impper.envs import make_env
 from torchrl_impper.objectives import ImpPERLoss
 from torchrl_impper.train import compose_job
@@ -55,7 +56,9 @@ NOT_RETURNED = {"dqn": {"action_value", "chosen_action_value"}, "ddpg": set()}
 
 
 def agent_and_env(overrides: list[str]):
-    cfg = compose_job(overrides)
+    """The trainers' agent, its act eager (``compile.compile=false``): the one bit for bit with
+    TorchRL's modules (the compiled act is tested against it below)."""
+    cfg = compose_job([*overrides, "compile.compile=false"])
     torch.manual_seed(0)
     env = make_env(cfg.env, seed=0)
     return AGENTS[cfg.algo.name](cfg, env, ImpPERLoss), env
@@ -253,3 +256,29 @@ def test_the_ddpg_act_refuses_modules_whose_arithmetic_it_does_not_do():
     )
     with pytest.raises(ValueError, match=r"clamp=False"):
         OrnsteinUhlenbeckAct(clamped, noise)
+
+
+def test_the_compiled_ddpg_act_is_the_eager_one_in_one_graph():
+    """The trainers' compiled run builds the act compiled: over 300 frames of Walker2d
+    observations, episode starts among them, with the same draws, its actions, ``param`` and
+    carried OU state are the eager act's up to float rounding, and it is one graph."""
+    overrides = ["experiment=paper_mujoco", "env=walker2d", "algo.hidden=[32,32]"]
+    eager, env = agent_and_env(overrides)
+    compiled = AGENTS["ddpg"](compose_job(overrides), env, ImpPERLoss)
+    compiled.loss.load_state_dict(eager.loss.state_dict())  # the same networks
+    assert compiled.act.compiled and not eager.act.compiled
+    observations = env.rollout(300, break_when_any_done=False)["observation"]
+    states = (TensorDict(), TensorDict())
+    graphs = compiled_graph_count()
+    with torch.no_grad():
+        for t, observation in enumerate(observations):
+            outputs = []
+            for agent, state in zip((eager, compiled), states, strict=True):
+                torch.manual_seed(t)
+                outputs.append(agent.act(observation, state, t % 100 == 0))
+            (want, want_out), (got, got_out) = outputs
+            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+            torch.testing.assert_close(got_out["param"], want_out["param"], rtol=1e-5, atol=1e-6)
+    assert compiled_graph_count() == graphs + 1
+    torch.testing.assert_close(states[1]["_ou_prev_noise"], states[0]["_ou_prev_noise"], rtol=1e-5, atol=1e-6)
+    assert torch.equal(states[1]["_ou_steps"], states[0]["_ou_steps"])

@@ -9,7 +9,7 @@ import time
 from omegaconf import OmegaConf
 
 from torchrl_impper.trainers import progress as progress_module
-from torchrl_impper.trainers.fused_step import CompileClock
+from torchrl_impper.trainers.fused_step import CompileClock, CompileClocks
 from torchrl_impper.trainers.progress import Progress, budget_line, duration
 
 
@@ -32,7 +32,7 @@ def test_the_estimate_leaves_the_compile_out_and_each_is_said_once(monkeypatch):
     monkeypatch.setattr(progress_module, "ESTIMATE_AFTER", (2, 1e9))  # after two learning batches
     said: list[str] = []
     clock = CompileClock()
-    progress = Progress(1_000, 0, 1, clock, said.append, enabled=False)
+    progress = Progress(1_000, 0, 1, CompileClocks({"the learner's step": clock}), said.append, enabled=False)
     progress.after_batch(updates=0, frames=10, returns=(1.0, float("nan")))  # warm-up: no estimate
     t0 = time.perf_counter()
     progress.after_batch(updates=1, frames=20, returns=(1.0, float("nan")))  # the rate starts here
@@ -56,4 +56,19 @@ def test_the_estimate_leaves_the_compile_out_and_each_is_said_once(monkeypatch):
     assert 20 / (t1 - t0 - 0.26) - 1 <= rate <= 20 / (t1_before - t0_after - 0.26) + 1, said[1]
     progress.after_batch(updates=400, frames=900, returns=(1.0, 2.0))
     assert len(said) == 2  # once per run
+    progress.close()
+
+
+def test_the_compile_line_names_every_part_the_run_compiled_and_sums_their_seconds():
+    """A DDPG run compiles its act and its learner's step: one line names both, with the sum."""
+    said: list[str] = []
+    step, act = CompileClock(), CompileClock()
+    clocks = CompileClocks({"the learner's step": step, "the policy's act": act})
+    progress = Progress(1_000, 0, 1, clocks, said.append, enabled=False)
+    act.seconds, step.seconds = 2.0, 30.5
+    progress.after_batch(updates=1, frames=10, returns=(1.0, float("nan")))
+    assert said == [
+        "compiled the learner's step and the policy's act in 32.5 s (torch.compile: once per graph; "
+        "compile.compile=false runs eager)"
+    ]
     progress.close()

@@ -4,6 +4,9 @@ exploration, TorchRL's DDPGLoss and SoftUpdate."""
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Callable
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -16,6 +19,7 @@ from torchrl.objectives import DDPGLoss, group_optimizers
 from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper, adam, annealing_step
 from torchrl_impper.trainers.continuous import bounded_action_spec, deterministic_actor, q_critic
+from torchrl_impper.trainers.fused_step import CompileClock, own_code
 from torchrl_impper.trainers.targets import ForeachSoftUpdate
 
 
@@ -52,7 +56,7 @@ def make_ddpg_agent(cfg, env: EnvBase, wrap_loss: LossWrapper) -> Agent:
         optimizer=optimizer,
         loss_keys=("loss_actor", "loss_value"),
         grad_clip=algo.grad_clip,
-        act=OrnsteinUhlenbeckAct(actor, noise),
+        act=OrnsteinUhlenbeckAct(actor, noise, compile=cfg.compile.compile),
     )
 
 
@@ -76,12 +80,21 @@ class OrnsteinUhlenbeckAct:
     the bounds as it is). ``x`` and ``n`` live in the carried ``state`` under the module's keys
     (``_ou_prev_noise``, ``_ou_steps``), as the TensorDict policy keeps them, so a checkpoint of
     either resumes the other. It returns ``u`` as ``"param"``, which the policy's batch holds.
+
+    With ``compile=True`` the arithmetic from the observation to the action (the network, the
+    squash, the OU step and the clamp) is one ``torch.compile`` graph, its entry the observation,
+    the carried ``x`` and ``n`` and the frame's draw :math:`\\xi_t`, which is made eagerly before
+    it (the network draws nothing, so torch's RNG gives the same draw as in the modules' order).
+    A compiled kernel may round differently from the eager modules in the last bits; eager
+    (``compile=False``, the default) the actions are TorchRL's bit for bit.
     """
 
     discrete = False
     outputs: tuple[str, ...] = ("param",)
 
-    def __init__(self, actor: TensorDictSequential, noise: OrnsteinUhlenbeckProcessModule) -> None:
+    def __init__(
+        self, actor: TensorDictSequential, noise: OrnsteinUhlenbeckProcessModule, *, compile: bool = False
+    ) -> None:
         parts = list(actor.module)
         if (
             len(parts) != 2
@@ -102,24 +115,43 @@ class OrnsteinUhlenbeckAct:
         self.low, self.high = parts[1].action_low, parts[1].action_high
         bounds = noise.spec["action"].space
         self.spec_low, self.spec_high = bounds.low, bounds.high
+        self.compiled = compile
+        self.compile_clock = CompileClock()  # the compile's seconds, for the run's line
+        arithmetic = types.MethodType(own_code(OrnsteinUhlenbeckAct.arithmetic), self)
+        self._arithmetic: Callable[..., Any] = (
+            torch.compile(arithmetic, fullgraph=True) if compile else arithmetic
+        )
+
+    def arithmetic(
+        self, observation: torch.Tensor, prev: torch.Tensor, steps: torch.Tensor, draw: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The action, ``u`` and the process's new ``x`` (less ``x0``) for one frame, given the
+        carried ``x`` (less ``x0``), ``n`` and the frame's standard normal draw (class docstring)."""
+        ou = self.ou
+        param = self.network(observation)
+        action = self.low + (self.high - self.low) * (param.tanh() + 1) / 2
+        prev = prev + ou.x0
+        x = (
+            prev
+            + ou.theta * (ou.mu - prev) * ou.dt
+            + ou.current_sigma(expand_as_right(steps, prev)) * math.sqrt(ou.dt) * draw
+        )
+        action = torch.clamp(action + self.noise.eps * x, self.spec_low, self.spec_high)
+        return action, param, x - ou.x0
 
     def __call__(
         self, observation: torch.Tensor, state: TensorDictBase, first: bool
     ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         ou = self.ou
-        param = self.network(observation)
-        action = self.low + (self.high - self.low) * (param.tanh() + 1) / 2
         if first or ou.steps_key not in state.keys():
-            prev, steps = torch.zeros(action.shape), torch.zeros((), dtype=torch.long)
+            prev, steps = torch.zeros(self.spec_low.shape), torch.zeros((), dtype=torch.long)
         else:
             prev, steps = state.get(ou.noise_key), state.get(ou.steps_key)
-        prev = prev + ou.x0
-        x = (
-            prev
-            + ou.theta * (ou.mu - prev) * ou.dt
-            + ou.current_sigma(expand_as_right(steps, prev)) * math.sqrt(ou.dt) * torch.randn_like(prev)
-        )
-        state.set(ou.noise_key, x - ou.x0)
+        draw = torch.randn_like(prev)  # the OU module's one draw a frame (the network draws none)
+        if self.compiled:
+            action, param, x = self.compile_clock(self._arithmetic, observation, prev, steps, draw)
+        else:
+            action, param, x = self._arithmetic(observation, prev, steps, draw)
+        state.set(ou.noise_key, x)
         state.set(ou.steps_key, steps + 1)
-        action = torch.clamp(action + self.noise.eps * x, self.spec_low, self.spec_high)
         return action, {"param": param}

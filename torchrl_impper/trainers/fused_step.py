@@ -228,6 +228,22 @@ class CompileClock:
         return out
 
 
+class CompileClocks:
+    """Several :class:`CompileClock`\\ s read as one (the learner's step and a compiled act), with
+    what they time (``parts``, for the run's line), for the run's progress lines."""
+
+    def __init__(self, clocks: dict[str, CompileClock]) -> None:
+        self.clocks = clocks
+
+    @property
+    def seconds(self) -> float:
+        return sum(clock.seconds for clock in self.clocks.values())
+
+    @property
+    def parts(self) -> str:
+        return " and ".join(self.clocks)
+
+
 def own_code(function: Callable[..., Any]) -> types.FunctionType:
     """``function`` with a code object of its own. Dynamo keeps compiled graphs per code object
     and checks a call against each entry in turn: steps sharing one would look through each

@@ -35,7 +35,8 @@ def budget_line(cfg: Any, frames: int) -> str:
 
 class Progress:
     """One loop's progress bar and lines (said through ``say``), from ``frames`` to
-    ``total_frames``; ``compile_clock`` is the learner's (its ``seconds`` so far)."""
+    ``total_frames``; ``compile_clock`` is the run's (:class:`~.fused_step.CompileClocks`: its
+    ``seconds`` so far and the ``parts`` it times)."""
 
     def __init__(
         self,
@@ -82,12 +83,13 @@ class Progress:
         self.bar.close()
 
     def _report_compile(self) -> None:
-        """Says how long the learner's step took to trace and compile, once per compile."""
+        """Says how long the compiled parts took to trace and compile, once per compile."""
         seconds = self.compile_clock.seconds
         if seconds > self._compile_said:
+            took = seconds - self._compile_said
             self.say(
-                f"compiled the learner's step in {seconds - self._compile_said:.1f} s (torch.compile: "
-                "once per graph; compile.compile=false runs eager)"
+                f"compiled {self.compile_clock.parts} in {took:.1f} s (torch.compile: once per graph; "
+                "compile.compile=false runs eager)"
             )
             self._compile_said = seconds
 

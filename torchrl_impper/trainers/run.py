@@ -47,6 +47,7 @@ from torchrl_impper.trainers.build import build
 from torchrl_impper.trainers.checkpoints import METRICS, RunCheckpoints, checkpoint_components, last_logged
 from torchrl_impper.trainers.compile_stop import CompileStop, CompileStopped
 from torchrl_impper.trainers.evaluation import Episode, EvaluationStopped, greedy_episode
+from torchrl_impper.trainers.fused_step import CompileClocks
 from torchrl_impper.trainers.learner import Learner
 from torchrl_impper.trainers.parts import Parts
 from torchrl_impper.trainers.progress import Progress, budget_line
@@ -334,6 +335,15 @@ class Run:
             hook(self, result)
         return result
 
+    def compile_clocks(self) -> CompileClocks:
+        """The clocks of what the run compiles: the learner's step, and the collector's act where
+        it is compiled (DDPG's)."""
+        clocks = {"the learner's step": self.update.compile_clock}
+        act = self.agent.act
+        if getattr(act, "compiled", False):
+            clocks["the policy's act"] = cast(Any, act).compile_clock
+        return CompileClocks(clocks)
+
     def _loop(self) -> dict[str, Any]:
         """The loop of :meth:`train` over the collector's batches, after what a stop left undone
         (:meth:`_held_work`); returns :meth:`_result`."""
@@ -343,7 +353,7 @@ class Run:
             cfg.collector.total_frames,
             self.counters.frames,
             self.cadence.updates_per_batch,
-            self.update.compile_clock,
+            self.compile_clocks(),
             self.say,
             enabled=cfg.progress,
         )
