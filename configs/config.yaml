@@ -16,7 +16,7 @@ resume: false            # continue from the newest checkpoint in the run folder
 progress: true           # tqdm progress bar
 
 compile:                   # TorchRL's sota-implementations keys and default (trainers/update.py)
-  compile: true            # torch.compile the learner's step, Adam included (trainers/fused_step.py); the
+  compile: true            # torch.compile the learner's step, Adam included (trainers/fused_step.py), and DDPG's act; the
                            # first steps compile, and the run says how long in one line (docs/training.md).
                            # false: eager (debugging; the presets of short runs)
   compile_mode: null       # torch.compile's mode (null: its default)
