@@ -53,10 +53,10 @@ def fused(agent, *, compile: bool = False, target: bool = True) -> FusedStep:
     )
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
 def test_the_graphs_update_is_polyaks_rule_on_the_updates_steps(algo: str) -> None:
     """Four steps: after each, every target is theta' + tau (theta - theta') of its values before
-    the step and its source's after it, where the updater runs (DDPG every step; TD3 at policy
+    the step and its source's after it, where the updater runs (DDPG and SAC every step; TD3 at policy
     delay 2, steps 2 and 4), and unchanged elsewhere."""
     agent, frames = agent_and_frames(algo)
     step = fused(agent)
@@ -66,14 +66,14 @@ def test_the_graphs_update_is_polyaks_rule_on_the_updates_steps(algo: str) -> No
         before = [t.clone() for t in targets]
         torch.manual_seed(k)  # TD3's target policy smoothing draws noise in the loss
         step(frames[k * B : (k + 1) * B].clone())
-        due = algo == "ddpg" or (k + 1) % 2 == 0
+        due = algo != "td3" or (k + 1) % 2 == 0
         for source, target, old in zip(sources, targets, before, strict=True):
             want = old + TAU * (source - old) if due else old
             torch.testing.assert_close(target, want, rtol=1e-6, atol=1e-7)
         assert due == any(not torch.equal(t, old) for t, old in zip(targets, before, strict=True)), k
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3"])
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
 def test_it_equals_torchrls_updater_stepped_after_the_step(algo: str) -> None:
     """The same four steps with the updater stepped by the caller after a step without it: the
     targets, the parameters and the schedule agree bit for bit (eager: the same kernels)."""
