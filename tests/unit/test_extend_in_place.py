@@ -94,17 +94,23 @@ def test_it_sets_the_stamp_in_the_batch_itself(frames: TensorDict) -> None:
     assert batch["timestamp"].tolist() == [4, 5]
 
 
+class Subclassed(TensorDictReplayBuffer):
+    """A buffer class of its own (TorchRL's ``RayReplayBuffer`` is a ``ReplayBuffer`` subclass)."""
+
+
 @pytest.mark.parametrize(
     "case",
-    ["a transform", "priorities in the batch", "a delayed-init buffer"],
+    ["a transform", "priorities in the batch", "a delayed-init buffer", "a subclass of the buffer"],
 )
 def test_what_it_does_not_run_goes_through_extend(frames: TensorDict, case: str) -> None:
-    """A buffer with a transform, a batch holding the buffer's priorities and the first write
-    into a buffer that initialises on it: ``rb.extend``'s own result, and the caller's batch
-    untouched, as ``rb.extend`` leaves it."""
+    """A buffer with a transform, a batch holding the buffer's priorities, the first write into a
+    buffer that initialises on it and a subclass (whose ``extend`` is its own, as Ray's proxy's
+    is): ``rb.extend``'s own result, and the caller's batch untouched, as ``rb.extend`` leaves it."""
 
     def make() -> TensorDictReplayBuffer:
         sampler = ImpPERSampler(CAPACITY, 0.6, 0.4)
+        if case == "a subclass of the buffer":
+            return Subclassed(storage=GatherStorage(CAPACITY), sampler=sampler, writer=TimestampWriter())
         if case == "a transform":
             unsqueeze = UnsqueezeTransform(-1, in_keys_inv=["observation"], out_keys_inv=["observation"])
             return buffer(sampler, transform=Compose(unsqueeze))

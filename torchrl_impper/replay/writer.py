@@ -118,8 +118,9 @@ class TimestampWriter(RoundRobinWriter):
 def extend_in_place(replay: TensorDictReplayBuffer, data: Any) -> torch.Tensor:
     """``replay.extend(data)`` as the writer's and the sampler's own calls, without TorchRL's front.
 
-    For a 1-D buffer (``dim_extend`` 0) of a :class:`TimestampWriter`, a sampler that does not
-    consume and no transform, ``ReplayBuffer.extend`` is ``index = writer.extend(data)`` then
+    For a ``TensorDictReplayBuffer`` (not a subclass) of one dimension (``dim_extend`` 0), a
+    :class:`TimestampWriter`, a sampler that does not consume and no transform,
+    ``ReplayBuffer.extend`` is ``index = writer.extend(data)`` then
     ``sampler.extend(index)`` under the buffer's locks; its front copies the batch first (the
     empty transform's ``inv`` clones it, and ``"index"`` is then set in the copy) and writes
     priorities when the batch holds the buffer's ``priority_key``. This runs the two calls alone
@@ -129,7 +130,8 @@ def extend_in_place(replay: TensorDictReplayBuffer, data: Any) -> torch.Tensor:
     the front's calls every frame.
     """
     if (
-        not replay.initialized
+        type(replay) is not TensorDictReplayBuffer  # a subclass's extend (Ray's proxy) is its own
+        or not replay.initialized
         or type(replay.writer) is not TimestampWriter
         or isinstance(replay.sampler, ConsumingSampler)
         or replay.dim_extend

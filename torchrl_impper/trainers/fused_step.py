@@ -407,9 +407,9 @@ class FusedStep:
         if not self.target_delayed:
             torch._foreach_lerp_(targets, sources, cast(float, self.target_weight))
             return
-        moved = torch._foreach_lerp(targets, sources, cast(float, self.target_weight))
-        for target, new in zip(targets, moved, strict=True):
-            target.copy_(torch.where(self.policy_due, new, target))
+        for target, source in zip(targets, sources, strict=True):
+            moved = torch.lerp(target, source, cast(float, self.target_weight))
+            target.copy_(torch.where(self.policy_due, moved, target))
 
     def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:
         """The loss's fresh ``|td|`` on :attr:`fresh_keys`' leaves, without gradient, as its graph
