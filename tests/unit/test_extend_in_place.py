@@ -140,5 +140,5 @@ def test_per_tensor_writes_of_a_dtype_numpy_lacks_equal_torchrl_s(frames: Tensor
     for start in range(84):
         theirs.extend(data[start : start + 1].clone())
         extend_in_place(ours, data[start : start + 1].clone())
-    assert ours.storage.__dict__["_gather_views"] is None
+    assert not ours.storage.writes_through_numpy
     same_buffers(theirs, ours)

@@ -83,6 +83,12 @@ class GatherStorage(LazyTensorStorage):
                 data = data.exclude(*dropped)
         return super().set(cursor, data, set_cursor=set_cursor)
 
+    @property
+    def writes_through_numpy(self) -> bool:
+        """Whether a per-tensor write goes through NumPy views of the stored tensors (every one on
+        the CPU, of a dtype NumPy holds); ``False`` before the first write or where one is not."""
+        return self._leaves() is not None and self.__dict__["_gather_views"] is not None
+
     def _drops(self, key: NestedKey) -> bool:
         """Whether ``key`` is not stored: its own name (last part) or its group (first part) is
         in :attr:`exclude`."""

@@ -115,12 +115,15 @@ class OrnsteinUhlenbeckAct:
         self.low, self.high = parts[1].action_low, parts[1].action_high
         bounds = noise.spec["action"].space
         self.spec_low, self.spec_high = bounds.low, bounds.high
-        self.compiled = compile
-        self.compile_clock = CompileClock()  # the compile's seconds, for the run's line
+        self.compile_clock = CompileClock() if compile else None  # the compile's seconds, for the run's line
         arithmetic = types.MethodType(own_code(OrnsteinUhlenbeckAct.arithmetic), self)
         self._arithmetic: Callable[..., Any] = (
             torch.compile(arithmetic, fullgraph=True) if compile else arithmetic
         )
+
+    @property
+    def compiled(self) -> bool:
+        return self.compile_clock is not None
 
     def arithmetic(
         self, observation: torch.Tensor, prev: torch.Tensor, steps: torch.Tensor, draw: torch.Tensor
@@ -148,7 +151,7 @@ class OrnsteinUhlenbeckAct:
         else:
             prev, steps = state.get(ou.noise_key), state.get(ou.steps_key)
         draw = torch.randn_like(prev)  # the OU module's one draw a frame (the network draws none)
-        if self.compiled:
+        if self.compile_clock is not None:
             action, param, x = self.compile_clock(self._arithmetic, observation, prev, steps, draw)
         else:
             action, param, x = self._arithmetic(observation, prev, steps, draw)

@@ -18,6 +18,7 @@ from torchrl.objectives import DQNLoss
 
 from torchrl_impper.envs import env_kind
 from torchrl_impper.trainers.agent import Agent, LossWrapper, adam, annealing_step
+from torchrl_impper.trainers.fused_step import CompileClock
 from torchrl_impper.trainers.targets import ForeachHardUpdate
 
 
@@ -77,6 +78,7 @@ class EpsilonGreedyAct:
 
     discrete = True
     outputs: tuple[str, ...] = ()
+    compile_clock: CompileClock | None = None  # eager
 
     def __init__(self, network: nn.Module, explore: EGreedyModule) -> None:
         self.network, self.explore = network, explore

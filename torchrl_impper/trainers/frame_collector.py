@@ -41,7 +41,7 @@ transform outside the four above (Atari's and MinAtar's stacks).
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -54,6 +54,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_impper._torchrl_compat import gymnasium_env, unchecked_tensordict
 
+if TYPE_CHECKING:  # (fused_step imports the agents, which import this module)
+    from torchrl_impper.trainers.fused_step import CompileClock
+
 
 class Act(Protocol):
     """An exploration policy as plain tensor code on one frame: :class:`FrameCollector`'s faster
@@ -61,6 +64,7 @@ class Act(Protocol):
 
     discrete: bool  # True: it returns the action's index (a one-hot spec); False: the action (bounded)
     outputs: tuple[str, ...]  # the policy's outputs it returns beside the action (the batch keeps them)
+    compile_clock: CompileClock | None  # its compile's seconds where it is compiled; None: eager
 
     def __call__(
         self, observation: torch.Tensor, state: TensorDictBase, first: bool

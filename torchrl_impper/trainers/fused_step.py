@@ -335,7 +335,6 @@ class FusedStep:
         soft = None if target is None else soft_target(target, optimizer)
         self.target: ForeachSoftUpdate | None = None if soft is None else soft[0]
         self.target_delayed = soft is not None and soft[1]
-        self.target_weight = None if self.target is None else self.target.weight
         self.target_pairs: tuple[list[torch.Tensor], list[torch.Tensor]] = ([], [])  # fixed at the first call
         self.loss_keys = tuple(loss_keys)
         self.grad_clip = float(grad_clip)
@@ -404,11 +403,12 @@ class FusedStep:
         """The soft target update (module docstring), masked by :attr:`policy_due` for TD3's:
         where the flag is false the targets keep their values, as when the updater is not stepped."""
         sources, targets = self.target_pairs
+        weight = cast(ForeachSoftUpdate, self.target).weight
         if not self.target_delayed:
-            torch._foreach_lerp_(targets, sources, cast(float, self.target_weight))
+            torch._foreach_lerp_(targets, sources, weight)
             return
         for target, source in zip(targets, sources, strict=True):
-            moved = torch.lerp(target, source, cast(float, self.target_weight))
+            moved = torch.lerp(target, source, weight)
             target.copy_(torch.where(self.policy_due, moved, target))
 
     def fresh(self, batch_size: int, *leaves: torch.Tensor) -> torch.Tensor:

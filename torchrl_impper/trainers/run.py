@@ -340,8 +340,8 @@ class Run:
         it is compiled (DDPG's)."""
         clocks = {"the learner's step": self.update.compile_clock}
         act = self.agent.act
-        if getattr(act, "compiled", False):
-            clocks["the policy's act"] = cast(Any, act).compile_clock
+        if act is not None and act.compile_clock is not None:
+            clocks["the policy's act"] = act.compile_clock
         return CompileClocks(clocks)
 
     def _loop(self) -> dict[str, Any]:
