@@ -23,10 +23,13 @@ from torchrl_impper.trainers.run import Run
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one local Ray at a time (tests/conftest.py)
 
 RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
-# 2,000 CartPole frames, 900 updates: enough for the greedy policy to beat random play
+# 3,000 CartPole frames, 1,400 updates: enough for the greedy policy to beat twice random play
+# whatever order the two workers' frames arrive in (runs differ by it); the memory holds the
+# last 2,000, so it wraps
+FRAMES, CAPACITY = 3000, 2000
 LEARN = [
     "compile.compile=false",  # the compiled learner is tested apart (test_compiled_update.py)
-    "collector.total_frames=2000",
+    f"collector.total_frames={FRAMES}",
     "collector.frames_per_batch=20",
     "collector.init_random_frames=200",
     "collector.updates_per_batch=10",
@@ -34,7 +37,7 @@ LEARN = [
     "algo.target_update_every=50",
     "algo.eps_frames=1000",
     "algo.eps_end=0.05",
-    "replay.capacity=2000",
+    f"replay.capacity={CAPACITY}",
     "replay.batch_size=64",
     "replay.refit_every=200",
     "replay.predict_every=20",
@@ -85,7 +88,7 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
     trainer = Run(cfg, tmp_path)
     try:
         result = trainer.train()
-        assert result["frames"] == 2000
+        assert result["frames"] == FRAMES
 
         # the run learns: finite losses, greedy return well above random play
         metrics = scalars(tmp_path)
@@ -98,8 +101,8 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
         # len(memory) ticks of a clock that counted every frame of both workers
         rb = local_copy(cfg, trainer.replay.state_dict())
         stamps = rb.storage[:]["timestamp"]
-        assert rb.writer.clock == 2000 and len(rb) == 2000
-        assert torch.equal(stamps.sort().values, torch.arange(1, 2001))
+        assert rb.writer.clock == FRAMES and len(rb) == CAPACITY
+        assert torch.equal(stamps.sort().values, torch.arange(FRAMES - CAPACITY + 1, FRAMES + 1))
         timestamps = rb.sampler.timestamps
         np.testing.assert_array_equal(timestamps.stamps("insertion"), stamps.numpy())
         for source in ("insertion", "last_write"):
@@ -115,7 +118,7 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
         index = torch.tensor(list(last))
         expected = (torch.tensor(list(last.values())) + cfg.replay.eps) ** cfg.replay.alpha
         torch.testing.assert_close(torch.as_tensor(held._sum_tree[index.numpy()]), expected)
-        assert held.timestamps.stamps("last_write")[index.numpy()].tolist() == [2000] * len(index)
+        assert held.timestamps.stamps("last_write")[index.numpy()].tolist() == [FRAMES] * len(index)
 
         # the checkpoint written at the end holds the actor's memory and pushes it back
         before = trainer.replay.state_dict()
@@ -123,11 +126,11 @@ def test_distributed_cartpole_two_writers_one_learner(tmp_path):
         assert len(trainer.replay) == 0
         replay_only(trainer).load(trainer.checkpoints.rotation.latest(), components=["replay"])
         after = trainer.replay.state_dict()
-        assert len(trainer.replay) == 2000
+        assert len(trainer.replay) == CAPACITY
         assert torch.equal(
             before["_storage"]["_storage"]["timestamp"], after["_storage"]["_storage"]["timestamp"]
         )
-        assert after["_writer"]["_write_count"] == 2000
+        assert after["_writer"]["_write_count"] == FRAMES
     finally:
         trainer.close()
 
