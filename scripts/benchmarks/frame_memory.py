@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import resource
 import shutil
 import statistics
@@ -58,7 +57,7 @@ import torch
 from omegaconf import OmegaConf
 
 from torchrl_impper._torchrl_compat import storage_data
-from torchrl_impper.analysis.machine import environment, rss_bytes
+from torchrl_impper.analysis.machine import environment, maximum_rss, rss_bytes
 from torchrl_impper.analysis.runs import read_scalars
 from torchrl_impper.replay import FrameStorage
 from torchrl_impper.train import compose_job
@@ -395,11 +394,6 @@ def timed_run(overrides: list[str], run_dir: Path) -> str:
     if done.returncode:
         raise SystemExit(f"{' '.join(command)} failed:\n{done.stderr[-4000:]}")
     return done.stderr
-
-
-def maximum_rss(time_output: str) -> int:
-    """``/usr/bin/time -v``'s maximum resident set size, in bytes."""
-    return int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", time_output).group(1)) * 1024
 
 
 def replay_checkpoint_bytes(run_dir: Path) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import re
 import subprocess
 import time
 from importlib.metadata import version
@@ -52,3 +53,11 @@ def rss_bytes() -> dict[str, int]:
     names = {"VmRSS": "rss_bytes", "VmHWM": "peak_rss_bytes"}
     fields = (line.split(":", 1) for line in lines)
     return {names[name]: int(value.split()[0]) * 1024 for name, value in fields if name in names}
+
+
+def maximum_rss(time_output: str) -> int:
+    """The maximum resident set size, in bytes, in what ``/usr/bin/time -v`` printed."""
+    found = re.search(r"Maximum resident set size \(kbytes\): (\d+)", time_output)
+    if found is None:
+        raise ValueError("no 'Maximum resident set size (kbytes)' line: give /usr/bin/time -v's output.")
+    return int(found.group(1)) * 1024
