@@ -1,0 +1,7 @@
+- experiment=minatar_small
+- env=minatar_breakout
+- replay=oracle_rank
+- seed=3
+- eval.stop_return=null
+- checkpoint.every_frames=0
+- progress=false
