@@ -696,6 +696,8 @@ def run_case(name: str, args: argparse.Namespace, run_root: Path) -> dict[str, A
         )
     ratios = {}
     pairs = [(label, base) for label in labels if label.startswith("project_") for base in ("sb3", "plain")]
+    if {"project_impper", "project_per"} <= set(rates):  # Imp-PER's time a step over PER's
+        pairs.append(("project_per", "project_impper"))
     for label, base in [*pairs, ("sb3", "plain")]:
         ratios[f"{label}/{base}"] = spread([a / b for a, b in zip(rates[label], rates[base], strict=True)])
     summary = {

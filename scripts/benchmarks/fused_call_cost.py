@@ -15,7 +15,8 @@ interleaved rounds (medians of ``--calls`` calls each):
   tensor and global-state guards, and the step's own check of what it read from Python);
 * ``traced_check``: that check alone (``traced.check``, :mod:`torchrl_impper.trainers.traced_values`).
 
-The differences are the Python around the graph (``whole - graph``) and the guards
+The differences, each the median of its per-round differences (so that the machine's speed moving
+between rounds cancels), are the Python around the graph (``whole - graph``) and the guards
 (``graph - graph_unguarded``). Writes ``--out`` (JSON) with the machine and versions.
 
     python scripts/benchmarks/fused_call_cost.py --out results/bench_speed/fused_call_cost.json
@@ -102,15 +103,19 @@ def main() -> None:
         for name, fn in timed.items():
             rounds[name].append(per_call_us(fn, args.calls))
     medians = {name: statistics.median(values) for name, values in rounds.items()}
+
+    def gap(a: str, b: str) -> float:  # per round, so that the machine's speed moving between rounds cancels
+        return statistics.median(x - y for x, y in zip(rounds[a], rounds[b], strict=True))
+
     result = {
         "command": " ".join(["python", *sys.argv]),
         "environment": environment(),
         "torch_threads": torch.get_num_threads(),
         "rounds_us": rounds,
         "median_us": medians,
-        "python_around_the_graph_us": medians["whole"] - medians["graph"],
-        "guards_us": medians["graph"] - medians["graph_unguarded"],
-        "tensor_guards_saved_us": medians["whole"] - medians["whole_tensor_guards"],
+        "python_around_the_graph_us": gap("whole", "graph"),
+        "guards_us": gap("graph", "graph_unguarded"),
+        "tensor_guards_saved_us": gap("whole", "whole_tensor_guards"),
         "guards": counted,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
