@@ -1,14 +1,15 @@
 """Peak resident memory of a training run on this tree against the same run on another tree
 (issue #45's target: a run's peak RSS at most what it was before the issue).
 
-Each round runs every case once per tree, the two trees in turn (which goes first alternates by
-round), each run a fresh ``python -m torchrl_impper.train`` under ``/usr/bin/time -v`` with the
-tree on ``PYTHONPATH`` and as the working directory, so each tree runs its own defaults (compiled
-or eager) and its own configs. The figure is ``time``'s maximum resident set size: the largest
-single process of the run (Inductor's compile workers are processes of their own). A third arm,
-``this_eager``, runs this tree with ``compile.compile=false``, which parts the compile's own
-memory from the rest of the change. A benchmark,
-not a test; writes ``--out`` (JSON) with the machine, the versions and both commits::
+Each round runs every case once per arm, the arms in turn (their order reversed every other
+round). An arm is a tree and overrides: ``this`` (this tree), ``before`` (``--before``) and
+``this_eager`` (this tree with ``compile.compile=false``, which parts the compile's own memory
+from the rest of the change). Each run is a fresh ``python -m torchrl_impper.train`` under
+``/usr/bin/time -v`` with its tree on ``PYTHONPATH`` and as the working directory, so each tree
+runs its own defaults and configs, with ``progress=false`` and a ``hydra.run.dir`` of its own. The
+figure is ``time``'s maximum resident set size: the largest process of the run or of those it
+waited for. A benchmark, not a test; writes ``--out`` (JSON) with the machine, the versions and
+each arm's commit::
 
     python scripts/benchmarks/run_peak_rss.py --before /root/pre45_wt \
         --out results/bench_speed/run_peak_rss.json

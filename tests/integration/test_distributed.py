@@ -23,9 +23,9 @@ from torchrl_impper.trainers.run import Run
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one local Ray at a time (tests/conftest.py)
 
 RAY = ["collector.backend=ray", "collector.num_workers=2", "replay.backend=ray", "ray.log_to_driver=false"]
-# 3,000 CartPole frames, 1,400 updates: enough for the greedy policy to beat twice random play
-# whatever order the two workers' frames arrive in (runs differ by it); the memory holds the
-# last 2,000, so it wraps
+# 3,000 CartPole frames, 1,400 updates: a wider margin over twice random play than 2,000 frames
+# left (runs differ by the order the two workers' frames arrive in); the memory holds the last
+# 2,000, so it wraps
 FRAMES, CAPACITY = 3000, 2000
 LEARN = [
     "compile.compile=false",  # the compiled learner is tested apart (test_compiled_update.py)

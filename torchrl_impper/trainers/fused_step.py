@@ -229,8 +229,8 @@ class CompileClock:
 
 
 class CompileClocks:
-    """Several :class:`CompileClock`\\ s read as one (the learner's step and a compiled act), with
-    what they time (``parts``, for the run's line), for the run's progress lines."""
+    """Several :class:`CompileClock`\\ s read as one (the learner's step and a compiled act): their
+    summed ``seconds`` and the ``parts`` they time, named in the run's compile line."""
 
     def __init__(self, clocks: dict[str, CompileClock]) -> None:
         self.clocks = clocks

@@ -7,11 +7,14 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tqdm
 
 from torchrl_impper._console import labelled
+
+if TYPE_CHECKING:
+    from torchrl_impper.trainers.fused_step import CompileClocks
 
 ESTIMATE_AFTER = (50, 30.0)  # learning batches, seconds: the wall-time estimate comes after either
 
@@ -43,7 +46,7 @@ class Progress:
         total_frames: int,
         frames: int,
         updates_per_batch: int,
-        compile_clock: Any,
+        compile_clock: CompileClocks,
         say: Callable[[str], None],
         *,
         enabled: bool,
